@@ -1,0 +1,17 @@
+# The paper's sizes (Table I, section IV-B): 3 x 512 sine network, 65,536
+# points per step, Adam lr 2e-5, 150,000 steps. The paper does not give the
+# curriculum length; we grow tau_max to T over the first 100,000 steps.
+system: dubins6d
+objective: avoid
+method: vanilla
+model: {width: 512, depth: 3, omega0: 30.0, bc_scale: 1.0}
+train:
+  steps: 150000
+  batch_size: 65536
+  lr: 2.0e-5
+  lr_decay: none
+  curriculum_steps: 100000
+  pde_loss: l1
+  seed: 0
+  checkpoint_every: 2000
+  log_every: 100

@@ -1,0 +1,18 @@
+# CPU-sized: 3 x 128 network, 4,096 points per step, 6,000 steps (about
+# 5 minutes on 2 cores). A higher learning rate than the paper's compensates
+# for 25x fewer steps.
+system: dubins6d
+objective: avoid
+method: vanilla
+model: {width: 128, depth: 3, omega0: 30.0, bc_scale: 1.0}
+train:
+  steps: 6000
+  batch_size: 4096
+  lr: 1.0e-4
+  lr_decay: cosine
+  lr_final_fraction: 0.1
+  curriculum_steps: 5000
+  pde_loss: l1
+  seed: 0
+  checkpoint_every: 500
+  log_every: 50

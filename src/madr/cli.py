@@ -1,0 +1,128 @@
+"""Command line: ``madr train`` and ``madr systems``.
+
+Errors a user can fix (bad config, unknown system, run directory conflicts,
+divergence) print one line starting with ``madr: error:`` and exit 2 (usage)
+or 1 (run failure); no traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import yaml
+
+
+def _parse_set(items: list[str]) -> dict:
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise SystemExit(f"madr: error: --set expects FIELD=VALUE (e.g. train.lr=1e-4), got {item!r}")
+        key, raw = item.split("=", 1)
+        out[key.strip()] = yaml.safe_load(raw)
+    return out
+
+
+def cmd_systems(args) -> int:
+    from madr.systems import SYSTEMS, make_system
+    from madr.training.config import available_presets
+
+    rows = []
+    for name in sorted(SYSTEMS):
+        s = make_system(name)
+        rows.append((name, str(s.state_dim), str(s.control_dim), str(s.disturbance_dim), f"{s.horizon:g}",
+                     ",".join(available_presets(name)) or "-"))
+    head = ("system", "state", "control", "disturbance", "horizon_s", "presets")
+    widths = [max(len(r[i]) for r in rows + [head]) for i in range(len(head))]
+    for r in [head] + rows:
+        print("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())
+    return 0
+
+
+def cmd_train(args) -> int:
+    from madr.training import config as C
+    from madr.training.trainer import train
+
+    overrides = _parse_set(args.set or [])
+    if args.steps is not None:
+        overrides["train.steps"] = args.steps
+    if args.seed is not None:
+        overrides["train.seed"] = args.seed
+    if args.objective is not None:
+        overrides["objective"] = args.objective
+    out = Path(args.out)
+    if args.resume:
+        cfg_file = out / "config.yaml"
+        if not cfg_file.is_file():
+            raise C.ConfigError(f"nothing to resume: {cfg_file} does not exist")
+        cfg = C.config_from_dict(C.load_yaml(cfg_file))
+        if cfg.system != args.system:
+            raise C.ConfigError(f"--resume: {out} is a {cfg.system} run, not {args.system}")
+    elif args.config:
+        data = C.load_yaml(Path(args.config))
+        data.setdefault("system", args.system)
+        cfg = C.config_from_dict(data)
+    else:
+        cfg = C.load_preset(args.system, args.preset)
+    if args.method != cfg.method:
+        overrides["method"] = args.method
+    if overrides:
+        cfg = C.apply_overrides(cfg, overrides)
+    if not args.quiet:
+        m, t = cfg.model, cfg.train
+        print(f"madr train {cfg.system} method={cfg.method} objective={cfg.objective} "
+              f"net={m.depth}x{m.width} batch={t.batch_size} steps={t.steps} lr={t.lr:g} seed={t.seed} -> {out}",
+              file=sys.stderr)
+    result = train(cfg, out, resume=args.resume, progress=not args.no_progress)
+    print(f"done: {result.steps} steps, final loss {result.final_loss:.4e}, wall {result.wall_s:.1f} s, "
+          f"checkpoint {result.checkpoint}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from madr.training.config import METHODS, PRESETS
+
+    p = argparse.ArgumentParser(prog="madr", description="MPC-guided adversarial DeepReach (HJI reachability).")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("systems", help="list systems with dimensions, horizons and presets")
+    s.set_defaults(func=cmd_systems)
+
+    t = sub.add_parser("train", help="train a value function")
+    t.add_argument("system")
+    t.add_argument("--method", default="vanilla", choices=METHODS)
+    t.add_argument("--preset", default="quick", choices=PRESETS)
+    t.add_argument("--config", help="a YAML config file instead of a preset")
+    t.add_argument("--out", required=True, help="run directory (config.yaml, metrics.jsonl, checkpoint_*.npz)")
+    t.add_argument("--steps", type=int)
+    t.add_argument("--seed", type=int)
+    t.add_argument("--objective", choices=("avoid", "follow"))
+    t.add_argument("--set", action="append", metavar="FIELD=VALUE", help="override a config field, e.g. train.lr=1e-4")
+    t.add_argument("--resume", action="store_true", help="continue the run in --out from its newest checkpoint")
+    t.add_argument("--no-progress", action="store_true")
+    t.add_argument("--quiet", action="store_true")
+    t.set_defaults(func=cmd_train)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    from madr.training.config import ConfigError
+    from madr.training.trainer import RunDirError, TrainingDiverged
+
+    try:
+        return args.func(args)
+    except ConfigError as exc:
+        print(f"madr: error: {str(exc).removeprefix('config error: ')}", file=sys.stderr)
+        return 2
+    except (RunDirError, TrainingDiverged) as exc:
+        print(f"madr: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("madr: interrupted; the newest checkpoint is intact, continue with --resume", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,168 @@
+"""Control-and-disturbance-affine systems.
+
+Conventions (see ``docs/conventions.md``):
+
+* dynamics ``dx/dt = f(x) + g(x) u + w(x) d``;
+* ``u`` (player I, the controller / evader) **maximises** the value,
+  ``d`` (player II, the disturbance / pursuer) **minimises** it;
+* ``boundary(x) = l(x)``, with the failure set ``{l <= 0}``;
+* ``hamiltonian(x, p) = max_u min_d p . (f + g u + w d)``, with ``p = grad_x V``.
+
+Every method acts on a single state ``x`` of shape ``(n,)``; batch with
+``jax.vmap`` (the ``batch_*`` helpers do so). The Hamiltonian and the optimal
+inputs are derived here once from the input sets; concrete systems only
+provide ``f``, ``g``, ``w`` and ``boundary``.
+"""
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from madr.sets import Box, InputSet
+
+
+def wrap_angle(a):
+    """Wrap angles to [-pi, pi)."""
+    return jnp.mod(a + jnp.pi, 2.0 * jnp.pi) - jnp.pi
+
+
+class System:
+    """Base class; subclasses set the attributes in ``__init__`` via ``_setup``."""
+
+    name: str = "system"
+    state_names: tuple[str, ...]
+    control_set: InputSet
+    disturbance_set: InputSet
+    sampling_box: Box
+    horizon: float
+    angle_dims: tuple[int, ...]
+
+    def _setup(
+        self,
+        *,
+        state_names: Sequence[str],
+        control_set: InputSet,
+        disturbance_set: InputSet,
+        sampling_box: Box,
+        horizon: float,
+        angle_dims: Sequence[int] = (),
+    ) -> None:
+        self.state_names = tuple(state_names)
+        n = len(self.state_names)
+        if sampling_box.dim != n:
+            raise ValueError(f"{self.name}: sampling_box has {sampling_box.dim} dims, state has {n}")
+        if not (isinstance(horizon, (int, float)) and horizon > 0 and math.isfinite(horizon)):
+            raise ValueError(f"{self.name}: horizon must be a positive number of seconds, got {horizon!r}")
+        for i in angle_dims:
+            if not 0 <= i < n:
+                raise ValueError(f"{self.name}: angle dim {i} outside 0..{n - 1}")
+        self.control_set = control_set
+        self.disturbance_set = disturbance_set
+        self.sampling_box = sampling_box
+        self.horizon = float(horizon)
+        self.angle_dims = tuple(int(i) for i in angle_dims)
+        mask = np.zeros(n, bool)
+        mask[list(self.angle_dims)] = True
+        self._angle_mask = mask
+
+    # ----- sizes -------------------------------------------------------------
+    @property
+    def state_dim(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def control_dim(self) -> int:
+        return self.control_set.dim
+
+    @property
+    def disturbance_dim(self) -> int:
+        return self.disturbance_set.dim
+
+    # ----- to be provided by subclasses ---------------------------------------
+    def f(self, x):
+        """Drift, shape (n,)."""
+        raise NotImplementedError
+
+    def g(self, x):
+        """Control matrix, shape (n, m_u)."""
+        raise NotImplementedError
+
+    def w(self, x):
+        """Disturbance matrix, shape (n, m_d)."""
+        raise NotImplementedError
+
+    def boundary(self, x):
+        """l(x): positive outside the failure set, <= 0 inside it."""
+        raise NotImplementedError
+
+    # ----- derived once -------------------------------------------------------
+    def dynamics(self, x, u, d):
+        """dx/dt = f(x) + g(x) u + w(x) d."""
+        return self.f(x) + self.g(x) @ u + self.w(x) @ d
+
+    def optimal_control(self, x, p):
+        """u* = argmax_u p . g(x) u."""
+        return self.control_set.extreme_point(self.g(x).T @ p)
+
+    def optimal_disturbance(self, x, p):
+        """d* = argmin_d p . w(x) d."""
+        return self.disturbance_set.extreme_point(-(self.w(x).T @ p))
+
+    def hamiltonian(self, x, p):
+        """H(x, p) = max_u min_d p . (f + g u + w d) (separable: the dynamics are input-affine)."""
+        return (
+            p @ self.f(x)
+            + self.control_set.support(self.g(x).T @ p)
+            - self.disturbance_set.support(-(self.w(x).T @ p))
+        )
+
+    def project(self, x):
+        """Map a state back onto the state manifold (default: wrap angles to [-pi, pi))."""
+        if not self.angle_dims:
+            return x
+        return jnp.where(self._angle_mask, wrap_angle(x), x)
+
+    # ----- network input ------------------------------------------------------
+    @property
+    def encoding_dim(self) -> int:
+        return self.state_dim + len(self.angle_dims)
+
+    def encode(self, x):
+        """Network input: linear dims scaled to [-1, 1] over the sampling box; angles as (sin, cos)."""
+        mask = self._angle_mask
+        lin = np.flatnonzero(~mask)
+        ang = np.flatnonzero(mask)
+        center = jnp.asarray(self.sampling_box.center[lin], x.dtype)
+        half = jnp.asarray(np.maximum(self.sampling_box.half_width[lin], 1e-12), x.dtype)
+        parts = [(x[lin] - center) / half]
+        if ang.size:
+            parts += [jnp.sin(x[ang]), jnp.cos(x[ang])]
+        return jnp.concatenate(parts)
+
+    # ----- sampling -----------------------------------------------------------
+    def sample_states(self, key, n: int, dtype=jnp.float32):
+        """Uniform states in the sampling box, projected onto the manifold, shape (n, state_dim)."""
+        return jax.vmap(self.project)(self.sampling_box.sample(key, (n,), dtype))
+
+    # ----- batched helpers ----------------------------------------------------
+    def batch_boundary(self, xs):
+        return jax.vmap(self.boundary)(xs)
+
+    def batch_hamiltonian(self, xs, ps):
+        return jax.vmap(self.hamiltonian)(xs, ps)
+
+    def batch_dynamics(self, xs, us, ds):
+        return jax.vmap(self.dynamics)(xs, us, ds)
+
+    def describe(self) -> str:
+        return (
+            f"{self.name}: {self.state_dim}D state, {self.control_dim}D control {self.control_set}, "
+            f"{self.disturbance_dim}D disturbance {self.disturbance_set}, horizon {self.horizon:g} s"
+        )
+
+    def __repr__(self) -> str:
+        return f"<{type(self).__name__} {self.name}>"

@@ -1,0 +1,199 @@
+"""Run configuration: dataclasses, YAML presets, validation with one-line errors.
+
+A preset is ``configs/<system>/<preset>.yaml``; fields left out take the
+defaults below. Every error names the field and what is allowed.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from madr.pde import OBJECTIVES
+from madr.systems import SYSTEMS, system_parameters
+
+METHODS = ("vanilla",)
+PRESETS = ("quick", "paper")
+LR_DECAYS = ("none", "cosine", "linear")
+PDE_LOSSES = ("l1", "l2")
+SINE_IMPLS = ("auto", "poly", "builtin")
+
+
+class ConfigError(ValueError):
+    """A configuration problem; the message is one line naming the field."""
+
+
+def _int_at_least(lo):
+    def check(name, v):
+        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+            return f"{name} must be an integer >= {lo}, got {v!r}"
+    return check
+
+
+def _positive_float(name, v):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+        return f"{name} must be a positive number, got {v!r}"
+
+
+def _fraction(name, v):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v <= 1:
+        return f"{name} must be a number in [0, 1], got {v!r}"
+
+
+def _one_of(options):
+    def check(name, v):
+        if v not in options:
+            return f"{name} must be one of {', '.join(map(str, options))}, got {v!r}"
+    return check
+
+
+@dataclass
+class ModelConfig:
+    """Sine network: ``depth`` hidden width x width layers after the input layer."""
+
+    width: int = field(default=512, metadata={"check": _int_at_least(1)})
+    depth: int = field(default=3, metadata={"check": _int_at_least(1)})
+    omega0: float = field(default=30.0, metadata={"check": _positive_float})
+    bc_scale: float = field(default=1.0, metadata={"check": _positive_float})
+    sine: str = field(default="auto", metadata={"check": _one_of(SINE_IMPLS)})
+
+
+@dataclass
+class TrainConfig:
+    """Optimisation and curriculum; ``curriculum_steps`` is when tau_max reaches the horizon."""
+
+    steps: int = field(default=150_000, metadata={"check": _int_at_least(1)})
+    batch_size: int = field(default=65_536, metadata={"check": _int_at_least(1)})
+    lr: float = field(default=2e-5, metadata={"check": _positive_float})
+    lr_decay: str = field(default="none", metadata={"check": _one_of(LR_DECAYS)})
+    lr_final_fraction: float = field(default=0.1, metadata={"check": _fraction})
+    curriculum_steps: int = field(default=150_000, metadata={"check": _int_at_least(1)})
+    pde_loss: str = field(default="l1", metadata={"check": _one_of(PDE_LOSSES)})
+    seed: int = field(default=0, metadata={"check": _int_at_least(0)})
+    checkpoint_every: int = field(default=1000, metadata={"check": _int_at_least(1)})
+    keep_checkpoints: int = field(default=2, metadata={"check": _int_at_least(1)})
+    log_every: int = field(default=100, metadata={"check": _int_at_least(1)})
+
+
+@dataclass
+class RunConfig:
+    system: str = field(default="dubins6d", metadata={"check": _one_of(sorted(SYSTEMS))})
+    system_params: dict = field(default_factory=dict)
+    objective: str = field(default="avoid", metadata={"check": _one_of(OBJECTIVES)})
+    method: str = field(default="vanilla", metadata={"check": _one_of(METHODS)})
+    model: ModelConfig = field(default_factory=ModelConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+_SECTIONS = {"model": ModelConfig, "train": TrainConfig}
+
+
+def _build(cls, data: Any, prefix: str):
+    if not isinstance(data, dict):
+        raise ConfigError(f"config error: {prefix.rstrip('.') or 'config'} must be a mapping, got {type(data).__name__}")
+    names = [f.name for f in dataclasses.fields(cls)]
+    for key in data:
+        if key not in names:
+            raise ConfigError(f"config error: unknown field '{prefix}{key}' (allowed: {', '.join(names)})")
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        if f.name not in data:
+            continue
+        value = data[f.name]
+        if f.name in _SECTIONS:
+            value = _build(_SECTIONS[f.name], value, f"{prefix}{f.name}.")
+        elif isinstance(f.default, float) and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        check = f.metadata.get("check")
+        if check is not None:
+            msg = check(f"{prefix}{f.name}", value)
+            if msg:
+                raise ConfigError(f"config error: {msg}")
+        kwargs[f.name] = value
+    return cls(**kwargs)
+
+
+def config_from_dict(data: dict) -> RunConfig:
+    """Validate a nested dict into a RunConfig (raises ConfigError with a one-line message)."""
+    cfg = _build(RunConfig, data, "")
+    if not isinstance(cfg.system_params, dict):
+        raise ConfigError("config error: system_params must be a mapping of constructor arguments")
+    allowed = system_parameters(cfg.system)
+    for key in cfg.system_params:
+        if key not in allowed:
+            raise ConfigError(
+                f"config error: unknown field 'system_params.{key}' for {cfg.system} (allowed: {', '.join(allowed)})"
+            )
+    return cfg
+
+
+def config_dir() -> Path:
+    """Where presets live: $MADR_CONFIG_DIR, else the repository's configs/."""
+    env = os.environ.get("MADR_CONFIG_DIR")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parents[3] / "configs"
+
+
+def preset_path(system: str, preset: str) -> Path:
+    return config_dir() / system / f"{preset}.yaml"
+
+
+def available_presets(system: str) -> list[str]:
+    d = config_dir() / system
+    return sorted(p.stem for p in d.glob("*.yaml")) if d.is_dir() else []
+
+
+def load_yaml(path: Path) -> dict:
+    try:
+        with open(path) as fh:
+            data = yaml.safe_load(fh) or {}
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"config error: {path} is not valid YAML ({str(exc).splitlines()[0]})") from None
+    except OSError as exc:
+        raise ConfigError(f"config error: cannot read {path} ({exc.strerror})") from None
+    return data
+
+
+def load_preset(system: str, preset: str) -> RunConfig:
+    if system not in SYSTEMS:
+        raise ConfigError(f"config error: unknown system {system!r} (allowed: {', '.join(sorted(SYSTEMS))})")
+    path = preset_path(system, preset)
+    if not path.is_file():
+        have = available_presets(system)
+        raise ConfigError(
+            f"config error: no preset {preset!r} for {system} (allowed: {', '.join(have) or 'none; write configs/' + system + '/<preset>.yaml'})"
+        )
+    data = load_yaml(path)
+    data.setdefault("system", system)
+    if data["system"] != system:
+        raise ConfigError(f"config error: {path} is for system {data['system']!r}, not {system!r}")
+    return config_from_dict(data)
+
+
+def apply_overrides(cfg: RunConfig, overrides: dict[str, Any]) -> RunConfig:
+    """Apply dotted overrides such as {'train.steps': 100}; revalidates the whole config."""
+    data = cfg.to_dict()
+    for dotted, value in overrides.items():
+        node = data
+        parts = dotted.split(".")
+        for part in parts[:-1]:
+            if not isinstance(node.get(part), dict):
+                raise ConfigError(f"config error: unknown field {dotted!r}")
+            node = node[part]
+        node[parts[-1]] = value
+    return config_from_dict(data)
+
+
+def save_config(cfg: RunConfig, path: Path) -> None:
+    from madr.training.checkpoint import atomic_write_text
+
+    atomic_write_text(path, yaml.safe_dump(cfg.to_dict(), sort_keys=False))

@@ -1,0 +1,260 @@
+"""One trainer for every value-learning method (vanilla DeepReach for now).
+
+Each step samples states uniformly in the system's sampling box and
+times-to-go ``tau ~ U(0, tau_max(k))`` with the curriculum
+``tau_max(k) = T * min(1, k / curriculum_steps)``, and takes one Adam step on
+the HJI-VI residual loss (``madr.pde``). Sampling keys are
+``fold_in(PRNGKey(seed), k)``, so a run is a pure function of its config: a
+resumed run reproduces an uninterrupted one bit for bit on the same machine.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from madr import __version__
+from madr.pde import hji_residual, pde_loss
+from madr.systems import System, make_system
+from madr.training.checkpoint import (
+    latest_checkpoint, read_checkpoint, restore_tree, save_checkpoint,
+)
+from madr.training.config import RunConfig, TrainConfig, config_from_dict, save_config
+from madr.value import ValueModel
+
+
+class TrainingDiverged(RuntimeError):
+    """The loss became NaN or infinite; the last good checkpoint is kept."""
+
+
+class RunDirError(RuntimeError):
+    """The run directory does not fit the request (existing run without --resume, nothing to resume...)."""
+
+
+def build_model(cfg: RunConfig) -> tuple[System, ValueModel]:
+    system = make_system(cfg.system, **cfg.system_params)
+    m = cfg.model
+    model = ValueModel.build(system, width=m.width, depth=m.depth, omega0=m.omega0, bc_scale=m.bc_scale, sine_impl=m.sine)
+    return system, model
+
+
+def learning_rate_schedule(cfg: TrainConfig) -> optax.Schedule:
+    final = cfg.lr * cfg.lr_final_fraction
+    if cfg.lr_decay == "none":
+        return optax.constant_schedule(cfg.lr)
+    if cfg.lr_decay == "cosine":
+        return optax.cosine_decay_schedule(cfg.lr, cfg.steps, alpha=cfg.lr_final_fraction)
+    return optax.linear_schedule(cfg.lr, final, cfg.steps)
+
+
+def make_optimizer(cfg: TrainConfig) -> optax.GradientTransformation:
+    return optax.adam(learning_rate_schedule(cfg))
+
+
+def curriculum_tau_max(step, curriculum_steps: int, horizon: float):
+    """tau_max(k) = T * min(1, k / curriculum_steps) (seconds of time-to-go)."""
+    return horizon * jnp.minimum(1.0, step / curriculum_steps)
+
+
+def sample_batch(system: System, cfg: TrainConfig, step):
+    """States uniform in the sampling box and tau ~ U(0, tau_max(step)), from the step's own key."""
+    key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), step)
+    kx, kt = jax.random.split(key)
+    xs = system.sample_states(kx, cfg.batch_size)
+    tau_max = curriculum_tau_max(step, cfg.curriculum_steps, system.horizon)
+    taus = jax.random.uniform(kt, (cfg.batch_size,)) * tau_max
+    return xs, taus, tau_max
+
+
+def make_loss(model: ValueModel, objective: str, kind: str) -> Callable:
+    def loss(params, xs, taus):
+        v, dvdtau, dvdx = model.value_and_grads(params, xs, taus)
+        res = hji_residual(model.system, objective, xs, v, dvdtau, dvdx)
+        return pde_loss(res, kind)
+    return loss
+
+
+def make_train_step(cfg: RunConfig, model: ValueModel, optimizer: optax.GradientTransformation):
+    """Compiled ``step(params, opt_state, k) -> (params, opt_state, metrics)``."""
+    loss_fn = make_loss(model, cfg.objective, cfg.train.pde_loss)
+    schedule = learning_rate_schedule(cfg.train)
+
+    @jax.jit
+    def step(params, opt_state, k):
+        xs, taus, tau_max = sample_batch(model.system, cfg.train, k)
+        loss, grads = jax.value_and_grad(loss_fn)(params, xs, taus)
+        updates, opt_state = optimizer.update(grads, opt_state, params)
+        params = optax.apply_updates(params, updates)
+        return params, opt_state, {"loss": loss, "tau_max": tau_max, "lr": schedule(k)}
+
+    return step
+
+
+def _all_finite(tree) -> bool:
+    return all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree_util.tree_leaves(tree))
+
+
+def _trim_metrics(path: Path, last_step: int) -> None:
+    """Drop metric lines past ``last_step`` (left by a run killed after its last checkpoint)."""
+    if not path.exists():
+        return
+    keep = []
+    for line in path.read_text().splitlines():
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            continue  # a line cut short by a kill
+        if rec.get("step", 0) <= last_step:
+            keep.append(line)
+    path.write_text("".join(l + "\n" for l in keep))
+
+
+@dataclass
+class TrainResult:
+    run_dir: Path
+    steps: int
+    final_loss: float
+    wall_s: float
+    checkpoint: Path
+
+
+def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: bool = True) -> TrainResult:
+    """Train (or resume) a run in ``out_dir``; returns where the final checkpoint is."""
+    out = Path(out_dir)
+    latest = latest_checkpoint(out)
+    if resume:
+        if latest is None:
+            raise RunDirError(f"nothing to resume: {out} has no checkpoint_*.npz")
+        saved = read_checkpoint(latest)
+        saved_cfg = config_from_dict(saved["config"])
+        if saved_cfg != cfg:
+            diff = _config_diff(saved_cfg.to_dict(), cfg.to_dict())
+            raise RunDirError(f"--resume continues the run's own config; these differ: {diff}")
+    elif latest is not None:
+        raise RunDirError(f"{out} already holds a run ({latest.name}); pass --resume to continue it or choose a new --out")
+
+    system, model = build_model(cfg)
+    optimizer = make_optimizer(cfg.train)
+    params = model.init(jax.random.PRNGKey(cfg.train.seed))
+    opt_state = optimizer.init(params)
+    start = 0
+    prior_wall = 0.0
+    if resume:
+        params = restore_tree(params, saved["params"], "params")
+        opt_state = restore_tree(opt_state, saved["opt"], "optimiser state")
+        start = saved["step"]
+        prior_wall = float(saved["meta"].get("wall_s", 0.0))
+
+    out.mkdir(parents=True, exist_ok=True)
+    save_config(cfg, out / "config.yaml")
+    metrics_path = out / "metrics.jsonl"
+    if resume:
+        _trim_metrics(metrics_path, start)
+    elif metrics_path.exists():
+        metrics_path.unlink()
+
+    tc = cfg.train
+    meta = {"system": system.name, "objective": cfg.objective, "method": cfg.method, "madr_version": __version__,
+            "backend": jax.default_backend()}
+    step_fn = make_train_step(cfg, model, optimizer)
+    bar = _progress(progress, tc.steps, start)
+    t0 = time.perf_counter()
+    window: list[float] = []
+    last_ckpt = latest
+    loss_value = float("nan")
+    with open(metrics_path, "a") as metrics:
+        for k in range(start, tc.steps):
+            params, opt_state, m = step_fn(params, opt_state, jnp.asarray(k, jnp.int32))
+            loss_value = float(m["loss"])
+            done = k + 1
+            if not math.isfinite(loss_value):
+                metrics.write(json.dumps({"step": done, "event": "diverged", "loss": str(loss_value)}) + "\n")
+                bar.close()
+                where = last_ckpt.name if last_ckpt else "none written yet"
+                raise TrainingDiverged(
+                    f"loss became {loss_value} at step {done}; stopped without saving. Last good checkpoint: {where}. "
+                    f"Try a lower train.lr (now {tc.lr:g}) or a smaller model.omega0."
+                )
+            window.append(loss_value)
+            tau_max = float(m["tau_max"])
+            bar.update(1)
+            bar.set_postfix(loss=f"{loss_value:.3e}", tau=f"{tau_max:.2f}/{system.horizon:g}s", refresh=False)
+            wall = prior_wall + time.perf_counter() - t0
+            if done % tc.log_every == 0 or done == tc.steps:
+                rec = {"step": done, "loss": float(np.mean(window)), "loss_last": loss_value,
+                       "tau_max": tau_max, "lr": float(m["lr"]), "wall_s": round(wall, 3)}
+                metrics.write(json.dumps(rec) + "\n")
+                metrics.flush()
+                window = []
+            if done % tc.checkpoint_every == 0 or done == tc.steps:
+                if not _all_finite(params):
+                    bar.close()
+                    raise TrainingDiverged(f"parameters became non-finite at step {done}; not saved. "
+                                           f"Last good checkpoint: {last_ckpt.name if last_ckpt else 'none'}")
+                last_ckpt = save_checkpoint(out, done, params, opt_state, cfg.to_dict(),
+                                            {**meta, "wall_s": wall, "loss": loss_value}, keep=tc.keep_checkpoints)
+    bar.close()
+    wall = prior_wall + time.perf_counter() - t0
+    summary = {"steps": tc.steps, "final_loss": loss_value, "wall_s": round(wall, 2),
+               "checkpoint": last_ckpt.name if last_ckpt else None, **meta}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return TrainResult(out, tc.steps, loss_value, wall, last_ckpt)
+
+
+def _config_diff(a: dict, b: dict, prefix: str = "") -> str:
+    out = []
+    for key in sorted(set(a) | set(b)):
+        va, vb = a.get(key), b.get(key)
+        if isinstance(va, dict) and isinstance(vb, dict):
+            sub = _config_diff(va, vb, f"{prefix}{key}.")
+            if sub:
+                out.append(sub)
+        elif va != vb:
+            out.append(f"{prefix}{key}: run has {va!r}, asked {vb!r}")
+    return "; ".join(out)
+
+
+def _progress(enabled: bool, total: int, initial: int):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, initial=initial, disable=not enabled, unit="step", dynamic_ncols=True,
+                desc="train", smoothing=0.05)
+
+
+@dataclass
+class TrainedValue:
+    """A learned value loaded from a checkpoint: the hand-off to policies and evaluation."""
+
+    config: RunConfig
+    system: System
+    model: ValueModel
+    params: list
+    step: int
+    meta: dict
+
+    def value(self, xs, taus):
+        return self.model.batch_value(self.params, jnp.asarray(xs), jnp.asarray(taus))
+
+    def value_and_grads(self, xs, taus):
+        return self.model.value_and_grads(self.params, jnp.asarray(xs), jnp.asarray(taus))
+
+
+def load_value(path: str | Path) -> TrainedValue:
+    """Load a run directory (its newest checkpoint) or one checkpoint file."""
+    path = Path(path)
+    ckpt = latest_checkpoint(path) if path.is_dir() else path
+    if ckpt is None or not ckpt.exists():
+        raise RunDirError(f"no checkpoint found at {path}")
+    saved = read_checkpoint(ckpt)
+    cfg = config_from_dict(saved["config"])
+    system, model = build_model(cfg)
+    params = restore_tree(model.init(jax.random.PRNGKey(0)), saved["params"], "params")
+    return TrainedValue(cfg, system, model, params, saved["step"], saved["meta"])

@@ -1,0 +1,52 @@
+"""Value function with the exact boundary condition.
+
+``V(x, tau) = l(x) + bc_scale * tau * NN(tau / T, encode(x))``, with
+``tau = T - t`` the time-to-go in seconds, so ``V(x, 0) = l(x)`` exactly.
+``value_and_grads`` returns ``V``, ``dV/dtau`` and ``grad_x V`` from one
+forward and one backward pass.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+
+from madr.systems.base import System
+from madr.value.network import SineNetwork
+
+
+@dataclass(frozen=True)
+class ValueModel:
+    system: System
+    network: SineNetwork
+    bc_scale: float = 1.0
+
+    @classmethod
+    def build(cls, system: System, width: int = 512, depth: int = 3, omega0: float = 30.0,
+              bc_scale: float = 1.0, sine_impl: str = "auto") -> "ValueModel":
+        net = SineNetwork(1 + system.encoding_dim, width, depth, omega0, sine_impl)
+        return cls(system, net, bc_scale)
+
+    def init(self, key):
+        return self.network.init(key)
+
+    def network_input(self, x, tau):
+        return jnp.concatenate([jnp.reshape(tau / self.system.horizon, (1,)).astype(x.dtype), self.system.encode(x)])
+
+    def value(self, params, x, tau):
+        """V at one state ``x`` (n,) and time-to-go ``tau`` (scalar)."""
+        nn = self.network.apply(params, self.network_input(x, tau))
+        return self.system.boundary(x) + self.bc_scale * tau * nn
+
+    def batch_value(self, params, xs, taus):
+        return jax.vmap(self.value, in_axes=(None, 0, 0))(params, xs, taus)
+
+    def value_and_grads(self, params, xs, taus):
+        """Batched ``(V, dV/dtau, grad_x V)`` of shapes (B,), (B,), (B, n)."""
+
+        def one(x, tau):
+            v, (dtau, dx) = jax.value_and_grad(self.value, argnums=(2, 1))(params, x, tau)
+            return v, dtau, dx
+
+        return jax.vmap(one)(xs, taus)

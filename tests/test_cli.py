@@ -1,0 +1,85 @@
+"""CLI: config validation errors are one line naming the field; train writes a run directory."""
+import json
+
+import pytest
+import yaml
+
+from madr.cli import main
+from madr.training.config import ConfigError, apply_overrides, config_from_dict, load_preset, PRESETS
+from madr.systems import SYSTEMS
+
+
+def run_cli(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_systems_lists_dimensions_and_horizons(capsys):
+    code, out, _ = run_cli(capsys, "systems")
+    assert code == 0
+    lines = out.splitlines()
+    assert lines[0].split()[:5] == ["system", "state", "control", "disturbance", "horizon_s"]
+    row = next(l for l in lines if l.startswith("dubins6d "))
+    assert row.split()[1:5] == ["6", "1", "1", "3"]
+    assert "quick,paper" in row or "paper,quick" in row
+    assert len(lines) == 1 + len(SYSTEMS)
+
+
+@pytest.mark.parametrize("data,field", [
+    ({"model": {"widht": 64}}, "unknown field 'model.widht' (allowed: width, depth"),
+    ({"model": {"width": -5}}, "model.width must be an integer >= 1, got -5"),
+    ({"system": "dubins7d"}, "system must be one of"),
+    ({"train": {"lr": "fast"}}, "train.lr must be a positive number"),
+    ({"train": {"lr_decay": "step"}}, "train.lr_decay must be one of none, cosine, linear"),
+    ({"objective": "reach"}, "objective must be one of avoid, follow"),
+    ({"system_params": {"sped": 1.0}}, "unknown field 'system_params.sped' for dubins6d (allowed: speed"),
+    ({"learning_rate": 1}, "unknown field 'learning_rate'"),
+])
+def test_config_errors_name_the_field(data, field):
+    with pytest.raises(ConfigError) as exc:
+        config_from_dict(data)
+    msg = str(exc.value)
+    assert field in msg and "\n" not in msg
+
+
+def test_cli_config_error_is_one_line_without_traceback(capsys, tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump({"model": {"width": -5}}))
+    code, _, err = run_cli(capsys, "train", "dubins6d", "--config", str(bad), "--out", str(tmp_path / "r"))
+    assert code == 2
+    assert err.strip() == "madr: error: model.width must be an integer >= 1, got -5"
+    code, _, err = run_cli(capsys, "train", "dubins6d", "--set", "train.batch_size=0", "--out", str(tmp_path / "r"))
+    assert code == 2 and "train.batch_size must be an integer >= 1, got 0" in err
+    assert not (tmp_path / "r").exists()
+
+
+def test_presets_load_and_paper_matches_the_paper():
+    for preset in PRESETS:
+        load_preset("dubins6d", preset)
+    paper = load_preset("dubins6d", "paper")
+    assert (paper.model.width, paper.model.depth, paper.train.batch_size, paper.train.lr, paper.train.steps) == \
+        (512, 3, 65536, 2e-5, 150_000)
+    with pytest.raises(ConfigError, match="no preset 'huge' for dubins6d"):
+        load_preset("dubins6d", "huge")
+    assert apply_overrides(paper, {"train.steps": 7}).train.steps == 7
+
+
+def test_cli_train_writes_run_directory_and_resumes(capsys, tmp_path):
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(yaml.safe_dump({"model": {"width": 8, "depth": 1},
+                                   "train": {"steps": 12, "batch_size": 64, "curriculum_steps": 10,
+                                             "checkpoint_every": 6, "log_every": 3}}))
+    out = tmp_path / "run"
+    code, stdout, _ = run_cli(capsys, "train", "point2d", "--config", str(cfg), "--out", str(out), "--no-progress")
+    assert code == 0 and "done: 12 steps" in stdout
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["checkpoint_00000006.npz", "checkpoint_00000012.npz", "config.yaml", "metrics.jsonl", "summary.json"]
+    assert [json.loads(l)["step"] for l in (out / "metrics.jsonl").read_text().splitlines()] == [3, 6, 9, 12]
+    code, _, err = run_cli(capsys, "train", "point2d", "--config", str(cfg), "--out", str(out), "--no-progress")
+    assert code == 1 and "already holds a run" in err
+    # Resuming a finished run is a no-op that keeps the final checkpoint.
+    code, stdout, _ = run_cli(capsys, "train", "point2d", "--resume", "--out", str(out), "--no-progress")
+    assert code == 0 and "done: 12 steps" in stdout
+    code, _, err = run_cli(capsys, "train", "point2d", "--resume", "--out", str(out), "--steps", "20", "--no-progress")
+    assert code == 1 and "train.steps: run has 12, asked 20" in err
