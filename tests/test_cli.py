@@ -65,11 +65,24 @@ def test_presets_load_and_paper_matches_the_paper():
     assert apply_overrides(paper, {"train.steps": 7}).train.steps == 7
 
 
-def test_cli_train_writes_run_directory_and_resumes(capsys, tmp_path):
+def test_steps_option_scales_the_curriculum(capsys, tmp_path):
+    code, _, _ = run_cli(capsys, "train", "point2d", "--config", str(_tiny_yaml(tmp_path)), "--steps", "4",
+                         "--out", str(tmp_path / "s"), "--no-progress")
+    assert code == 0
+    saved = yaml.safe_load((tmp_path / "s" / "config.yaml").read_text())
+    assert saved["train"]["steps"] == 4 and saved["train"]["curriculum_steps"] == 3  # 10/12 of the run
+
+
+def _tiny_yaml(tmp_path):
     cfg = tmp_path / "tiny.yaml"
     cfg.write_text(yaml.safe_dump({"model": {"width": 8, "depth": 1},
                                    "train": {"steps": 12, "batch_size": 64, "curriculum_steps": 10,
                                              "checkpoint_every": 6, "log_every": 3}}))
+    return cfg
+
+
+def test_cli_train_writes_run_directory_and_resumes(capsys, tmp_path):
+    cfg = _tiny_yaml(tmp_path)
     out = tmp_path / "run"
     code, stdout, _ = run_cli(capsys, "train", "point2d", "--config", str(cfg), "--out", str(out), "--no-progress")
     assert code == 0 and "done: 12 steps" in stdout

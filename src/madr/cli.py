@@ -66,6 +66,10 @@ def cmd_train(args) -> int:
         cfg = C.load_preset(args.system, args.preset)
     if args.method != cfg.method:
         overrides["method"] = args.method
+    if args.steps is not None and not args.resume and "train.curriculum_steps" not in overrides:
+        # Keep the preset's curriculum shape: tau_max reaches T at the same fraction of the run.
+        frac = min(1.0, cfg.train.curriculum_steps / cfg.train.steps)
+        overrides["train.curriculum_steps"] = max(1, round(frac * args.steps))
     if overrides:
         cfg = C.apply_overrides(cfg, overrides)
     if not args.quiet:
@@ -94,7 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--preset", default="quick", choices=PRESETS)
     t.add_argument("--config", help="a YAML config file instead of a preset")
     t.add_argument("--out", required=True, help="run directory (config.yaml, metrics.jsonl, checkpoint_*.npz)")
-    t.add_argument("--steps", type=int)
+    t.add_argument("--steps", type=int, help="total steps; the curriculum keeps its share of the run")
     t.add_argument("--seed", type=int)
     t.add_argument("--objective", choices=("avoid", "follow"))
     t.add_argument("--set", action="append", metavar="FIELD=VALUE", help="override a config field, e.g. train.lr=1e-4")
