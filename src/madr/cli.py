@@ -1,4 +1,4 @@
-"""Command line: ``madr train`` and ``madr systems``.
+"""Command line: ``madr train``, ``madr grid`` and ``madr systems``.
 
 Errors a user can fix (bad config, unknown system, run directory conflicts,
 divergence) print one line starting with ``madr: error:`` and exit 2 (usage)
@@ -83,6 +83,47 @@ def cmd_train(args) -> int:
     return 0
 
 
+def cmd_grid(args) -> int:
+    import numpy as np
+
+    from madr.grid import REDUCTIONS, solve_grid
+    from madr.systems import make_system
+    from madr.training import config as C
+
+    name = args.system
+    lifted = None
+    if name in REDUCTIONS:
+        lifted = name
+        name, _ = REDUCTIONS[name]()
+        print(f"{args.system}: solving the exact reduction {name} (walls ignored: the relative game is wall-free)",
+              file=sys.stderr)
+    try:
+        system = make_system(name)
+    except ValueError as exc:
+        raise C.ConfigError(str(exc)) from None
+    if args.grid < 5:
+        raise C.ConfigError(f"--grid must be >= 5 points per dimension, got {args.grid}")
+    if args.times < 2:
+        raise C.ConfigError(f"--times must be >= 2, got {args.times}")
+    horizon = args.horizon if args.horizon is not None else system.horizon
+    if horizon <= 0:
+        raise C.ConfigError(f"--horizon must be > 0 seconds, got {horizon}")
+    taus = np.linspace(0.0, horizon, args.times)
+    try:
+        sol = solve_grid(system, args.grid, taus, objective=args.objective, accuracy=args.accuracy,
+                         progress=not args.no_progress)
+    except ValueError as exc:
+        raise C.ConfigError(str(exc)) from None
+    if lifted:
+        sol.settings["lifted_from"] = lifted
+    sol.save(args.out)
+    cells = int(np.prod(sol.values.shape[1:]))
+    print(f"grid {name}: {sol.settings['shape']} ({cells:,} cells), {len(taus)} times to tau={horizon:g} s, "
+          f"{args.objective}, accuracy={args.accuracy}: solved in {sol.settings['solve_s']:.1f} s, "
+          f"values {sol.values.nbytes / 2**20:.1f} MB -> {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from madr.training.config import METHODS, PRESETS
 
@@ -106,6 +147,17 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--no-progress", action="store_true")
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=cmd_train)
+
+    g = sub.add_parser("grid", help="ground truth by grid dynamic programming (hj_reachability)")
+    g.add_argument("system")
+    g.add_argument("--grid", type=int, default=101, help="points per state dimension")
+    g.add_argument("--out", required=True, help="output .npz (axes, taus, values, settings)")
+    g.add_argument("--objective", default="avoid", choices=("avoid", "follow"))
+    g.add_argument("--times", type=int, default=11, help="stored times-to-go, evenly spaced from 0 to the horizon")
+    g.add_argument("--horizon", type=float, help="seconds (default: the system's)")
+    g.add_argument("--accuracy", default="very_high", choices=("low", "medium", "high", "very_high"))
+    g.add_argument("--no-progress", action="store_true")
+    g.set_defaults(func=cmd_grid)
     return p
 
 

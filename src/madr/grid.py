@@ -1,0 +1,171 @@
+"""Grid dynamic programming ground truth through hj_reachability.
+
+``solve_grid`` takes any madr ``System`` (the same ``f``, ``g``, ``w``, sets and
+``boundary``; no second definition of the dynamics) and solves the HJI
+variational inequality on a grid over the system's sampling box, angle
+dimensions periodic. Time: hj_reachability integrates from ``t = 0`` to
+negative times; we store values by time-to-go ``tau = -t``, so
+``values[k]`` is ``V(., taus[k])`` and ``values[0] = l``.
+
+Objectives, as value postprocessors after every time step:
+avoid ``V <- min(V, l)`` (running minimum of l), follow ``V <- max(V, l)``.
+Control maximises and disturbance minimises (``control_mode="max"``,
+``disturbance_mode="min"``), matching ``System.hamiltonian``.
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import hj_reachability as hj
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from madr.sets import Ball, Box
+from madr.systems.base import System
+
+MAX_GRID_DIMS = 4
+ACCURACIES = ("low", "medium", "high", "very_high")
+
+
+def _hj_set(s):
+    if isinstance(s, Box):
+        return hj.sets.Box(jnp.asarray(s.lo, jnp.float32), jnp.asarray(s.hi, jnp.float32))
+    if isinstance(s, Ball):
+        return hj.sets.Ball(jnp.asarray(s.center, jnp.float32), s.radius)
+    raise TypeError(f"no grid counterpart for input set {s!r}")
+
+
+class GridDynamics(hj.dynamics.ControlAndDisturbanceAffineDynamics):
+    """hj_reachability view of a madr System (time-invariant)."""
+
+    def __init__(self, system: System):
+        self.system = system
+        super().__init__("max", "min", _hj_set(system.control_set), _hj_set(system.disturbance_set))
+
+    def open_loop_dynamics(self, state, time):
+        return self.system.f(state)
+
+    def control_jacobian(self, state, time):
+        return self.system.g(state)
+
+    def disturbance_jacobian(self, state, time):
+        return self.system.w(state)
+
+
+@dataclass
+class GridSolution:
+    """Values on a grid: ``values[k, i0, i1, ...] = V(axes[0][i0], ..., tau=taus[k])``."""
+
+    system_name: str
+    axes: list[np.ndarray]
+    taus: np.ndarray
+    values: np.ndarray
+    periodic: tuple[int, ...]
+    objective: str = "avoid"
+    settings: dict = field(default_factory=dict)
+
+    def _grid(self) -> hj.Grid:
+        lo = np.array([a[0] for a in self.axes])
+        hi = np.array([a[-1] + (a[1] - a[0]) if i in self.periodic else a[-1] for i, a in enumerate(self.axes)])
+        domain = hj.sets.Box(jnp.asarray(lo, jnp.float32), jnp.asarray(hi, jnp.float32))
+        return hj.Grid.from_lattice_parameters_and_boundary_conditions(
+            domain, tuple(len(a) for a in self.axes), periodic_dims=self.periodic)
+
+    def interpolate(self, states, tau_index: int = -1):
+        """Multilinear interpolation of ``V(., taus[tau_index])`` at states (B, n); periodic in angle dims.
+
+        States outside the grid's non-periodic range are clamped to its edge.
+        """
+        grid = self._grid()
+        vals = jnp.asarray(self.values[tau_index])
+        lo = np.array([a[0] for a in self.axes])
+        hi = np.array([a[-1] for a in self.axes])
+        per = np.zeros(len(self.axes), bool)
+        per[list(self.periodic)] = True
+        states = jnp.asarray(states, jnp.float32)
+        clamped = jnp.where(per, states, jnp.clip(states, lo, hi))
+        return jax.vmap(lambda x: grid.interpolate(vals, x))(clamped)
+
+    def save(self, path: str | Path) -> None:
+        from madr.training.checkpoint import _atomic_write
+
+        arrays = {f"axis_{i}": a for i, a in enumerate(self.axes)}
+        arrays.update(taus=self.taus, values=self.values)
+        header = {"system": self.system_name, "periodic": list(self.periodic), "objective": self.objective,
+                  "settings": self.settings}
+        arrays["header"] = np.asarray(json.dumps(header))
+        _atomic_write(Path(path), lambda fh: np.savez_compressed(fh, **arrays))
+
+    @classmethod
+    def load(cls, path: str | Path) -> "GridSolution":
+        with np.load(path, allow_pickle=False) as d:
+            header = json.loads(str(d["header"]))
+            n_axes = sum(1 for k in d.files if k.startswith("axis_"))
+            axes = [np.array(d[f"axis_{i}"]) for i in range(n_axes)]
+            return cls(header["system"], axes, np.array(d["taus"]), np.array(d["values"]),
+                       tuple(header["periodic"]), header["objective"], header["settings"])
+
+
+def solve_grid(system: System, points: int | Sequence[int] = 101, taus: Sequence[float] | None = None,
+               objective: str = "avoid", accuracy: str = "very_high", domain: Box | None = None,
+               progress: bool = True) -> GridSolution:
+    """Solve the avoid (or follow) game on a grid over ``domain`` (default: the sampling box)."""
+    n = system.state_dim
+    if n > MAX_GRID_DIMS:
+        raise ValueError(f"grid solving supports at most {MAX_GRID_DIMS} state dims; {system.name} has {n}")
+    if objective not in ("avoid", "follow"):
+        raise ValueError(f"objective must be one of avoid, follow; got {objective!r}")
+    if accuracy not in ACCURACIES:
+        raise ValueError(f"accuracy must be one of {', '.join(ACCURACIES)}; got {accuracy!r}")
+    shape = (points,) * n if isinstance(points, int) else tuple(points)
+    if len(shape) != n or any(int(k) < 5 for k in shape):
+        raise ValueError(f"grid points must be one integer >= 5 or {n} of them, got {points!r}")
+    if taus is None:
+        taus = np.linspace(0.0, system.horizon, 11)
+    taus = np.asarray(taus, np.float64)
+    if taus[0] != 0.0 or np.any(np.diff(taus) <= 0):
+        raise ValueError("taus must start at 0 and increase")
+    domain = domain or system.sampling_box
+    periodic = tuple(system.angle_dims)
+    lo, hi = domain.lo.copy(), domain.hi.copy()
+    for i in periodic:
+        lo[i], hi[i] = -np.pi, np.pi
+    grid = hj.Grid.from_lattice_parameters_and_boundary_conditions(
+        hj.sets.Box(jnp.asarray(lo, jnp.float32), jnp.asarray(hi, jnp.float32)), shape, periodic_dims=periodic)
+    l = jax.vmap(system.boundary)(grid.states.reshape(-1, n)).reshape(grid.shape)
+    post = (lambda t, v: jnp.minimum(v, l)) if objective == "avoid" else (lambda t, v: jnp.maximum(v, l))
+    settings = hj.SolverSettings.with_accuracy(accuracy, value_postprocessor=post)
+    t0 = time.perf_counter()
+    values = hj.solve(settings, GridDynamics(system), grid, jnp.asarray(-taus, jnp.float32), l, progress_bar=progress)
+    values = np.asarray(jax.block_until_ready(values))
+    wall = time.perf_counter() - t0
+    axes = [np.asarray(c) for c in grid.coordinate_vectors]
+    meta = {"accuracy": accuracy, "shape": list(shape), "solve_s": round(wall, 3), "cfl": float(settings.CFL_number),
+            "domain_lo": lo.tolist(), "domain_hi": hi.tolist(), "bytes": int(values.nbytes)}
+    return GridSolution(system.name, axes, taus, values, periodic, objective, meta)
+
+
+# Systems solved through an exact lower-dimensional reduction:
+# name -> (reduced system name, map from a full state to the reduced state).
+def _dubins_reduction():
+    from madr.systems.dubins import relative_pose
+
+    return "dubins_relative3d", relative_pose
+
+
+REDUCTIONS = {"dubins6d": _dubins_reduction, "dubins6d_nowalls": _dubins_reduction}
+
+
+def lifted_value(solution: GridSolution, states, tau_index: int = -1):
+    """Value of full states through the solution's reduction (identity if the solution is for the system itself)."""
+    lift = solution.settings.get("lifted_from")
+    states = jnp.asarray(states, jnp.float32)
+    if lift:
+        _, mapping = REDUCTIONS[lift]()
+        states = jax.vmap(mapping)(states)
+    return solution.interpolate(states, tau_index)
