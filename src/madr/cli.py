@@ -124,6 +124,50 @@ def cmd_grid(args) -> int:
     return 0
 
 
+def _load_run_and_grid(args):
+    from madr.grid import GridSolution
+    from madr.training import config as C
+    from madr.training.trainer import load_value
+
+    if not Path(args.grid).is_file():
+        raise C.ConfigError(f"--grid {args.grid} does not exist (make one with `madr grid SYSTEM --out FILE.npz`)")
+    return load_value(args.run), GridSolution.load(args.grid)
+
+
+def cmd_evaluate_brt(args) -> int:
+    import json
+
+    from madr.evaluate.brt import brt_metrics
+    from madr.training import config as C
+
+    trained, grid = _load_run_and_grid(args)
+    try:
+        m = brt_metrics(trained, grid, tau=args.tau, n_xy=args.n_xy, n_psi=args.n_psi, n_samples=args.samples)
+    except ValueError as exc:
+        raise C.ConfigError(str(exc)) from None
+    if args.json:
+        print(json.dumps(m, indent=2))
+        return 0
+    print(f"{trained.system.name} at time-to-go {m['tau']:g} s; {m['region']}, resolution {m['resolution']}")
+    print("| metric | value |")
+    print("|---|---:|")
+    for key in ("grid_unsafe_volume", "learned_unsafe_volume", "false_safe", "false_unsafe"):
+        print(f"| {key} | {100 * m[key]:.2f}% |")
+    for key in ("iou", "iou_unsafe"):
+        print(f"| {key} | {m[key]:.4f} |")
+    return 0
+
+
+def cmd_plot_brt(args) -> int:
+    from madr.plots import plot_brt
+
+    trained, grid = _load_run_and_grid(args)
+    out = Path(args.out) if args.out else Path(args.run) / "plots"
+    for path in plot_brt(trained, grid, out):
+        print(path)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from madr.training.config import METHODS, PRESETS
 
@@ -158,6 +202,26 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--accuracy", default="very_high", choices=("low", "medium", "high", "very_high"))
     g.add_argument("--no-progress", action="store_true")
     g.set_defaults(func=cmd_grid)
+
+    e = sub.add_parser("evaluate", help="evaluate a trained run")
+    esub = e.add_subparsers(dest="what", required=True)
+    eb = esub.add_parser("brt", help="unsafe volumes and IOU against a grid solution")
+    eb.add_argument("run", help="run directory or checkpoint file")
+    eb.add_argument("--grid", required=True, help="a `madr grid` .npz")
+    eb.add_argument("--tau", type=float, help="time-to-go in seconds (default: the grid's last)")
+    eb.add_argument("--n-xy", type=int, default=121, help="Dubins slice: points per relative position axis")
+    eb.add_argument("--n-psi", type=int, default=72, help="Dubins slice: relative headings")
+    eb.add_argument("--samples", type=int, default=200_000, help="other systems: uniform samples of the box")
+    eb.add_argument("--json", action="store_true")
+    eb.set_defaults(func=cmd_evaluate_brt)
+
+    pl = sub.add_parser("plot", help="figures")
+    psub = pl.add_subparsers(dest="what", required=True)
+    pb = psub.add_parser("brt", help="zero-level sets, learned against grid, on 2D slices")
+    pb.add_argument("run")
+    pb.add_argument("--grid", required=True)
+    pb.add_argument("--out", help="folder for the PNGs (default: RUN/plots)")
+    pb.set_defaults(func=cmd_plot_brt)
     return p
 
 
