@@ -87,3 +87,23 @@ def test_grid_cli(tmp_path, capsys):
     assert GridSolution.load(out).values.shape == (3, 21, 21)
     assert main(["grid", "dubins6d", "--grid", "3", "--out", str(out)]) == 2
     assert "--grid must be >= 5" in capsys.readouterr().err
+
+
+def test_dubins_relative_grid_converges():
+    """Unsafe volume on the paper's slice at tau = 0.5 s changes by < 0.2 percentage points from 31 to 41 nodes."""
+    from madr.evaluate.brt import dubins_slice_states
+
+    x6, _ = dubins_slice_states(61, 24)
+    rel = make_system("dubins_relative3d", extent=2.0)
+    vols, vals = [], []
+    for n in (31, 41):
+        sol = solve_grid(rel, n, [0.0, 0.25, 0.5], progress=False)
+        sol.settings["lifted_from"] = "dubins6d_nowalls"
+        v = np.asarray(lifted_value(sol, x6))
+        vals.append(v)
+        vols.append(np.mean(v <= 0))
+    assert abs(vols[0] - vols[1]) < 2e-3, vols
+    near = np.abs(vals[1]) < 0.5
+    assert np.abs(vals[0] - vals[1])[near].mean() < 0.01
+    # The tube contains the capture disc (pi 0.36^2 / 9 = 4.52% of the slice) and grows with time.
+    assert vols[1] > np.pi * 0.36**2 / 9

@@ -1,10 +1,12 @@
 # CPU-sized: 3 x 128 network, 4,096 points per step, 6,000 steps (about
 # 5 minutes on 2 cores). A higher learning rate than the paper's compensates
-# for 25x fewer steps.
+# for 25x fewer steps, and omega0 = 10 (paper: 30) for the short budget: at
+# 30 the quick run's unsafe set on the paper's slice was 2.2% against the
+# grid's 7.1% (safe-set IOU 0.950); at 10 it is 8.1% (IOU 0.970).
 system: dubins6d
 objective: avoid
 method: vanilla
-model: {width: 128, depth: 3, omega0: 30.0, bc_scale: 1.0}
+model: {width: 128, depth: 3, omega0: 10.0, bc_scale: 1.0}
 train:
   steps: 6000
   batch_size: 4096

@@ -14,10 +14,12 @@ import yaml
 
 
 def _parse_set(items: list[str]) -> dict:
+    from madr.training.config import ConfigError
+
     out = {}
     for item in items:
         if "=" not in item:
-            raise SystemExit(f"madr: error: --set expects FIELD=VALUE (e.g. train.lr=1e-4), got {item!r}")
+            raise ConfigError(f"expected FIELD=VALUE (e.g. train.lr=1e-4 or extent=2.5), got {item!r}")
         key, raw = item.split("=", 1)
         out[key.strip()] = yaml.safe_load(raw)
     return out
@@ -97,9 +99,10 @@ def cmd_grid(args) -> int:
         name, _ = REDUCTIONS[name]()
         print(f"{args.system}: solving the exact reduction {name} (walls ignored: the relative game is wall-free)",
               file=sys.stderr)
+    params = _parse_set(args.param or [])
     try:
-        system = make_system(name)
-    except ValueError as exc:
+        system = make_system(name, **params)
+    except (ValueError, TypeError) as exc:
         raise C.ConfigError(str(exc)) from None
     if args.grid < 5:
         raise C.ConfigError(f"--grid must be >= 5 points per dimension, got {args.grid}")
@@ -117,10 +120,13 @@ def cmd_grid(args) -> int:
     if lifted:
         sol.settings["lifted_from"] = lifted
     sol.save(args.out)
+    import resource
+
     cells = int(np.prod(sol.values.shape[1:]))
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"grid {name}: {sol.settings['shape']} ({cells:,} cells), {len(taus)} times to tau={horizon:g} s, "
           f"{args.objective}, accuracy={args.accuracy}: solved in {sol.settings['solve_s']:.1f} s, "
-          f"values {sol.values.nbytes / 2**20:.1f} MB -> {args.out}")
+          f"values {sol.values.nbytes / 2**20:.1f} MB, peak process memory {peak_mb:,.0f} MB -> {args.out}")
     return 0
 
 
@@ -200,6 +206,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--times", type=int, default=11, help="stored times-to-go, evenly spaced from 0 to the horizon")
     g.add_argument("--horizon", type=float, help="seconds (default: the system's)")
     g.add_argument("--accuracy", default="very_high", choices=("low", "medium", "high", "very_high"))
+    g.add_argument("--param", action="append", metavar="NAME=VALUE",
+                   help="system constructor argument, e.g. extent=2.5 or speed=0.6")
     g.add_argument("--no-progress", action="store_true")
     g.set_defaults(func=cmd_grid)
 
