@@ -62,9 +62,13 @@ def latest_checkpoint(run_dir: Path) -> Path | None:
 
 
 def save_checkpoint(run_dir: Path, step: int, params, opt_state, config: dict, meta: dict | None = None,
-                    keep: int | None = None) -> Path:
-    """Write ``checkpoint_<step>.npz``; keep only the newest ``keep`` checkpoints if given."""
-    arrays: dict[str, np.ndarray] = {}
+                    keep: int | None = None, extra: dict[str, np.ndarray] | None = None) -> Path:
+    """Write ``checkpoint_<step>.npz``; keep only the newest ``keep`` checkpoints if given.
+
+    ``extra`` holds named arrays that belong to the training state (e.g. the
+    current MPC datasets), restored by ``read_checkpoint(...)["extra"]``.
+    """
+    arrays: dict[str, np.ndarray] = {f"extra.{k}": np.asarray(v) for k, v in (extra or {}).items()}
     for prefix, tree in (("params", params), ("opt", opt_state)):
         for i, leaf in enumerate(jax.tree_util.tree_leaves(tree)):
             arrays[f"{prefix}_{i:04d}"] = np.asarray(leaf)
@@ -80,13 +84,16 @@ def save_checkpoint(run_dir: Path, step: int, params, opt_state, config: dict, m
 
 
 def read_checkpoint(path: Path) -> dict[str, Any]:
-    """Raw contents: header (step, config, meta) and the leaf lists ``params`` and ``opt``."""
+    """Raw contents: header (step, config, meta), the leaf lists ``params`` and ``opt``, and ``extra``."""
     with np.load(path, allow_pickle=False) as data:
         header = json.loads(str(data["header"]))
         if header.get("format") != FORMAT_VERSION:
             raise ValueError(f"{path}: checkpoint format {header.get('format')} not supported (expected {FORMAT_VERSION})")
-        leaves = {"params": [], "opt": []}
+        leaves = {"params": [], "opt": [], "extra": {}}
         for key in sorted(k for k in data.files if k != "header"):
+            if key.startswith("extra."):
+                leaves["extra"][key[len("extra."):]] = np.array(data[key])
+                continue
             prefix = key.split("_")[0]
             leaves[prefix].append(np.array(data[key]))
     return {**header, **leaves}

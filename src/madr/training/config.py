@@ -17,7 +17,8 @@ import yaml
 from madr.pde import OBJECTIVES
 from madr.systems import SYSTEMS, system_parameters
 
-METHODS = ("vanilla",)
+METHODS = ("vanilla", "mpc", "madr")
+MPC_PERSPECTIVES = {"vanilla": (), "mpc": ("control",), "madr": ("control", "disturbance")}
 PRESETS = ("quick", "paper")
 LR_DECAYS = ("none", "cosine", "linear")
 PDE_LOSSES = ("l1", "l2")
@@ -43,6 +44,11 @@ def _positive_float(name, v):
 def _fraction(name, v):
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v <= 1:
         return f"{name} must be a number in [0, 1], got {v!r}"
+
+
+def _decay(name, v):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v <= 1:
+        return f"{name} must be a number in (0, 1], got {v!r}"
 
 
 def _one_of(options):
@@ -81,6 +87,38 @@ class TrainConfig:
 
 
 @dataclass
+class MPCConfig:
+    """Sampling-based MPC supervision (methods ``mpc`` and ``madr``); ignored by ``vanilla``.
+
+    Datasets: first at ``start_step``, then each time the curriculum's tau_max
+    grows by ``refresh_tau`` seconds (H_R); start times on the dt lattice in
+    [0, tau_max], opponent gradient at tau_max. Loss = PDE + lambda * MPC with
+    lambda = ``weight`` (``balance: fixed``) or ``weight * |grad PDE| / |grad MPC|``
+    (``balance: gradnorm``).
+    """
+
+    samples: int = field(default=100, metadata={"check": _int_at_least(2)})
+    iterations: int = field(default=10, metadata={"check": _int_at_least(1)})
+    horizon_steps: int = field(default=10, metadata={"check": _int_at_least(1)})
+    dt: float = field(default=0.02, metadata={"check": _positive_float})
+    integrator: str = field(default="rk4", metadata={"check": _one_of(("rk4", "euler"))})
+    mode: str = field(default="sbmpc", metadata={"check": _one_of(("sbmpc", "mppi"))})
+    temperature: float = field(default=0.1, metadata={"check": _positive_float})
+    std_decay: float = field(default=0.7, metadata={"check": _decay})
+    opponent_time: str = field(default="curriculum", metadata={"check": _one_of(("curriculum", "remaining"))})
+    trajectory_labels: bool = field(default=True, metadata={"check": _one_of((True, False))})
+    dataset_size: int = field(default=20_000, metadata={"check": _int_at_least(1)})
+    chunk: int = field(default=500, metadata={"check": _int_at_least(1)})
+    refresh_tau: float = field(default=0.2, metadata={"check": _positive_float})
+    start_step: int = field(default=1000, metadata={"check": _int_at_least(0)})
+    finetune_refresh_every: int = field(default=0, metadata={"check": _int_at_least(0)})
+    batch_size: int = field(default=8192, metadata={"check": _int_at_least(1)})
+    loss: str = field(default="l1", metadata={"check": _one_of(PDE_LOSSES)})
+    weight: float = field(default=1.0, metadata={"check": _positive_float})
+    balance: str = field(default="fixed", metadata={"check": _one_of(("fixed", "gradnorm"))})
+
+
+@dataclass
 class RunConfig:
     system: str = field(default="dubins6d", metadata={"check": _one_of(sorted(SYSTEMS))})
     system_params: dict = field(default_factory=dict)
@@ -88,12 +126,13 @@ class RunConfig:
     method: str = field(default="vanilla", metadata={"check": _one_of(METHODS)})
     model: ModelConfig = field(default_factory=ModelConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    mpc: MPCConfig = field(default_factory=MPCConfig)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
 
-_SECTIONS = {"model": ModelConfig, "train": TrainConfig}
+_SECTIONS = {"model": ModelConfig, "train": TrainConfig, "mpc": MPCConfig}
 
 
 def _build(cls, data: Any, prefix: str):

@@ -1,11 +1,13 @@
-"""One trainer for every value-learning method (vanilla DeepReach for now).
+"""One trainer for every value-learning method: vanilla, mpc and madr.
 
 Each step samples states uniformly in the system's sampling box and
 times-to-go ``tau ~ U(0, tau_max(k))`` with the curriculum
 ``tau_max(k) = T * min(1, k / curriculum_steps)``, and takes one Adam step on
-the HJI-VI residual loss (``madr.pde``). Sampling keys are
-``fold_in(PRNGKey(seed), k)``, so a run is a pure function of its config: a
-resumed run reproduces an uninterrupted one bit for bit on the same machine.
+the HJI-VI residual loss (``madr.pde``), plus, for ``mpc`` and ``madr``, an
+MPC loss on labels from ``madr.training.supervision`` once the first dataset
+exists. Sampling keys are ``fold_in(PRNGKey(seed), k)``, so a run is a pure
+function of its config: a resumed run reproduces an uninterrupted one bit for
+bit on the same machine (datasets travel in the checkpoints).
 """
 from __future__ import annotations
 
@@ -28,6 +30,7 @@ from madr.training.checkpoint import (
     latest_checkpoint, read_checkpoint, restore_tree, save_checkpoint,
 )
 from madr.training.config import RunConfig, TrainConfig, config_from_dict, save_config
+from madr.training.supervision import MPCSupervisor
 from madr.value import ValueModel
 
 
@@ -93,7 +96,40 @@ def make_train_step(cfg: RunConfig, model: ValueModel, optimizer: optax.Gradient
         loss, grads = jax.value_and_grad(loss_fn)(params, xs, taus)
         updates, opt_state = optimizer.update(grads, opt_state, params)
         params = optax.apply_updates(params, updates)
-        return params, opt_state, {"loss": loss, "tau_max": tau_max, "lr": schedule(k)}
+        return params, opt_state, {"loss": loss, "pde_loss": loss, "tau_max": tau_max, "lr": schedule(k)}
+
+    return step
+
+
+def _global_norm(tree):
+    return jnp.sqrt(sum(jnp.sum(x**2) for x in jax.tree_util.tree_leaves(tree)))
+
+
+def make_supervised_step(cfg: RunConfig, model: ValueModel, optimizer: optax.GradientTransformation, supervisor):
+    """Compiled ``step(params, opt_state, k, data)``: PDE loss + lambda * MPC loss.
+
+    lambda = ``mpc.weight`` (fixed) or ``mpc.weight * |grad PDE| / |grad MPC|``
+    (gradnorm, computed from the two gradients the step needs anyway).
+    """
+    loss_fn = make_loss(model, cfg.objective, cfg.train.pde_loss)
+    schedule = learning_rate_schedule(cfg.train)
+    m = cfg.mpc
+
+    @jax.jit
+    def step(params, opt_state, k, data):
+        xs, taus, tau_max = sample_batch(model.system, cfg.train, k)
+        l_pde, g_pde = jax.value_and_grad(loss_fn)(params, xs, taus)
+        key = jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(cfg.train.seed), 7_000_003), k)
+        l_mpc, g_mpc = jax.value_and_grad(supervisor.loss)(params, data, key)
+        if m.balance == "gradnorm":
+            lam = m.weight * _global_norm(g_pde) / (_global_norm(g_mpc) + 1e-12)
+        else:
+            lam = jnp.asarray(m.weight, l_pde.dtype)
+        grads = jax.tree_util.tree_map(lambda a, b: a + lam * b, g_pde, g_mpc)
+        updates, opt_state = optimizer.update(grads, opt_state, params)
+        params = optax.apply_updates(params, updates)
+        return params, opt_state, {"loss": l_pde + lam * l_mpc, "pde_loss": l_pde, "mpc_loss": l_mpc,
+                                   "lambda": lam, "tau_max": tau_max, "lr": schedule(k)}
 
     return step
 
@@ -112,8 +148,9 @@ def _trim_metrics(path: Path, last_step: int) -> None:
             rec = json.loads(line)
         except json.JSONDecodeError:
             continue  # a line cut short by a kill
-        if rec.get("step", 0) <= last_step:
-            keep.append(line)
+        step = rec.get("step", 0)
+        if step < last_step or (step == last_step and "event" not in rec):
+            keep.append(line)  # events at last_step are redone by the resumed run
     path.write_text("".join(l + "\n" for l in keep))
 
 
@@ -145,13 +182,16 @@ def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: b
     optimizer = make_optimizer(cfg.train)
     params = model.init(jax.random.PRNGKey(cfg.train.seed))
     opt_state = optimizer.init(params)
+    supervisor = MPCSupervisor(cfg, model)
     start = 0
     prior_wall = 0.0
     if resume:
         params = restore_tree(params, saved["params"], "params")
         opt_state = restore_tree(opt_state, saved["opt"], "optimiser state")
+        supervisor.restore(saved["extra"])
         start = saved["step"]
         prior_wall = float(saved["meta"].get("wall_s", 0.0))
+        supervisor.generation_s = float(saved["meta"].get("mpc_gen_s", 0.0))
 
     out.mkdir(parents=True, exist_ok=True)
     save_config(cfg, out / "config.yaml")
@@ -165,6 +205,8 @@ def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: b
     meta = {"system": system.name, "objective": cfg.objective, "method": cfg.method, "madr_version": __version__,
             "backend": jax.default_backend()}
     step_fn = make_train_step(cfg, model, optimizer)
+    sup_step = make_supervised_step(cfg, model, optimizer, supervisor) if supervisor.active else None
+    n_datasets = sum(1 for s_ in supervisor.schedule if s_ < start)
     bar = _progress(progress, tc.steps, start)
     t0 = time.perf_counter()
     window: list[float] = []
@@ -172,7 +214,17 @@ def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: b
     loss_value = float("nan")
     with open(metrics_path, "a") as metrics:
         for k in range(start, tc.steps):
-            params, opt_state, m = step_fn(params, opt_state, jnp.asarray(k, jnp.int32))
+            if k in supervisor.schedule:
+                bar.set_description(f"train (MPC data at tau={supervisor.schedule[k]:.2f}s)")
+                event = supervisor.generate(params, k, supervisor.schedule[k])
+                metrics.write(json.dumps(event) + "\n")
+                n_datasets += 1
+                bar.set_description("train")
+            kk = jnp.asarray(k, jnp.int32)
+            if supervisor.data is not None:
+                params, opt_state, m = sup_step(params, opt_state, kk, supervisor.data)
+            else:
+                params, opt_state, m = step_fn(params, opt_state, kk)
             loss_value = float(m["loss"])
             done = k + 1
             if not math.isfinite(loss_value):
@@ -186,11 +238,22 @@ def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: b
             window.append(loss_value)
             tau_max = float(m["tau_max"])
             bar.update(1)
-            bar.set_postfix(loss=f"{loss_value:.3e}", tau=f"{tau_max:.2f}/{system.horizon:g}s", refresh=False)
+            post = {"loss": f"{loss_value:.3e}"}
+            if supervisor.active:
+                post["pde"] = f"{float(m['pde_loss']):.3e}"
+                post["mpc"] = f"{float(m['mpc_loss']):.3e}" if "mpc_loss" in m else "-"
+                post["data"] = n_datasets
+            post["tau"] = f"{tau_max:.2f}/{system.horizon:g}s"
+            bar.set_postfix(post, refresh=False)
             wall = prior_wall + time.perf_counter() - t0
             if done % tc.log_every == 0 or done == tc.steps:
                 rec = {"step": done, "loss": float(np.mean(window)), "loss_last": loss_value,
-                       "tau_max": tau_max, "lr": float(m["lr"]), "wall_s": round(wall, 3)}
+                       "pde_loss": float(m["pde_loss"]), "tau_max": tau_max, "lr": float(m["lr"]),
+                       "wall_s": round(wall, 3)}
+                if "mpc_loss" in m:
+                    rec.update(mpc_loss=float(m["mpc_loss"]), mpc_lambda=float(m["lambda"]))
+                if supervisor.active:
+                    rec["mpc_gen_s"] = round(supervisor.generation_s, 3)
                 metrics.write(json.dumps(rec) + "\n")
                 metrics.flush()
                 window = []
@@ -200,10 +263,13 @@ def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: b
                     raise TrainingDiverged(f"parameters became non-finite at step {done}; not saved. "
                                            f"Last good checkpoint: {last_ckpt.name if last_ckpt else 'none'}")
                 last_ckpt = save_checkpoint(out, done, params, opt_state, cfg.to_dict(),
-                                            {**meta, "wall_s": wall, "loss": loss_value}, keep=tc.keep_checkpoints)
+                                            {**meta, "wall_s": wall, "loss": loss_value,
+                                             "mpc_gen_s": supervisor.generation_s},
+                                            keep=tc.keep_checkpoints, extra=supervisor.state_arrays())
     bar.close()
     wall = prior_wall + time.perf_counter() - t0
     summary = {"steps": tc.steps, "final_loss": loss_value, "wall_s": round(wall, 2),
+               "mpc_generation_s": round(supervisor.generation_s, 2), "datasets": n_datasets,
                "checkpoint": last_ckpt.name if last_ckpt else None, **meta}
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return TrainResult(out, tc.steps, loss_value, wall, last_ckpt)

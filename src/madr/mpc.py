@@ -1,0 +1,258 @@
+"""Sampling-based MPC value labels (the paper's Algorithm 1), both perspectives.
+
+For start states ``x0`` with times-to-go ``tau0`` (multiples of ``dt``), the
+optimising player samples ``N`` input sequences of ``H`` steps around a
+nominal sequence (first the input set's centre, standard deviation the set's
+half-width or radius, shrinking by ``std_decay`` per iteration) while the
+opponent plays the current network's value-gradient policy at every step:
+
+* control perspective: u sampled, ``d = argmin_d grad V . w(x) d``; label = highest J;
+* disturbance perspective: d sampled, ``u = argmax_u grad V . g(x) u``; label = lowest J.
+
+``J = min_h l(x_h)`` (avoid; ``max`` for the follow objective) over the
+rollout, combined the same way with ``V_theta(x_H, tau0 - H dt)`` when the
+rollout ends before the remaining horizon (cost to go). ``K`` refinement
+iterations are elitist: the best sequence so far is sample 0 of every
+iteration, so the best J never gets worse and is always a value some rollout
+achieved. ``mode='mppi'`` moves the nominal to the softmax-weighted mean
+(temperature ``temperature``) instead of the best sample.
+
+With ``trajectory_labels`` every state of the best rollout is labelled with
+its remaining time and the J of its own suffix (again a value achieved by the
+rollout), which gives ``H + 1`` labels per start state for one extra rollout.
+
+Network evaluations per start state: ``K N H`` value gradients (opponent) +
+``K N`` values (cost to go) + ``H`` gradients for the final labelled rollout.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from madr.sets import Ball, Box
+from madr.systems.base import System
+
+PERSPECTIVES = ("control", "disturbance")
+MODES = ("sbmpc", "mppi")
+INTEGRATORS = ("rk4", "euler")
+
+
+class Labels(NamedTuple):
+    """Padded label arrays: states (L, n), times-to-go (L,), values (L,), valid (L,) bool."""
+
+    xs: jax.Array
+    taus: jax.Array
+    values: jax.Array
+    valid: jax.Array
+
+
+def integrate(system: System, x, u, d, dt: float, method: str = "rk4"):
+    """One step of length ``dt`` with inputs held constant, then ``system.project``."""
+    f = lambda s: system.dynamics(s, u, d)
+    if method == "euler":
+        nxt = x + dt * f(x)
+    elif method == "rk4":
+        k1 = f(x)
+        k2 = f(x + 0.5 * dt * k1)
+        k3 = f(x + 0.5 * dt * k2)
+        k4 = f(x + dt * k3)
+        nxt = x + (dt / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+    else:
+        raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}; got {method!r}")
+    return system.project(nxt)
+
+
+def _spread(s) -> np.ndarray:
+    if isinstance(s, Box):
+        return s.half_width
+    if isinstance(s, Ball):
+        return np.full(s.dim, s.radius)
+    raise TypeError(f"unsupported input set {s!r}")
+
+
+def _centre(s) -> np.ndarray:
+    return s.center
+
+
+@dataclass(frozen=True)
+class MPC:
+    """Algorithm 1 for one system, value function, perspective and objective.
+
+    ``value(params, x, tau)`` is the current value (a ``ValueModel.value``, or
+    any function of that signature, e.g. a closed-form value in tests).
+    """
+
+    system: System
+    value: Callable
+    perspective: str = "control"
+    objective: str = "avoid"
+    samples: int = 100
+    iterations: int = 10
+    horizon_steps: int = 10
+    dt: float = 0.02
+    integrator: str = "rk4"
+    mode: str = "sbmpc"
+    temperature: float = 0.1
+    std_decay: float = 0.7
+    opponent_time: str = "curriculum"
+    trajectory_labels: bool = True
+
+    def __post_init__(self):
+        checks = [
+            (self.perspective in PERSPECTIVES, f"perspective must be one of {', '.join(PERSPECTIVES)}"),
+            (self.objective in ("avoid", "follow"), "objective must be one of avoid, follow"),
+            (self.mode in MODES, f"mode must be one of {', '.join(MODES)}"),
+            (self.integrator in INTEGRATORS, f"integrator must be one of {', '.join(INTEGRATORS)}"),
+            (self.opponent_time in ("curriculum", "remaining"), "opponent_time must be curriculum or remaining"),
+            (self.samples >= 2 and self.iterations >= 1 and self.horizon_steps >= 1, "need samples >= 2, iterations >= 1, horizon_steps >= 1"),
+            (self.dt > 0 and self.temperature > 0 and 0 < self.std_decay <= 1, "need dt > 0, temperature > 0, 0 < std_decay <= 1"),
+        ]
+        for ok, msg in checks:
+            if not ok:
+                raise ValueError(f"MPC: {msg}")
+
+    # ----- pieces ----------------------------------------------------------
+    @property
+    def _own_set(self):
+        return self.system.control_set if self.perspective == "control" else self.system.disturbance_set
+
+    def _reduce(self, a, b):
+        return jnp.minimum(a, b) if self.objective == "avoid" else jnp.maximum(a, b)
+
+    def _better(self, a, b):
+        """a is a better J than b for the optimising player."""
+        return a > b if self.perspective == "control" else a < b
+
+    def _inputs(self, params, x, a, tau_opp):
+        p = jax.grad(self.value, argnums=1)(params, x, tau_opp)
+        if self.perspective == "control":
+            return a, self.system.optimal_disturbance(x, p)
+        return self.system.optimal_control(x, p), a
+
+    def rollout(self, params, x0, tau0, seq, tau_opp, record: bool = False):
+        """J of one input sequence ``seq`` (H, m) from ``x0``; with ``record`` also the suffix labels."""
+        H, dt = self.horizon_steps, self.dt
+        n_steps = jnp.round(tau0 / dt).astype(jnp.int32)  # steps left to the horizon
+
+        def body(carry, inp):
+            x, J = carry
+            h, a = inp
+            t_opp = tau_opp if self.opponent_time == "curriculum" else tau0 - h * dt
+            u, d = self._inputs(params, x, a, t_opp)
+            active = h < n_steps
+            x_next = jnp.where(active, integrate(self.system, x, u, d, dt, self.integrator), x)
+            l_next = self.system.boundary(x_next)
+            J = jnp.where(active, self._reduce(J, l_next), J)
+            return (x_next, J), (x_next, l_next)
+
+        l0 = self.system.boundary(x0)
+        (x_end, J), (xs, ls) = jax.lax.scan(body, (x0, l0), (jnp.arange(H), seq))
+        cut = n_steps > H  # rollout ends before the remaining horizon: add the cost to go
+        v_end = self.value(params, x_end, jnp.maximum(tau0 - H * dt, 0.0))
+        J = jnp.where(cut, self._reduce(J, v_end), J)
+        if not record:
+            return J
+        # Labels along the rollout: state h has time-to-go tau0 - h dt and value reduce(l(x_h..x_end), V togo).
+        xs_all = jnp.concatenate([x0[None], xs])
+        ls_all = jnp.concatenate([l0[None], ls])
+        steps = jnp.arange(H + 1)
+        valid = steps <= jnp.minimum(n_steps, H)
+        neutral = jnp.inf if self.objective == "avoid" else -jnp.inf
+        ls_masked = jnp.where(valid, ls_all, neutral)
+        if self.objective == "avoid":
+            suffix = jax.lax.cummin(ls_masked, reverse=True)
+        else:
+            suffix = jax.lax.cummax(ls_masked, reverse=True)
+        suffix = jnp.where(cut, self._reduce(suffix, v_end), suffix)
+        taus = tau0 - steps * dt
+        return J, Labels(xs_all, taus, suffix, valid)
+
+    # ----- Algorithm 1 -----------------------------------------------------
+    def solve(self, params, key, x0s, tau0s, tau_opp):
+        """Best sequences and their J for a batch of start states: (M, H, m), (M,)."""
+        M = x0s.shape[0]
+        own = self._own_set
+        m = own.dim
+        H, N = self.horizon_steps, self.samples
+        centre = jnp.asarray(_centre(own), x0s.dtype)
+        spread = jnp.asarray(_spread(own), x0s.dtype)
+        roll = jax.vmap(jax.vmap(lambda x, t, s: self.rollout(params, x, t, s, tau_opp), (None, None, 0)), (0, 0, 0))
+        worst = -jnp.inf if self.perspective == "control" else jnp.inf
+
+        def iteration(carry, inp):
+            mu, best_seq, best_J, sigma = carry
+            k_key = inp
+            noise = jax.random.normal(k_key, (M, N - 1, H, m), x0s.dtype) * sigma
+            cand = jax.vmap(jax.vmap(jax.vmap(own.clip)))(mu[:, None] + noise)
+            cand = jnp.concatenate([best_seq[:, None], cand], axis=1)  # elitist: incumbent is sample 0
+            J = roll(x0s, tau0s, cand)  # (M, N)
+            idx = jnp.argmax(J, axis=1) if self.perspective == "control" else jnp.argmin(J, axis=1)
+            J_k = jnp.take_along_axis(J, idx[:, None], axis=1)[:, 0]
+            seq_k = jnp.take_along_axis(cand, idx[:, None, None, None], axis=1)[:, 0]
+            improve = self._better(J_k, best_J)
+            best_J = jnp.where(improve, J_k, best_J)
+            best_seq = jnp.where(improve[:, None, None], seq_k, best_seq)
+            if self.mode == "sbmpc":
+                mu = best_seq
+            else:
+                sign = 1.0 if self.perspective == "control" else -1.0
+                score = sign * (J - best_J[:, None]) / self.temperature
+                score = jnp.where(jnp.isfinite(score), score, -1e30)
+                w = jax.nn.softmax(score, axis=1)
+                mu = jax.vmap(own.clip)(jnp.einsum("mn,mnhk->mhk", w, cand).reshape(-1, m)).reshape(M, H, m)
+            return (mu, best_seq, best_J, sigma * self.std_decay), None
+
+        mu0 = jnp.broadcast_to(centre, (M, H, m))
+        init = (mu0, mu0, jnp.full((M,), worst, x0s.dtype), spread)
+        (mu, best_seq, best_J, _), _ = jax.lax.scan(iteration, init, jax.random.split(key, self.iterations))
+        return best_seq, best_J
+
+    @cached_property
+    def compiled_labels(self):
+        return jax.jit(self.labels)
+
+    def labels(self, params, key, x0s, tau0s, tau_opp) -> Labels:
+        """Value labels for a batch of start states (padded: (M (H+1),) with ``valid``, or (M,))."""
+        best_seq, best_J = self.solve(params, key, x0s, tau0s, tau_opp)
+        if not self.trajectory_labels:
+            return Labels(x0s, tau0s, best_J, jnp.ones_like(best_J, bool))
+        _, lab = jax.vmap(lambda x, t, s: self.rollout(params, x, t, s, tau_opp, record=True))(x0s, tau0s, best_seq)
+        flat = lambda a: a.reshape((-1,) + a.shape[2:])
+        return Labels(flat(lab.xs), flat(lab.taus), flat(lab.values), flat(lab.valid))
+
+
+def generate_dataset(mpc: MPC, params, key, n_starts: int, tau_max: float, tau_opp: float,
+                     chunk: int = 500) -> dict[str, np.ndarray]:
+    """Labels from ``n_starts`` uniform start states with times-to-go on the dt lattice in [0, tau_max].
+
+    Runs the compiled MPC on fixed-size chunks (the last padded); returns the
+    valid labels as numpy arrays ``xs``, ``taus``, ``values``.
+    """
+    system = mpc.system
+    k_x, k_t, k_mpc = jax.random.split(key, 3)
+    x0 = system.sample_states(k_x, n_starts)
+    max_steps = int(np.floor(tau_max / mpc.dt + 1e-6))
+    tau0 = jax.random.randint(k_t, (n_starts,), 0, max_steps + 1).astype(x0.dtype) * mpc.dt
+    fn = mpc.compiled_labels
+    chunk = min(chunk, n_starts)
+    pad = (-n_starts) % chunk
+    if pad:
+        x0 = jnp.concatenate([x0, jnp.repeat(x0[-1:], pad, 0)])
+        tau0 = jnp.concatenate([tau0, jnp.repeat(tau0[-1:], pad, 0)])
+    out = {"xs": [], "taus": [], "values": []}
+    for i, k in zip(range(0, n_starts + pad, chunk), jax.random.split(k_mpc, (n_starts + pad) // chunk)):
+        lab = fn(params, k, x0[i:i + chunk], tau0[i:i + chunk], jnp.asarray(tau_opp, x0.dtype))
+        valid = np.asarray(lab.valid)
+        if i + chunk > n_starts:  # drop the padding's labels
+            per = valid.size // chunk
+            valid = valid.copy()
+            valid[(n_starts - i) * per:] = False
+        out["xs"].append(np.asarray(lab.xs)[valid])
+        out["taus"].append(np.asarray(lab.taus)[valid])
+        out["values"].append(np.asarray(lab.values)[valid])
+    return {k: np.concatenate(v) for k, v in out.items()}

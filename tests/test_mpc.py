@@ -1,0 +1,155 @@
+"""Sampling-based MPC labels against closed-form values; the dataset schedule; MPC-guided training."""
+import json
+import shutil
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from madr.mpc import MPC, generate_dataset, integrate
+from madr.systems import Integrator1D, make_system
+from madr.training.checkpoint import list_checkpoints, read_checkpoint
+from madr.training.config import MPCConfig, TrainConfig, config_from_dict
+from madr.training.supervision import dataset_schedule
+from madr.training.trainer import load_value, train
+
+SYS = Integrator1D()  # u in [-0.5, 0.5], d in [-1, 1], failure |x| <= 0.5
+AVOID = lambda params, x, tau: jnp.maximum(jnp.abs(x[0]) - 0.5 * tau, 0.0) - SYS.radius
+X0 = jnp.array([[1.5], [-1.2], [0.9], [-1.9], [1.1]])
+T0 = jnp.array([1.0, 0.5, 0.25, 0.75, 1.0])
+TRUE = np.asarray(jax.vmap(lambda x, t: AVOID(None, x, t))(X0, T0))
+
+
+def _mpc(perspective, **kw):
+    args = dict(samples=64, iterations=8, horizon_steps=20, dt=0.05)
+    args.update(kw)
+    return MPC(SYS, AVOID, perspective=perspective, **args)
+
+
+# Tolerances: with the exact cost to go a 5-step search is exact; over 10 steps (0.5 s, the whole remaining
+# horizon for some starts) a random search rarely samples the 10-step bang-bang sequence, more so for the
+# disturbance, whose optimum lies on its bound where a clipped Gaussian around 0 has little mass.
+@pytest.mark.parametrize("horizon_steps,tol_u,tol_d", [(5, 0.005, 0.005), (10, 0.03, 0.2)])
+def test_labels_match_the_true_value_from_both_perspectives(horizon_steps, tol_u, tol_d):
+    for perspective, tol in (("control", tol_u), ("disturbance", tol_d)):
+        mpc = _mpc(perspective, horizon_steps=horizon_steps)
+        _, J = mpc.solve(None, jax.random.PRNGKey(0), X0, T0, 1.0)
+        err = np.asarray(J) - TRUE
+        assert np.abs(err).max() < tol, (perspective, err)
+        # Against the optimal opponent the control's J cannot beat V, nor the disturbance's J go below it.
+        if perspective == "control":
+            assert np.all(err <= 1e-4)
+        else:
+            assert np.all(err >= -1e-4)
+
+
+def test_labels_are_values_some_rollout_achieved():
+    mpc = _mpc("control", horizon_steps=8)
+    seqs, J = mpc.solve(None, jax.random.PRNGKey(1), X0, T0, 1.0)
+    again = jax.vmap(lambda x, t, s: mpc.rollout(None, x, t, s, 1.0))(X0, T0, seqs)
+    np.testing.assert_array_equal(np.asarray(again), np.asarray(J))
+    lab = mpc.labels(None, jax.random.PRNGKey(1), X0, T0, 1.0)
+    per = mpc.horizon_steps + 1
+    v = np.asarray(lab.values).reshape(-1, per)
+    np.testing.assert_array_equal(v[:, 0], np.asarray(J))  # the start state's label is the best J
+    valid = np.asarray(lab.valid).reshape(-1, per)
+    taus = np.asarray(lab.taus).reshape(-1, per)
+    assert np.all(taus[valid] >= -1e-6)
+    # Suffix labels: each state's label, re-simulated from that state with the rest of the sequence, is achieved.
+    xs = np.asarray(lab.xs).reshape(-1, per, 1)
+    for i in range(len(X0)):
+        for h in np.flatnonzero(valid[i])[1:]:
+            rest = jnp.concatenate([seqs[i, h:], jnp.zeros((h, 1))])
+            sub = MPC(SYS, AVOID, perspective="control", samples=2, iterations=1, horizon_steps=mpc.horizon_steps,
+                      dt=mpc.dt)
+            # Same remaining steps before the cut, then the same cost to go at the same state.
+            j = sub.rollout(None, jnp.asarray(xs[i, h]), jnp.asarray(taus[i, h]), rest, 1.0)
+            if taus[i, h] <= (mpc.horizon_steps - h) * mpc.dt + 1e-6:
+                assert float(j) == pytest.approx(float(v[i, h]), abs=1e-5)
+
+
+def test_mppi_and_sbmpc_agree_on_a_trivial_problem():
+    a = _mpc("control", mode="sbmpc", horizon_steps=5).solve(None, jax.random.PRNGKey(2), X0, T0, 1.0)[1]
+    b = _mpc("control", mode="mppi", temperature=0.005, horizon_steps=5).solve(None, jax.random.PRNGKey(2), X0, T0, 1.0)[1]
+    np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=0.03)
+
+
+def test_follow_objective_labels():
+    s = Integrator1D(u_max=1.0, d_max=0.5)  # control stronger: V_follow = |x| - r + 0.5 tau
+    follow = lambda params, x, tau: jnp.abs(x[0]) - s.radius + 0.5 * tau
+    mpc = MPC(s, follow, perspective="control", objective="follow", samples=64, iterations=8, horizon_steps=5, dt=0.05)
+    _, J = mpc.solve(None, jax.random.PRNGKey(3), X0, T0, 1.0)
+    expected = np.abs(np.asarray(X0[:, 0])) - s.radius + 0.5 * np.asarray(T0)
+    np.testing.assert_allclose(np.asarray(J), expected, atol=0.03)
+
+
+def test_rk4_step_is_exact_for_constant_inputs_and_projects_angles():
+    d6 = make_system("dubins6d")
+    x = jnp.array([0.0, 0.0, 3.1, 1.0, 1.0, -3.1])
+    nxt = integrate(d6, x, jnp.array([1.0]), jnp.array([-1.0]), 0.1)
+    assert -np.pi <= float(nxt[2]) < np.pi and -np.pi <= float(nxt[5]) < np.pi
+    y = integrate(SYS, jnp.array([0.2]), jnp.array([0.5]), jnp.array([-1.0]), 0.1, "euler")
+    assert float(y[0]) == pytest.approx(0.15)
+
+
+def test_dataset_generation_respects_time_lattice_and_padding():
+    mpc = _mpc("control", horizon_steps=4, samples=8, iterations=2)
+    d = generate_dataset(mpc, None, jax.random.PRNGKey(4), n_starts=7, tau_max=0.6, tau_opp=0.6, chunk=3)
+    steps = d["taus"] / mpc.dt
+    np.testing.assert_allclose(steps, np.round(steps), atol=1e-4)
+    assert d["taus"].max() <= 0.6 + 1e-6 and d["taus"].min() >= -1e-6
+    assert 7 <= d["values"].size <= 7 * 5
+    assert d["xs"].shape == (d["values"].size, 1)
+
+
+def test_dataset_schedule():
+    t = TrainConfig(steps=1200, curriculum_steps=1000)
+    sched = dataset_schedule(t, MPCConfig(start_step=100, refresh_tau=0.2), horizon=1.0)
+    assert sched[0] == (100, pytest.approx(0.1))
+    assert [k for k, _ in sched] == [100, 300, 500, 700, 900]
+    assert all(b[1] - a[1] == pytest.approx(0.2) for a, b in zip(sched, sched[1:]))
+    fine = dataset_schedule(t, MPCConfig(start_step=100, refresh_tau=0.2, finetune_refresh_every=100), horizon=1.0)
+    assert [k for k, _ in fine][-3:] == [1000, 1100] or [k for k, _ in fine][-2:] == [1000, 1100]
+    assert all(tau == 1.0 for k, tau in fine if k >= 1000)
+    assert dataset_schedule(t, MPCConfig(start_step=5000), horizon=1.0) == []
+
+
+def _tiny_madr(method="madr", **mpc):
+    m = {"samples": 8, "iterations": 2, "horizon_steps": 4, "dt": 0.05, "dataset_size": 32, "chunk": 16,
+         "start_step": 5, "refresh_tau": 0.4, "batch_size": 64}
+    m.update(mpc)
+    return config_from_dict({"system": "dubins6d", "method": method, "model": {"width": 16, "depth": 1},
+                             "train": {"steps": 24, "batch_size": 128, "lr": 1e-3, "curriculum_steps": 16,
+                                       "checkpoint_every": 8, "log_every": 4, "keep_checkpoints": 5},
+                             "mpc": m})
+
+
+def test_madr_training_resumes_bit_for_bit_and_logs_datasets(tmp_path):
+    cfg = _tiny_madr(balance="gradnorm")
+    train(cfg, tmp_path / "full", progress=False)
+    lines = [json.loads(l) for l in (tmp_path / "full" / "metrics.jsonl").read_text().splitlines()]
+    events = [l for l in lines if l.get("event") == "dataset"]
+    assert [e["step"] for e in events] == [k for k, _ in dataset_schedule(cfg.train, cfg.mpc, 3.0)]
+    assert set(events[0]["labels"]) == {"control", "disturbance"}
+    assert all("mpc_loss" in l for l in lines if "event" not in l and l["step"] > 5)
+    ck = read_checkpoint(list_checkpoints(tmp_path / "full")[-1][1])
+    assert {"control.xs", "disturbance.values"} <= set(ck["extra"])
+    shutil.copytree(tmp_path / "full", tmp_path / "killed")
+    for step, path in list_checkpoints(tmp_path / "killed"):
+        if step > 8:
+            path.unlink()
+    train(cfg, tmp_path / "killed", resume=True, progress=False)
+    a, b = load_value(tmp_path / "full"), load_value(tmp_path / "killed")
+    for x, y in zip(jax.tree_util.tree_leaves(a.params), jax.tree_util.tree_leaves(b.params)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    resumed_events = [json.loads(l)["step"] for l in (tmp_path / "killed" / "metrics.jsonl").read_text().splitlines()
+                      if "event" in l]
+    assert resumed_events == [e["step"] for e in events]
+
+
+def test_mpc_method_uses_the_control_perspective_only(tmp_path):
+    train(_tiny_madr("mpc"), tmp_path / "m", progress=False)
+    ck = read_checkpoint(list_checkpoints(tmp_path / "m")[-1][1])
+    assert any(k.startswith("control.") for k in ck["extra"])
+    assert not any(k.startswith("disturbance.") for k in ck["extra"])
