@@ -1,6 +1,9 @@
 # The paper's sizes (Table I, section IV-B): 3 x 512 sine network, 65,536
 # points per step, Adam lr 2e-5, 150,000 steps. The paper does not give the
 # curriculum length; we grow tau_max to T over the first 100,000 steps.
+# MPC (methods mpc and madr; section IV-B): dt 0.02 s, K = 10, N = 100,
+# H_R = 0.2 s (10 steps, then the value as cost to go), 20,000 start states
+# per dataset (Table I). First dataset after 10,000 steps (not given).
 system: dubins6d
 objective: avoid
 method: vanilla
@@ -15,3 +18,18 @@ train:
   seed: 0
   checkpoint_every: 2000
   log_every: 100
+mpc:
+  samples: 100
+  iterations: 10
+  horizon_steps: 10
+  dt: 0.02
+  integrator: rk4
+  mode: sbmpc
+  dataset_size: 20000
+  chunk: 100
+  refresh_tau: 0.2
+  start_step: 10000
+  batch_size: 16384
+  loss: l1
+  weight: 1.0
+  balance: fixed

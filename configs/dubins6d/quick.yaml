@@ -18,3 +18,21 @@ train:
   seed: 0
   checkpoint_every: 500
   log_every: 50
+# MPC supervision for --method mpc / madr, CPU-sized: 400 start states per
+# dataset, N = 50, K = 5, H = 10 steps of 0.05 s, refreshed every 0.2 s of
+# curriculum time from step 500.
+mpc:
+  samples: 50
+  iterations: 5
+  horizon_steps: 10
+  dt: 0.05
+  integrator: rk4
+  mode: sbmpc
+  dataset_size: 400
+  chunk: 200
+  refresh_tau: 0.2
+  start_step: 500
+  batch_size: 2048
+  loss: l1
+  weight: 1.0
+  balance: fixed
