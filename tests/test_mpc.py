@@ -148,6 +148,13 @@ def test_madr_training_resumes_bit_for_bit_and_logs_datasets(tmp_path):
     assert resumed_events == [e["step"] for e in events]
 
 
+def test_vanilla_ignores_the_mpc_section(tmp_path):
+    train(_tiny_madr("vanilla"), tmp_path / "v", progress=False)
+    lines = (tmp_path / "v" / "metrics.jsonl").read_text()
+    assert "dataset" not in lines and "mpc_loss" not in lines
+    assert read_checkpoint(list_checkpoints(tmp_path / "v")[-1][1])["extra"] == {}
+
+
 def test_mpc_method_uses_the_control_perspective_only(tmp_path):
     train(_tiny_madr("mpc"), tmp_path / "m", progress=False)
     ck = read_checkpoint(list_checkpoints(tmp_path / "m")[-1][1])

@@ -61,7 +61,7 @@ class MPCSupervisor:
             for p in self.perspectives
         }
         self.capacity = m.dataset_size * (m.horizon_steps + 1 if m.trajectory_labels else 1)
-        self.schedule = dict(dataset_schedule(cfg.train, m, model.system.horizon))
+        self.schedule = dict(dataset_schedule(cfg.train, m, model.system.horizon)) if self.perspectives else {}
         self.data: dict[str, tuple] | None = None
         self.generation_s = 0.0
 
