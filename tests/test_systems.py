@@ -87,8 +87,7 @@ def test_dynamics_and_g_w_match_reference(name):
     for x, u, d in zip(xs, us, ds):
         ref = reference_dynamics(name, system, x, u, d)
         np.testing.assert_allclose(system.dynamics(x, u, d), ref, rtol=1e-5, atol=1e-5)
-        # g and w are the input Jacobians of the full dynamics.
-        jac_u = jax.jacfwd(lambda uu: jnp.asarray(reference_dynamics(name, system, x, np.asarray(uu), d)))
+        # g and w are the input Jacobians of the full dynamics (central differences; exact for affine inputs).
         e_u = np.eye(system.control_dim)
         g_fd = np.stack([(reference_dynamics(name, system, x, u + e, d) - reference_dynamics(name, system, x, u - e, d)) / 2
                          for e in e_u], axis=1)
@@ -97,7 +96,6 @@ def test_dynamics_and_g_w_match_reference(name):
                          for e in e_d], axis=1)
         np.testing.assert_allclose(system.g(x), g_fd, atol=1e-5)
         np.testing.assert_allclose(system.w(x), w_fd, atol=1e-5)
-        del jac_u
 
 
 def _car_arc(s0, turn, v, t):

@@ -164,6 +164,17 @@ def cmd_evaluate_brt(args) -> int:
     return 0
 
 
+def cmd_plot_game(args) -> int:
+    from madr.evaluate import matchup as Mt
+
+    system, evaders, pursuers, x0, _, duration = _matchup_setup(args)
+    _, results = Mt.play_matchups(system, evaders, pursuers, x0, duration, args.dt, progress=not args.no_progress)
+    path = Path(args.out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    print(Mt.plot_games(results, system, path, n_show=args.n))
+    return 0
+
+
 def cmd_plot_brt(args) -> int:
     from madr.plots import plot_brt
 
@@ -171,6 +182,107 @@ def cmd_plot_brt(args) -> int:
     out = Path(args.out) if args.out else Path(args.run) / "plots"
     for path in plot_brt(trained, grid, out):
         print(path)
+    return 0
+
+
+PLAYERS = ("dp", "madr", "mpc", "vanilla", "madr-follow", "online-mpc", "zero", "random")
+
+
+def _resolve_players(names, side, system, grid, runs, args):
+    from madr import policies as P
+    from madr.training import config as C
+
+    def run_for(method, objective="avoid"):
+        for tv in runs:
+            if tv.config.method == method and tv.config.objective == objective:
+                return tv
+        have = ", ".join(f"{tv.config.method}/{tv.config.objective}" for tv in runs) or "none"
+        raise C.ConfigError(f"player needs a {method} run with objective {objective} in --runs (have: {have})")
+
+    out = {}
+    for name in names:
+        if name == "dp":
+            if grid is None:
+                raise C.ConfigError("player dp needs --grid")
+            out[name] = P.grid_player(system, grid, side)
+        elif name in ("madr", "mpc", "vanilla"):
+            out[name] = P.value_player(run_for(name), side)
+        elif name == "madr-follow":
+            if side != "pursuer":
+                raise C.ConfigError("madr-follow is a pursuer")
+            follow = next((tv for tv in runs if tv.config.objective == "follow"), None)
+            if follow is None:
+                raise C.ConfigError("player madr-follow needs a run with objective follow in --runs")
+            out[name] = P.follow_pursuer(system, run_for("madr"), follow, args.eps)
+        elif name == "online-mpc":
+            src = next((tv for tv in runs if tv.config.objective == "avoid"), None)
+            if src is None:
+                raise C.ConfigError("player online-mpc needs an avoid run in --runs")
+            out[name] = P.mpc_player(src, side, dt=args.dt)
+            print(f"online-mpc ({side}): {out[name].budget} value gradients per state per step, from the "
+                  f"{src.config.method} run", file=sys.stderr)
+        elif name == "zero":
+            out[name] = P.constant_player(system, side)
+        elif name == "random":
+            out[name] = P.random_player(system, side, args.seed, args.dt)
+        else:
+            raise C.ConfigError(f"unknown player {name!r} (allowed: {', '.join(PLAYERS)})")
+    return out
+
+
+def _matchup_setup(args):
+    from madr.evaluate import matchup as Mt
+    from madr.grid import GridSolution
+    from madr.systems import make_system
+    from madr.training import config as C
+    from madr.training.trainer import load_value
+
+    try:
+        system = make_system(args.system)
+    except ValueError as exc:
+        raise C.ConfigError(str(exc)) from None
+    if getattr(system, "arena", None) is None:
+        raise C.ConfigError(f"matchup needs a pursuit-evasion game with an arena (dubins6d); {system.name} is not one")
+    grid = GridSolution.load(args.grid) if args.grid else None
+    runs = [load_value(r) for r in (args.runs or [])]
+    for tv in runs:
+        if tv.system.name != system.name:
+            raise C.ConfigError(f"run {tv.config.system} does not match system {system.name}")
+    evaders = _resolve_players(args.evaders.split(","), "evader", system, grid, runs, args)
+    pursuers = _resolve_players(args.pursuers.split(","), "pursuer", system, grid, runs, args)
+    if args.initial == "near":
+        if grid is None:
+            raise C.ConfigError("--initial near (0 < V_DP < 0.1) needs --grid")
+        x0 = Mt.dubins_initial_states(system, grid, args.n, args.seed)
+        which = f"{args.n} initial states with 0 < V_DP < 0.1"
+    else:
+        x0 = Mt.far_initial_states(system, args.n, args.seed)
+        which = f"{args.n} initial states with the cars >= 3 m apart"
+    duration = args.duration if args.duration is not None else system.horizon
+    return system, evaders, pursuers, x0, which, duration
+
+
+def cmd_matchup(args) -> int:
+    import json
+
+    from madr.evaluate import matchup as Mt
+
+    system, evaders, pursuers, x0, which, duration = _matchup_setup(args)
+    table, results = Mt.play_matchups(system, evaders, pursuers, x0, duration, args.dt, progress=not args.no_progress)
+    out = Path(args.out)
+    Mt.write_tables(table, out)
+    Mt.plot_heatmap(table, out / "capture_rate.png",
+                    f"{system.name}: capture rate (%), n = {args.n}, {duration:g} s")
+    Mt.plot_games(results, system, out / "games.png")
+    if args.json:
+        print(json.dumps({"capture_rate": table["capture_rate"], "time_to_capture": table["time_to_capture"]},
+                         indent=2))
+    else:
+        print(f"capture rate (%), {which}, {duration:g} s, dt {args.dt}")
+        print(Mt.table_markdown(table, "capture_rate", ".0f"))
+        print(f"\nmean time to capture (s), over captured runs")
+        print(Mt.table_markdown(table, "time_to_capture", ".2f"))
+        print(f"\ntables, heatmap and trajectories in {out}")
     return 0
 
 
@@ -223,14 +335,41 @@ def build_parser() -> argparse.ArgumentParser:
     eb.add_argument("--json", action="store_true")
     eb.set_defaults(func=cmd_evaluate_brt)
 
+    mt = sub.add_parser("matchup", help="capture-rate and time-to-capture tables for evader/pursuer pairings")
+    _matchup_arguments(mt)
+    mt.add_argument("--out", default="runs/matchup")
+    mt.add_argument("--json", action="store_true")
+    mt.set_defaults(func=cmd_matchup)
+
     pl = sub.add_parser("plot", help="figures")
     psub = pl.add_subparsers(dest="what", required=True)
+    pg = psub.add_parser("game", help="both players' paths for a few initial states, one panel per pairing")
+    _matchup_arguments(pg, n_default=3)
+    pg.add_argument("--out", default="runs/games.png", help="PNG path")
+    pg.set_defaults(func=cmd_plot_game)
     pb = psub.add_parser("brt", help="zero-level sets, learned against grid, on 2D slices")
     pb.add_argument("run")
     pb.add_argument("--grid", required=True)
     pb.add_argument("--out", help="folder for the PNGs (default: RUN/plots)")
     pb.set_defaults(func=cmd_plot_brt)
     return p
+
+
+def _matchup_arguments(mt, n_default: int = 100):
+    mt.add_argument("system")
+    mt.add_argument("--evaders", default="dp,madr,vanilla", help=f"comma list of {', '.join(PLAYERS)}")
+    mt.add_argument("--pursuers", default="dp,madr-follow,madr,vanilla")
+    mt.add_argument("--grid", help="a `madr grid` .npz (dp players and initial states)")
+    mt.add_argument("--runs", nargs="*", help="run directories; players are found by their method and objective")
+    mt.add_argument("--n", type=int, default=n_default)
+    mt.add_argument("--seed", type=int, default=0)
+    mt.add_argument("--duration", type=float, help="seconds (default: the system's horizon; longer games keep the "
+                    "stationary full-horizon policies)")
+    mt.add_argument("--initial", default="near", choices=("near", "far"),
+                    help="near: 0 < V_DP < 0.1 (the protocol); far: cars at least 3 m apart (long games)")
+    mt.add_argument("--dt", type=float, default=0.05)
+    mt.add_argument("--eps", type=float, default=0.02, help="MADR-FOLLOW switch threshold")
+    mt.add_argument("--no-progress", action="store_true")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -92,14 +92,14 @@ class GridSolution:
         return jax.vmap(lambda x: grid.interpolate(vals, x))(clamped)
 
     def save(self, path: str | Path) -> None:
-        from madr.training.checkpoint import _atomic_write
+        from madr.training.checkpoint import atomic_write
 
         arrays = {f"axis_{i}": a for i, a in enumerate(self.axes)}
         arrays.update(taus=self.taus, values=self.values)
         header = {"system": self.system_name, "periodic": list(self.periodic), "objective": self.objective,
                   "settings": self.settings}
         arrays["header"] = np.asarray(json.dumps(header))
-        _atomic_write(Path(path), lambda fh: np.savez_compressed(fh, **arrays))
+        atomic_write(Path(path), lambda fh: np.savez_compressed(fh, **arrays))
 
     @classmethod
     def load(cls, path: str | Path) -> "GridSolution":

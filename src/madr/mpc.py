@@ -75,10 +75,6 @@ def _spread(s) -> np.ndarray:
     raise TypeError(f"unsupported input set {s!r}")
 
 
-def _centre(s) -> np.ndarray:
-    return s.center
-
-
 @dataclass(frozen=True)
 class MPC:
     """Algorithm 1 for one system, value function, perspective and objective.
@@ -179,7 +175,7 @@ class MPC:
         own = self._own_set
         m = own.dim
         H, N = self.horizon_steps, self.samples
-        centre = jnp.asarray(_centre(own), x0s.dtype)
+        centre = jnp.asarray(own.center, x0s.dtype)
         spread = jnp.asarray(_spread(own), x0s.dtype)
         roll = jax.vmap(jax.vmap(lambda x, t, s: self.rollout(params, x, t, s, tau_opp), (None, None, 0)), (0, 0, 0))
         worst = -jnp.inf if self.perspective == "control" else jnp.inf

@@ -32,9 +32,8 @@ def plot_brt(trained, grid: GridSolution, out_dir: str | Path, taus=None, headin
             panels = headings
             fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 4.2), squeeze=False)
             for ax, psi in zip(axes[0], panels):
-                x6, rel = dubins_slice_states(n, 1, extent=1.5)
-                x6[:, 5] = psi
-                rel[:, 2] = psi
+                x6, _ = dubins_slice_states(n, 1, extent=1.5)
+                x6[:, 5] = psi  # evader heading 0, so the pursuer's heading is the relative heading
                 vl = np.asarray(trained.value(x6, jnp.full(len(x6), tau))).reshape(n, n)
                 vg = np.asarray(lifted_value(grid, x6, k)).reshape(n, n)
                 xr = np.linspace(-1.5, 1.5, n)

@@ -20,7 +20,8 @@ FORMAT_VERSION = 1
 _NAME = re.compile(r"^checkpoint_(\d+)\.npz$")
 
 
-def _atomic_write(path: Path, write) -> None:
+def atomic_write(path: Path, write) -> None:
+    """Call ``write(fh)`` on a temporary file beside ``path``, fsync, then rename it to ``path``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -37,7 +38,7 @@ def _atomic_write(path: Path, write) -> None:
 
 
 def atomic_write_text(path: Path, text: str) -> None:
-    _atomic_write(path, lambda fh: fh.write(text.encode()))
+    atomic_write(path, lambda fh: fh.write(text.encode()))
 
 
 def checkpoint_path(run_dir: Path, step: int) -> Path:
@@ -75,7 +76,7 @@ def save_checkpoint(run_dir: Path, step: int, params, opt_state, config: dict, m
     header = {"format": FORMAT_VERSION, "step": int(step), "config": config, "meta": meta or {}}
     arrays["header"] = np.asarray(json.dumps(header))
     path = checkpoint_path(run_dir, step)
-    _atomic_write(path, lambda fh: np.savez(fh, **arrays))
+    atomic_write(path, lambda fh: np.savez(fh, **arrays))
     if keep is not None:
         for _, old in list_checkpoints(run_dir)[:-keep]:
             if old != path:

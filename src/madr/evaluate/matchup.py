@@ -1,0 +1,176 @@
+"""Capture-rate and time-to-capture matchup tables (spec section 4).
+
+Every (evader, pursuer) pair plays the same initial states. A run counts as
+captured if l <= 0 at any step (capture or, for Dubins, the evader leaving
+the arena; both counts are kept). Capture rate in percent; mean time to
+capture over the captured runs (seconds).
+"""
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from madr.grid import GridSolution, lifted_value
+from madr.simulate import simulate
+from madr.systems.base import System
+
+
+def dubins_initial_states(system, grid: GridSolution, n: int = 100, seed: int = 0, band=(0.0, 0.1),
+                          max_tries: int = 200) -> np.ndarray:
+    """States with band[0] < V_DP < band[1]: evader uniform in the arena (uniform heading), pursuer at a
+    relative pose drawn uniformly over the grid's relative domain, rejected if outside the arena."""
+    rng = np.random.default_rng(seed)
+    (lo, hi) = system.arena
+    rel_lo = np.array([grid.axes[0][0], grid.axes[1][0]])
+    rel_hi = np.array([grid.axes[0][-1], grid.axes[1][-1]])
+    found = []
+    for _ in range(max_tries):
+        m = 20 * n
+        e = np.column_stack([rng.uniform(lo[0], hi[0], m), rng.uniform(lo[1], hi[1], m), rng.uniform(-np.pi, np.pi, m)])
+        r = np.column_stack([rng.uniform(rel_lo[0], rel_hi[0], m), rng.uniform(rel_lo[1], rel_hi[1], m),
+                             rng.uniform(-np.pi, np.pi, m)])
+        c, s = np.cos(e[:, 2]), np.sin(e[:, 2])
+        p = np.column_stack([e[:, 0] + c * r[:, 0] - s * r[:, 1], e[:, 1] + s * r[:, 0] + c * r[:, 1],
+                             np.mod(e[:, 2] + r[:, 2] + np.pi, 2 * np.pi) - np.pi])
+        x = np.concatenate([e, p], axis=1).astype(np.float32)
+        inside = np.all((p[:, :2] >= lo) & (p[:, :2] <= hi), axis=1)
+        v = np.asarray(lifted_value(grid, x))
+        ok = inside & (v > band[0]) & (v < band[1]) & (np.asarray(system.batch_boundary(jnp.asarray(x))) > 0)
+        found.extend(x[ok])
+        if len(found) >= n:
+            return np.asarray(found[:n])
+    raise RuntimeError(f"found only {len(found)} of {n} initial states with V_DP in {band}")
+
+
+def far_initial_states(system, n: int = 5, seed: int = 0, min_distance: float = 3.0) -> np.ndarray:
+    """Both cars uniform in the arena with uniform headings, at least ``min_distance`` apart."""
+    rng = np.random.default_rng(seed)
+    (lo, hi) = system.arena
+    found = []
+    while len(found) < n:
+        e = np.r_[rng.uniform(lo, hi), rng.uniform(-np.pi, np.pi)]
+        p = np.r_[rng.uniform(lo, hi), rng.uniform(-np.pi, np.pi)]
+        if np.linalg.norm(e[:2] - p[:2]) >= min_distance:
+            found.append(np.r_[e, p])
+    return np.asarray(found, np.float32)
+
+
+def play_matchups(system: System, evaders: dict, pursuers: dict, x0, duration: float, dt: float = 0.05,
+                  progress: bool = True) -> dict:
+    """Capture rate (%), mean time to capture (s), capture and exit counts for every pairing."""
+    from tqdm.auto import tqdm
+
+    out = {"capture_rate": {}, "time_to_capture": {}, "captures": {}, "exits": {}, "n": int(len(x0)),
+           "duration": duration, "dt": dt}
+    pairs = [(e, p) for e in evaders for p in pursuers]
+    bar = tqdm(pairs, disable=not progress, desc="matchups", unit="pair")
+    results = {}
+    for e, p in bar:
+        bar.set_postfix(evader=e, pursuer=p)
+        res = simulate(system, evaders[e], pursuers[p], x0, duration, dt, record=True)
+        results[(e, p)] = res
+        failed = np.isfinite(res.failure_time)
+        out["capture_rate"].setdefault(e, {})[p] = float(100.0 * failed.mean())
+        out["time_to_capture"].setdefault(e, {})[p] = float(res.failure_time[failed].mean()) if failed.any() else None
+        out["captures"].setdefault(e, {})[p] = int(np.isfinite(res.capture_time).sum())
+        out["exits"].setdefault(e, {})[p] = int((np.isfinite(res.exit_time) & ~np.isfinite(res.capture_time)).sum())
+    return out, results
+
+
+def table_markdown(table: dict, key: str, fmt: str) -> str:
+    rows = list(table[key])
+    cols = list(next(iter(table[key].values())))
+    lines = ["| evader \\ pursuer | " + " | ".join(cols) + " |", "|---|" + "---:|" * len(cols)]
+    for r in rows:
+        cells = ["-" if table[key][r][c] is None else format(table[key][r][c], fmt) for c in cols]
+        lines.append(f"| {r} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def write_tables(table: dict, out_dir: Path) -> list[Path]:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for key, fmt in (("capture_rate", ".0f"), ("time_to_capture", ".2f")):
+        cols = list(next(iter(table[key].values())))
+        p = out_dir / f"{key}.csv"
+        with open(p, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["evader"] + cols)
+            for r, row in table[key].items():
+                w.writerow([r] + ["" if row[c] is None else row[c] for c in cols])
+        paths.append(p)
+        md = out_dir / f"{key}.md"
+        md.write_text(table_markdown(table, key, fmt) + "\n")
+        paths.append(md)
+    j = out_dir / "matchups.json"
+    j.write_text(json.dumps(table, indent=2) + "\n")
+    paths.append(j)
+    return paths
+
+
+def plot_heatmap(table: dict, path: Path, title: str = "") -> Path:
+    """Capture rates: blue = evader stronger (low), red = pursuer stronger (high)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = list(table["capture_rate"])
+    cols = list(next(iter(table["capture_rate"].values())))
+    a = np.array([[table["capture_rate"][r][c] for c in cols] for r in rows])
+    fig, ax = plt.subplots(figsize=(1.3 * len(cols) + 2.5, 0.8 * len(rows) + 1.8))
+    im = ax.imshow(a, cmap="coolwarm", vmin=0, vmax=100)
+    for i in range(len(rows)):
+        for j in range(len(cols)):
+            ax.text(j, i, f"{a[i, j]:.0f}", ha="center", va="center", fontsize=11)
+    ax.set_xticks(range(len(cols)), cols)
+    ax.set_yticks(range(len(rows)), rows)
+    ax.set_xlabel("pursuer")
+    ax.set_ylabel("evader")
+    ax.set_title(title or f"capture rate (%), n = {table['n']}, {table['duration']:g} s")
+    fig.colorbar(im, ax=ax, label="capture rate % (blue: evader stronger, red: pursuer stronger)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_games(results: dict, system, path: Path, n_show: int = 3) -> Path:
+    """Both players' paths for the first few initial states, one panel per pairing; captures marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pairs = list(results)
+    evs = sorted({e for e, _ in pairs}, key=[e for e, _ in pairs].index)
+    pus = sorted({p for _, p in pairs}, key=[p for _, p in pairs].index)
+    fig, axes = plt.subplots(len(evs), len(pus), figsize=(3.6 * len(pus), 2.8 * len(evs)), squeeze=False)
+    colors = plt.cm.tab10.colors
+    for (e, p), res in results.items():
+        ax = axes[evs.index(e)][pus.index(p)]
+        for i in range(min(n_show, res.xs.shape[1])):
+            steps = res.xs.shape[0]
+            stop = steps if not np.isfinite(res.failure_time[i]) else int(round(res.failure_time[i] / res.dt)) + 1
+            tr = res.xs[:stop, i]
+            ax.plot(tr[:, 0], tr[:, 1], "-", color=colors[i], lw=1.5)
+            ax.plot(tr[:, 3], tr[:, 4], "--", color=colors[i], lw=1.0)
+            ax.plot(tr[0, 0], tr[0, 1], "o", color=colors[i], ms=4)
+            ax.plot(tr[0, 3], tr[0, 4], "s", color=colors[i], ms=4)
+            if np.isfinite(res.failure_time[i]):
+                ax.plot(tr[-1, 0], tr[-1, 1], "x", color="k", ms=8, mew=2)
+        if getattr(system, "arena", None) is not None:
+            (lo, hi) = system.arena
+            ax.add_patch(plt.Rectangle(lo, hi[0] - lo[0], hi[1] - lo[1], fill=False, color="0.5"))
+        ax.set_aspect("equal")
+        ax.set_title(f"evader {e} vs pursuer {p}", fontsize=9)
+    fig.suptitle("solid: evader (o start), dashed: pursuer (s start), x: capture")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

@@ -1,0 +1,132 @@
+"""Players. A policy maps a batch of states ``xs`` (B, n) and the game time
+``t`` (seconds since the start, scalar) to inputs (B, m); every policy here is
+a pure function of those, so games compile end to end.
+
+Sides: ``"evader"`` plays the control u (maximises V), ``"pursuer"`` the
+disturbance d (minimises V).
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+
+from madr.grid import GridSolution, lifted_value
+from madr.mpc import MPC
+from madr.systems.base import System
+
+SIDES = ("evader", "pursuer")
+
+
+def _check_side(side: str):
+    if side not in SIDES:
+        raise ValueError(f"side must be one of {', '.join(SIDES)}; got {side!r}")
+
+
+def gradient_policy(system: System, grad_fn: Callable, side: str) -> Callable:
+    """Optimal input of ``side`` from ``grad_fn(xs, t) -> grad_x V`` (B, n)."""
+    _check_side(side)
+    pick = system.optimal_control if side == "evader" else system.optimal_disturbance
+
+    def policy(xs, t):
+        return jax.vmap(pick)(xs, grad_fn(xs, t))
+
+    return policy
+
+
+def value_gradient(trained, time_to_go: str | float = "full", game_duration: float | None = None) -> Callable:
+    """grad_x V of a learned value at a fixed time-to-go ('full' = the horizon, a stationary policy, as in the
+    paper), a given number of seconds, or 'remaining' = max(duration - t, 0)."""
+    T = trained.system.horizon
+    model, params = trained.model, trained.params
+    grad_one = jax.grad(model.value, argnums=1)
+
+    def tau_of(t):
+        if time_to_go == "full":
+            return T
+        if time_to_go == "remaining":
+            if game_duration is None:
+                raise ValueError("time_to_go='remaining' needs game_duration")
+            return jnp.clip(game_duration - t, 0.0, T)
+        return float(time_to_go)
+
+    def grad_fn(xs, t):
+        tau = jnp.asarray(tau_of(t), xs.dtype)
+        return jax.vmap(lambda x: grad_one(params, x, tau))(xs)
+
+    return grad_fn
+
+
+def value_player(trained, side: str, time_to_go: str | float = "full", game_duration: float | None = None):
+    return gradient_policy(trained.system, value_gradient(trained, time_to_go, game_duration), side)
+
+
+def grid_player(system: System, grid: GridSolution, side: str, tau_index: int = -1):
+    """Gradient of the (lifted) multilinear grid value at a stored time-to-go (default: the last)."""
+    def value(x):
+        return lifted_value(grid, x[None], tau_index)[0]
+
+    grad_one = jax.grad(value)
+    return gradient_policy(system, lambda xs, t: jax.vmap(grad_one)(xs), side)
+
+
+def follow_pursuer(system: System, avoid, follow, eps: float = 0.02):
+    """MADR-FOLLOW (paper section III-C): the avoid value's d* while |min_d grad V . w d| >= eps, else the
+    follow value's d* (both at the full horizon)."""
+    g_avoid = value_gradient(avoid)
+    g_follow = value_gradient(follow)
+
+    def policy(xs, t):
+        pa, pf = g_avoid(xs, t), g_follow(xs, t)
+        d_avoid = jax.vmap(system.optimal_disturbance)(xs, pa)
+        d_follow = jax.vmap(system.optimal_disturbance)(xs, pf)
+        gain = jax.vmap(lambda x, p, d: p @ (system.w(x) @ d))(xs, pa, d_avoid)
+        return jnp.where((jnp.abs(gain) >= eps)[:, None], d_avoid, d_follow)
+
+    return policy
+
+
+def constant_player(system: System, side: str, value=None):
+    """A constant input (default: the input set's centre, e.g. zero turn rate)."""
+    _check_side(side)
+    s = system.control_set if side == "evader" else system.disturbance_set
+    a = jnp.asarray(s.center if value is None else value, jnp.float32)
+    return lambda xs, t: jnp.broadcast_to(a, (xs.shape[0], s.dim))
+
+
+def random_player(system: System, side: str, seed: int = 0, dt: float = 0.05):
+    """Uniform random inputs, a fresh draw each step (keyed by the step index)."""
+    _check_side(side)
+    s = system.control_set if side == "evader" else system.disturbance_set
+    base = jax.random.PRNGKey(seed)
+
+    def policy(xs, t):
+        key = jax.random.fold_in(base, jnp.round(t / dt).astype(jnp.int32))
+        return s.sample(key, (xs.shape[0],))
+
+    return policy
+
+
+def mpc_player(trained, side: str, samples: int = 50, iterations: int = 5, horizon_steps: int = 10,
+               dt: float = 0.05, seed: int = 0):
+    """Online sampling-based MPC: re-plans every call with Algorithm 1 (opponent = the learned value's policy,
+    cost to go = the learned value at the full horizon) and plays the first input of the best sequence.
+
+    Budget per call and state: ``samples x iterations x horizon_steps`` value gradients.
+    """
+    _check_side(side)
+    perspective = "control" if side == "evader" else "disturbance"
+    mpc = MPC(trained.system, trained.model.value, perspective=perspective, samples=samples, iterations=iterations,
+              horizon_steps=horizon_steps, dt=dt)
+    T = trained.system.horizon
+    base = jax.random.PRNGKey(seed)
+
+    def policy(xs, t):
+        key = jax.random.fold_in(base, jnp.round(t / dt).astype(jnp.int32))
+        taus = jnp.full((xs.shape[0],), T, xs.dtype)
+        seqs, _ = mpc.solve(trained.params, key, xs, taus, jnp.asarray(T, xs.dtype))
+        return seqs[:, 0]
+
+    policy.budget = samples * iterations * horizon_steps
+    return policy

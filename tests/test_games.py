@@ -1,0 +1,121 @@
+"""Closed-loop games: conservation, event detection, policies, and the grid-vs-grid check that ties the chain."""
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from madr import policies as P
+from madr.cli import main
+from madr.grid import lifted_value, solve_grid
+from madr.simulate import simulate
+from madr.systems import Dubins6D, make_system
+from madr.training.config import config_from_dict
+from madr.training.trainer import load_value, train
+
+
+def test_dubins_speed_is_conserved_and_headings_wrapped():
+    s = Dubins6D()
+    x0 = s.sample_states(jax.random.PRNGKey(0), 16)
+    res = simulate(s, P.random_player(s, "evader", 1), P.random_player(s, "pursuer", 2), x0, 2.0, 0.05)
+    for sl in (slice(0, 2), slice(3, 5)):
+        step = np.linalg.norm(np.diff(res.xs[:, :, sl], axis=0), axis=-1)
+        np.testing.assert_allclose(step, 0.5 * 0.05, rtol=5e-4)  # chord of an arc: v dt (1 - (w dt)^2 / 24)
+    assert np.all(res.xs[:, :, [2, 5]] >= -np.pi) and np.all(res.xs[:, :, [2, 5]] < np.pi)
+
+
+def test_capture_and_exit_detection_on_hand_made_games():
+    s = Dubins6D()
+    zero_u, zero_d = P.constant_player(s, "evader"), P.constant_player(s, "pursuer")
+    x0 = jnp.array([
+        [0.0, 0.0, 0.0, 2.0, 0.0, np.pi],     # head-on at 1 m/s closing: distance 0.36 reached at t = 1.64 s
+        [0.0, 0.0, 0.0, 0.3, 0.0, 0.0],       # captured at t = 0
+        [2.9, 0.0, 0.0, -2.0, 1.5, np.pi],    # evader drives out of the arena (wall at x = 3) at t = 0.2 s
+        [0.0, 1.0, 0.0, 0.0, -1.0, 0.0],      # parallel, 2 m apart: nothing happens
+    ])
+    res = simulate(s, zero_u, zero_d, x0, 3.0, 0.05)
+    assert res.capture_time[0] == pytest.approx(1.65)
+    assert res.failure_time[0] == pytest.approx(1.65)
+    assert res.capture_time[1] == 0.0 and res.failure_time[1] == 0.0
+    assert not np.isfinite(res.capture_time[2]) and 0.15 <= res.exit_time[2] <= 0.25
+    assert res.failure_time[2] == res.exit_time[2]
+    assert not np.isfinite(res.failure_time[3]) and not np.isfinite(res.exit_time[3])
+
+
+@pytest.fixture(scope="module")
+def relative_grid():
+    rel = make_system("dubins_relative3d", extent=2.0, horizon=1.0)
+    sol = solve_grid(rel, 41, np.linspace(0, 1.0, 3), progress=False)
+    sol.settings["lifted_from"] = "dubins6d_nowalls"
+    return sol
+
+
+def test_grid_players_agree_with_the_grid_value(relative_grid):
+    """Grid evader vs grid pursuer for the grid's horizon: V_DP > 0.05 escapes, V_DP < -0.05 is caught."""
+    s = make_system("dubins6d_nowalls", horizon=1.0)
+    rng = np.random.default_rng(0)
+    x = rng.uniform([-0.5, -0.5, -np.pi] * 2, [0.5, 0.5, np.pi] * 2, size=(4000, 6)).astype(np.float32)
+    x[:, 3:5] = x[:, 0:2] + rng.uniform(-1.2, 1.2, size=(4000, 2))
+    v = np.asarray(lifted_value(relative_grid, x))
+    l = np.asarray(s.batch_boundary(jnp.asarray(x)))
+    safe, unsafe = x[v > 0.05][:60], x[(v < -0.05) & (l > 0)][:60]
+    assert len(safe) == 60 and len(unsafe) >= 30
+    ev, pu = P.grid_player(s, relative_grid, "evader"), P.grid_player(s, relative_grid, "pursuer")
+    r_safe = simulate(s, ev, pu, safe, 1.0, 0.05)
+    r_unsafe = simulate(s, ev, pu, unsafe, 1.0, 0.05)
+    assert np.isfinite(r_safe.failure_time).mean() <= 0.05
+    assert np.isfinite(r_unsafe.failure_time).mean() == 1.0
+    # A passive evader from the safe states is caught more often than the optimal one: the policy matters.
+    r_passive = simulate(s, P.constant_player(s, "evader"), pu, safe, 1.0, 0.05)
+    assert np.isfinite(r_passive.failure_time).mean() > np.isfinite(r_safe.failure_time).mean()
+
+
+@pytest.fixture(scope="module")
+def tiny_runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("runs")
+    out = {}
+    for method, objective in (("madr", "avoid"), ("madr", "follow"), ("vanilla", "avoid")):
+        cfg = config_from_dict({"system": "dubins6d", "method": method, "objective": objective,
+                                "model": {"width": 16, "depth": 1},
+                                "train": {"steps": 6, "batch_size": 64, "curriculum_steps": 6, "checkpoint_every": 6},
+                                "mpc": {"samples": 4, "iterations": 1, "horizon_steps": 2, "dataset_size": 8,
+                                        "start_step": 2, "refresh_tau": 5.0, "batch_size": 16}})
+        run = root / f"{method}_{objective}"
+        train(cfg, run, progress=False)
+        out[(method, objective)] = run
+    return out
+
+
+def test_follow_pursuer_switches_on_the_avoid_gradient(tiny_runs):
+    s = Dubins6D()
+    avoid, follow = load_value(tiny_runs[("madr", "avoid")]), load_value(tiny_runs[("madr", "follow")])
+    xs = s.sample_states(jax.random.PRNGKey(3), 64)
+    d_avoid = np.asarray(P.value_player(avoid, "pursuer")(xs, 0.0))
+    d_follow = np.asarray(P.value_player(follow, "pursuer")(xs, 0.0))
+    np.testing.assert_array_equal(np.asarray(P.follow_pursuer(s, avoid, follow, eps=0.0)(xs, 0.0)), d_avoid)
+    np.testing.assert_array_equal(np.asarray(P.follow_pursuer(s, avoid, follow, eps=1e9)(xs, 0.0)), d_follow)
+    p = jax.vmap(jax.grad(avoid.model.value, argnums=1), (None, 0, None))(avoid.params, xs, 3.0)
+    gain = np.abs(1.9 * np.asarray(p[:, 5]))  # |min_d p . w d| for the pursuer's turn rate
+    eps = float(np.median(gain))
+    mixed = np.asarray(P.follow_pursuer(s, avoid, follow, eps=eps)(xs, 0.0))
+    np.testing.assert_array_equal(mixed[gain >= eps * (1 + 1e-5)], d_avoid[gain >= eps * (1 + 1e-5)])
+    np.testing.assert_array_equal(mixed[gain < eps * (1 - 1e-5)], d_follow[gain < eps * (1 - 1e-5)])
+
+
+def test_matchup_command_writes_tables_and_figures(tiny_runs, relative_grid, tmp_path, capsys):
+    g = tmp_path / "g.npz"
+    relative_grid.save(g)
+    runs = [str(r) for r in tiny_runs.values()]
+    code = main(["matchup", "dubins6d", "--evaders", "dp,madr,vanilla", "--pursuers", "dp,madr-follow,madr,vanilla,zero",
+                 "--grid", str(g), "--runs", *runs, "--n", "8", "--duration", "1.0", "--out", str(tmp_path / "m"),
+                 "--json", "--no-progress"])
+    assert code == 0
+    table = json.loads(capsys.readouterr().out)
+    assert set(table["capture_rate"]) == {"dp", "madr", "vanilla"}
+    assert set(table["capture_rate"]["dp"]) == {"dp", "madr-follow", "madr", "vanilla", "zero"}
+    assert all(0 <= v <= 100 for row in table["capture_rate"].values() for v in row.values())
+    for name in ("capture_rate.csv", "capture_rate.md", "time_to_capture.csv", "capture_rate.png", "games.png"):
+        assert (tmp_path / "m" / name).exists()
+    assert main(["matchup", "dubins6d", "--evaders", "isaacs", "--grid", str(g), "--runs", *runs]) == 2
+    assert "unknown player 'isaacs'" in capsys.readouterr().err
