@@ -107,15 +107,21 @@ def _car_arc(s0, turn, v, t):
     return np.array([x + v / turn * (np.sin(th1) - np.sin(th)), y - v / turn * (np.cos(th1) - np.cos(th)), th1])
 
 
+def _random_games(system, seed, n=10):
+    """(x0, u, d, traj) with traj(t) the exact 6D state after t seconds of constant turn rates (float64)."""
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        x0 = np.asarray(system.sampling_box.sample(jax.random.PRNGKey(rng.integers(1 << 30)), (), jnp.float64))
+        u, d = rng.uniform(-1.9, 1.9, 2)
+        yield x0, u, d, (lambda t, x0=x0, u=u, d=d:
+                         np.concatenate([_car_arc(x0[:3], u, 0.5, t), _car_arc(x0[3:], d, 0.5, t)]))
+
+
 def test_dubins_dynamics_match_finite_differences_of_exact_arcs():
     system = Dubins6D()
-    rng = np.random.default_rng(0)
     h = 1e-5
     with enable_x64():
-        for _ in range(10):
-            x0 = np.asarray(system.sampling_box.sample(jax.random.PRNGKey(rng.integers(1 << 30)), (), jnp.float64))
-            u, d = rng.uniform(-1.9, 1.9, 2)
-            traj = lambda t: np.concatenate([_car_arc(x0[:3], u, 0.5, t), _car_arc(x0[3:], d, 0.5, t)])
+        for x0, u, d, traj in _random_games(system, 0):
             fd = (traj(h) - traj(-h)) / (2 * h)
             np.testing.assert_allclose(system.dynamics(jnp.asarray(x0), jnp.array([u]), jnp.array([d])), fd, atol=1e-7)
 
@@ -124,13 +130,9 @@ def test_relative_reduction_is_exact():
     """d/dt relative_pose(x6(t)) along exact 6D arcs equals the 3D relative dynamics."""
     full = Dubins6D(arena=None)
     rel = DubinsRelative3D()
-    rng = np.random.default_rng(1)
     h = 1e-5
     with enable_x64():
-        for _ in range(10):
-            x0 = np.asarray(full.sampling_box.sample(jax.random.PRNGKey(rng.integers(1 << 30)), (), jnp.float64))
-            u, d = rng.uniform(-1.9, 1.9, 2)
-            traj = lambda t: np.concatenate([_car_arc(x0[:3], u, 0.5, t), _car_arc(x0[3:], d, 0.5, t)])
+        for x0, u, d, traj in _random_games(full, 1):
             r = lambda t: np.asarray(relative_pose(jnp.asarray(traj(t))))
             fd = (r(h) - r(-h)) / (2 * h)
             fd[2] = wrap_angle(fd[2] * 2 * h) / (2 * h)
