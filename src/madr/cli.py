@@ -1,4 +1,4 @@
-"""Command line: ``madr train``, ``madr grid`` and ``madr systems``.
+"""Command line: ``madr systems | train | grid | evaluate brt | matchup | plot brt | plot game``.
 
 Errors a user can fix (bad config, unknown system, run directory conflicts,
 divergence) print one line starting with ``madr: error:`` and exit 2 (usage)
@@ -185,7 +185,7 @@ def cmd_plot_brt(args) -> int:
     return 0
 
 
-PLAYERS = ("dp", "madr", "mpc", "vanilla", "madr-follow", "online-mpc", "zero", "random")
+PLAYERS = ("dp", "dp-walls", "madr", "mpc", "vanilla", "madr-follow", "online-mpc", "zero", "random")
 
 
 def _resolve_players(names, side, system, grid, runs, args):
@@ -201,10 +201,10 @@ def _resolve_players(names, side, system, grid, runs, args):
 
     out = {}
     for name in names:
-        if name == "dp":
+        if name in ("dp", "dp-walls"):
             if grid is None:
-                raise C.ConfigError("player dp needs --grid")
-            out[name] = P.grid_player(system, grid, side)
+                raise C.ConfigError(f"player {name} needs --grid")
+            out[name] = P.grid_player(system, grid, side, walls=name == "dp-walls")
         elif name in ("madr", "mpc", "vanilla"):
             out[name] = P.value_player(run_for(name), side)
         elif name == "madr-follow":

@@ -62,10 +62,20 @@ def value_player(trained, side: str, time_to_go: str | float = "full", game_dura
     return gradient_policy(trained.system, value_gradient(trained, time_to_go, game_duration), side)
 
 
-def grid_player(system: System, grid: GridSolution, side: str, tau_index: int = -1):
-    """Gradient of the (lifted) multilinear grid value at a stored time-to-go (default: the last)."""
+def grid_player(system: System, grid: GridSolution, side: str, tau_index: int = -1, walls: bool = False):
+    """Gradient of the (lifted) multilinear grid value at a stored time-to-go (default: the last).
+
+    ``walls=True`` (games with an arena) plays ``min(V_grid, evader's wall distance)`` instead: the
+    wall-free relative solution does not know the arena, so its evader may drive out of it.
+    """
+    if walls and getattr(system, "arena", None) is None:
+        raise ValueError(f"walls=True needs a game with an arena; {system.name} has none")
+
     def value(x):
-        return lifted_value(grid, x[None], tau_index)[0]
+        v = lifted_value(grid, x[None], tau_index)[0]
+        if walls:
+            v = jnp.minimum(v, system.arena_distance(system.split(x)[0]))
+        return v
 
     grad_one = jax.grad(value)
     return gradient_policy(system, lambda xs, t: jax.vmap(grad_one)(xs), side)
