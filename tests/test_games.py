@@ -119,3 +119,12 @@ def test_matchup_command_writes_tables_and_figures(tiny_runs, relative_grid, tmp
         assert (tmp_path / "m" / name).exists()
     assert main(["matchup", "dubins6d", "--evaders", "isaacs", "--grid", str(g), "--runs", *runs]) == 2
     assert "unknown player 'isaacs'" in capsys.readouterr().err
+    # Long games from far-apart states keep the stationary policies past the training horizon.
+    code = main(["matchup", "dubins6d", "--evaders", "madr,dp-walls", "--pursuers", "madr-follow", "--grid", str(g),
+                 "--runs", *runs, "--initial", "far", "--n", "2", "--duration", "8", "--out", str(tmp_path / "long"),
+                 "--json", "--no-progress"])
+    assert code == 0
+    long = json.loads(capsys.readouterr().out)
+    assert set(long["capture_rate"]) == {"madr", "dp-walls"}
+    with pytest.raises(ValueError, match="needs a game with an arena"):
+        P.grid_player(make_system("dubins6d_nowalls"), relative_grid, "evader", walls=True)
