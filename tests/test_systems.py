@@ -69,6 +69,24 @@ def reference_dynamics(name, system, x, u, d):
         return np.asarray(u) + np.asarray(d)
     if name == "double_integrator2d":
         return np.array([x[1], u[0] + d[0]])
+    if name == "quadrotor13d":
+        q, v, w = x[3:7], x[7:10], x[10:13]
+        qw, qx, qy, qz = q
+        # q (x) (0, w) written out by components.
+        qdot = 0.5 * np.array([-qx * w[0] - qy * w[1] - qz * w[2],
+                               qw * w[0] + qy * w[2] - qz * w[1],
+                               qw * w[1] + qz * w[0] - qx * w[2],
+                               qw * w[2] + qx * w[1] - qy * w[0]])
+        thrust_dir = np.array([2 * (qw * qy + qx * qz), 2 * (qy * qz - qw * qx), 1 - 2 * qx**2 - 2 * qy**2])
+        vdot = u[0] * thrust_dir + np.array([0, 0, -9.8]) + d[:3]
+        wdot = np.array([u[1] - 5 / 9 * w[1] * w[2], u[2] + 5 / 9 * w[0] * w[2], u[3]]) + d[3:]
+        return np.concatenate([v, qdot, vdot, wdot])
+    if name == "drone20d":
+        def drone(s, a):
+            return np.array([s[1], 9.81 * np.tan(s[2]) - 0.3 * s[1], s[3] - 4.5 * s[2], -20 * s[2] + 18 * 0.15 * a[0],
+                             s[5], 9.81 * np.tan(s[6]) - 0.3 * s[5], s[7] - 4.5 * s[6], -20 * s[6] + 18 * 0.15 * a[1],
+                             s[9], 0.83 * 14 * a[2] - 9.81])
+        return np.concatenate([drone(x[:10], u), drone(x[10:], d)])
     raise KeyError(name)
 
 
