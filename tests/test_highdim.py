@@ -111,3 +111,16 @@ def test_drone_project_clips_rates_angles_and_speeds():
     p = np.asarray(s.project(x))
     np.testing.assert_allclose(p[:10], [0, 2.0, 0.3, -2.0, 0, -2.0, -0.3, 2.0, 1.0, 2.0])
     np.testing.assert_allclose(p[10:], p[:10])
+
+
+def test_presets_for_high_dimensional_systems_validate():
+    from madr.training.config import load_preset
+
+    for system in ("quadrotor13d", "drone20d"):
+        quick, paper = load_preset(system, "quick"), load_preset(system, "paper")
+        assert (paper.model.width, paper.model.depth, paper.train.batch_size, paper.train.lr) == (512, 3, 65536, 2e-5)
+        assert quick.train.steps <= 10_000
+    assert load_preset("quadrotor13d", "paper").train.steps == 110_000
+    assert load_preset("quadrotor13d", "paper").mpc.dataset_size == 10_000
+    assert load_preset("drone20d", "paper").train.steps == 250_000
+    assert load_preset("drone20d", "paper").mpc.dataset_size == 30_000

@@ -175,6 +175,40 @@ def cmd_plot_game(args) -> int:
     return 0
 
 
+def cmd_evaluate_safety(args) -> int:
+    import json
+
+    from madr.evaluate.safety import plot_cost_error, safety_metrics
+    from madr.training import config as C
+    from madr.training.trainer import load_value
+
+    if args.n < 1 or args.dt <= 0:
+        raise C.ConfigError(f"--n must be >= 1 and --dt > 0, got {args.n}, {args.dt}")
+    trained = load_value(args.run)
+    m = safety_metrics(trained, n=args.n, seed=args.seed, dt=args.dt, disturbance=args.disturbance)
+    errors = m.pop("_errors")
+    run_dir = Path(args.run) if Path(args.run).is_dir() else Path(args.run).parent
+    png = plot_cost_error(errors, run_dir / "cost_error.png",
+                          f"{trained.system.name}: safe rate {100 * m['safe_rate']:.1f}% of {m['n']:,}")
+    m["histogram"] = str(png)
+    if args.json:
+        print(json.dumps(m, indent=2))
+        return 0
+    print(f"{trained.system.name} ({trained.config.method}), {m['n']:,} rollouts from V > 0, dt {m['dt']} s, "
+          f"disturbance = {m['disturbance']}")
+    print("| metric | value |")
+    print("|---|---:|")
+    print(f"| safe rate | {100 * m['safe_rate']:.2f}% |")
+    print(f"| safety overestimated (min l < V) | {100 * m['overestimated']:.2f}% |")
+    print(f"| cost error mean / median / 5th pct | {m['cost_error_mean']:+.3f} / {m['cost_error_median']:+.3f} / "
+          f"{m['cost_error_p05']:+.3f} |")
+    if m.get("high_speed_n"):
+        print(f"| high-speed subset (|v| >= 3, towards the pillar), n = {m['high_speed_n']} | "
+              f"{100 * m['high_speed_safe_rate']:.2f}% |")
+    print(f"histogram: {png}")
+    return 0
+
+
 def cmd_plot_brt(args) -> int:
     from madr.plots import plot_brt
 
@@ -334,6 +368,14 @@ def build_parser() -> argparse.ArgumentParser:
     eb.add_argument("--samples", type=int, default=200_000, help="other systems: uniform samples of the box")
     eb.add_argument("--json", action="store_true")
     eb.set_defaults(func=cmd_evaluate_brt)
+    es = esub.add_parser("safety", help="safe rate and cost error of rollouts from states the value calls safe")
+    es.add_argument("run", help="run directory or checkpoint file")
+    es.add_argument("--n", type=int, default=100_000)
+    es.add_argument("--seed", type=int, default=0)
+    es.add_argument("--dt", type=float, default=0.005)
+    es.add_argument("--disturbance", default="value", choices=("value", "mpc"))
+    es.add_argument("--json", action="store_true")
+    es.set_defaults(func=cmd_evaluate_safety)
 
     mt = sub.add_parser("matchup", help="capture-rate and time-to-capture tables for evader/pursuer pairings")
     _matchup_arguments(mt)

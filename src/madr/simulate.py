@@ -25,7 +25,7 @@ Policy = Callable  # (xs (B, n), t scalar) -> inputs (B, m)
 
 
 class GameResult(NamedTuple):
-    xs: np.ndarray            # (steps + 1, B, n)
+    xs: np.ndarray            # (steps + 1, B, n); only the final states (1, B, n) when record=False
     ls: np.ndarray            # (steps + 1, B)
     failure_time: np.ndarray  # (B,), first t with l <= 0
     capture_time: np.ndarray  # (B,), first t with capture distance <= 0 (games only, else = failure_time)
@@ -59,11 +59,12 @@ def simulate(system: System, control: Policy, disturbance: Policy, x0, duration:
             u = control(x, t)
             d = disturbance(x, t)
             nxt = jax.vmap(lambda s, a, b: integrate(system, s, a, b, dt))(x, u, d)
-            return nxt, (nxt, *ev(nxt))
+            return nxt, (nxt if record else None, *ev(nxt))
 
-        _, (xs, ls, caps, exits) = jax.lax.scan(body, x0, jnp.arange(steps))
+        x_end, (xs, ls, caps, exits) = jax.lax.scan(body, x0, jnp.arange(steps))
         l0, c0, e0 = ev(x0)
-        return (jnp.concatenate([x0[None], xs]), jnp.concatenate([l0[None], ls]),
+        xs = jnp.concatenate([x0[None], xs]) if record else x_end[None]
+        return (xs, jnp.concatenate([l0[None], ls]),
                 jnp.concatenate([c0[None], caps]), jnp.concatenate([jnp.broadcast_to(e0, c0.shape)[None],
                                                                      jnp.broadcast_to(exits, caps.shape)]))
 
@@ -74,4 +75,4 @@ def simulate(system: System, control: Policy, disturbance: Policy, x0, duration:
         hit = mask.any(axis=0)
         return np.where(hit, times[np.argmax(mask, axis=0)], np.inf)
 
-    return GameResult(xs if record else xs[-1:], ls, first(ls <= 0), first(caps <= 0), first(exits <= 0), dt)
+    return GameResult(xs, ls, first(ls <= 0), first(caps <= 0), first(exits <= 0), dt)

@@ -1,0 +1,93 @@
+"""Safe rate and cost error of a learned value (spec section 2's metric).
+
+From states the value calls safe (``V(x, T) > 0``, uniform in the sampling
+box), roll out for the horizon T with the value's optimal control against
+the value's worst-case disturbance (both from ``grad_x V`` at the remaining
+time-to-go ``T - t``), RK4 at a fine ``dt``. ``safe_rate`` = share whose
+``min_t l(x(t)) > 0``; the cost error is ``min_t l - V(x0, T)``: negative
+means the value overestimated safety.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from madr import policies as P
+from madr.simulate import simulate
+
+
+def safe_states(trained, n: int, seed: int = 0, batch: int = 50_000, max_rounds: int = 200):
+    """n states with V(x, T) > 0 (uniform in the sampling box), and their values."""
+    system = trained.system
+    T = system.horizon
+    value = jax.jit(lambda xs: trained.value(xs, jnp.full(xs.shape[0], T)))
+    xs_out, vs_out, total = [], [], 0
+    for r in range(max_rounds):
+        xs = system.sample_states(jax.random.fold_in(jax.random.PRNGKey(seed), r), batch)
+        v = np.asarray(value(xs))
+        keep = v > 0
+        xs_out.append(np.asarray(xs)[keep])
+        vs_out.append(v[keep])
+        total += keep.sum()
+        if total >= n:
+            break
+    else:
+        raise RuntimeError(f"only {total} of {n} sampled states have V > 0")
+    return np.concatenate(xs_out)[:n], np.concatenate(vs_out)[:n]
+
+
+def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, chunk: int = 25_000,
+                   disturbance: str = "value") -> dict:
+    system = trained.system
+    T = system.horizon
+    x0, v0 = safe_states(trained, n, seed)
+    u_pol = P.value_player(trained, "evader", "remaining", T)
+    if disturbance == "value":
+        d_pol = P.value_player(trained, "pursuer", "remaining", T)
+    elif disturbance == "mpc":
+        d_pol = P.mpc_player(trained, "pursuer", dt=dt)
+    else:
+        raise ValueError(f"disturbance must be value or mpc; got {disturbance!r}")
+    min_l = []
+    for i in range(0, n, chunk):
+        part = x0[i:i + chunk]
+        pad = chunk - len(part)
+        if pad:
+            part = np.concatenate([part, np.repeat(part[-1:], pad, 0)])
+        res = simulate(system, u_pol, d_pol, part, T, dt, record=False)
+        min_l.append(res.ls.min(axis=0)[: chunk - pad])
+    min_l = np.concatenate(min_l)
+    err = min_l - v0
+    out = {"n": int(n), "dt": dt, "disturbance": disturbance, "safe_rate": float(np.mean(min_l > 0)),
+           "overestimated": float(np.mean(err < 0)), "cost_error_mean": float(err.mean()),
+           "cost_error_p05": float(np.quantile(err, 0.05)), "cost_error_median": float(np.median(err))}
+    if system.name == "quadrotor13d":
+        v = x0[:, 7:10]
+        towards = -(x0[:, 0] * v[:, 0] + x0[:, 1] * v[:, 1]) > 0
+        fast = (np.linalg.norm(v, axis=1) >= 3.0) & towards
+        out["high_speed_n"] = int(fast.sum())
+        out["high_speed_safe_rate"] = float(np.mean(min_l[fast] > 0)) if fast.any() else None
+    out["_errors"] = err
+    return out
+
+
+def plot_cost_error(errors: np.ndarray, path: Path, title: str) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.hist(errors, bins=100, color="tab:blue", alpha=0.8)
+    ax.axvline(0.0, color="tab:red", lw=1.5, label="actual = predicted")
+    ax.set_xlabel("actual min l along the rollout - predicted V(x0, T)")
+    ax.set_ylabel("rollouts")
+    ax.set_title(title)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
