@@ -128,3 +128,18 @@ def test_matchup_command_writes_tables_and_figures(tiny_runs, relative_grid, tmp
     assert set(long["capture_rate"]) == {"madr", "dp-walls"}
     with pytest.raises(ValueError, match="needs a game with an arena"):
         P.grid_player(make_system("dubins6d_nowalls"), relative_grid, "evader", walls=True)
+
+
+def test_drone_matchup_from_random_states(tmp_path, capsys):
+    """Any pursuit-evasion game with an arena plays matchups from random in-arena states."""
+    from madr.evaluate.matchup import random_initial_states
+
+    s = make_system("drone20d")
+    x0 = random_initial_states(s, 20, seed=0)
+    assert x0.shape == (20, 20) and np.all(np.asarray(s.batch_boundary(jnp.asarray(x0))) > 0)
+    code = main(["matchup", "drone20d", "--evaders", "zero,random", "--pursuers", "zero,random", "--n", "6",
+                 "--out", str(tmp_path / "d"), "--json", "--no-progress"])
+    assert code == 0
+    table = json.loads(capsys.readouterr().out)
+    assert set(table["capture_rate"]["zero"]) == {"zero", "random"}
+    assert (tmp_path / "d" / "games.png").exists()

@@ -284,12 +284,18 @@ def _matchup_setup(args):
             raise C.ConfigError(f"run {tv.config.system} does not match system {system.name}")
     evaders = _resolve_players(args.evaders.split(","), "evader", system, grid, runs, args)
     pursuers = _resolve_players(args.pursuers.split(","), "pursuer", system, grid, runs, args)
-    if args.initial == "near":
-        if grid is None:
-            raise C.ConfigError("--initial near (0 < V_DP < 0.1) needs --grid")
+    initial = args.initial or ("near" if system.name.startswith("dubins") else "random")
+    if initial == "near":
+        if grid is None or not system.name.startswith("dubins"):
+            raise C.ConfigError("--initial near (0 < V_DP < 0.1) needs a Dubins game and --grid")
         x0 = Mt.dubins_initial_states(system, grid, args.n, args.seed)
         which = f"{args.n} initial states with 0 < V_DP < 0.1"
+    elif initial == "random":
+        x0 = Mt.random_initial_states(system, args.n, args.seed)
+        which = f"{args.n} random initial states, both players in the arena, not captured"
     else:
+        if not system.name.startswith("dubins"):
+            raise C.ConfigError("--initial far is for Dubins games")
         x0 = Mt.far_initial_states(system, args.n, args.seed)
         which = f"{args.n} initial states with the cars >= 3 m apart"
     duration = args.duration if args.duration is not None else system.horizon
@@ -407,8 +413,9 @@ def _matchup_arguments(mt, n_default: int = 100):
     mt.add_argument("--seed", type=int, default=0)
     mt.add_argument("--duration", type=float, help="seconds (default: the system's horizon; longer games keep the "
                     "stationary full-horizon policies)")
-    mt.add_argument("--initial", default="near", choices=("near", "far"),
-                    help="near: 0 < V_DP < 0.1 (the protocol); far: cars at least 3 m apart (long games)")
+    mt.add_argument("--initial", choices=("near", "far", "random"),
+                    help="near: 0 < V_DP < 0.1 (Dubins protocol, default there); far: cars >= 3 m apart (long games); "
+                         "random: uniform, both in the arena, not captured (default otherwise, e.g. drone20d)")
     mt.add_argument("--dt", type=float, default=0.05)
     mt.add_argument("--eps", type=float, default=0.02, help="MADR-FOLLOW switch threshold")
     mt.add_argument("--no-progress", action="store_true")

@@ -60,6 +60,24 @@ def far_initial_states(system, n: int = 5, seed: int = 0, min_distance: float = 
     return np.asarray(found, np.float32)
 
 
+def random_initial_states(system, n: int = 100, seed: int = 0, max_rounds: int = 100) -> np.ndarray:
+    """Uniform states of the sampling box with both players inside the arena and not captured (l > 0)."""
+    lo, hi = system.arena
+    found, total = [], 0
+    for r in range(max_rounds):
+        x = system.sample_states(jax.random.fold_in(jax.random.PRNGKey(seed), r), 20 * n)
+        xe, xp = jax.vmap(system.split)(x)
+        pe = np.asarray(jax.vmap(system.evader.position)(xe))
+        pp = np.asarray(jax.vmap(system.pursuer.position)(xp))
+        inside = np.all((pe >= lo) & (pe <= hi) & (pp >= lo) & (pp <= hi), axis=1)
+        ok = inside & (np.asarray(system.batch_boundary(x)) > 0)
+        found.append(np.asarray(x)[ok])
+        total += ok.sum()
+        if total >= n:
+            return np.concatenate(found)[:n]
+    raise RuntimeError(f"found only {total} of {n} initial states inside the arena")
+
+
 def play_matchups(system: System, evaders: dict, pursuers: dict, x0, duration: float, dt: float = 0.05,
                   progress: bool = True) -> dict:
     """Capture rate (%), mean time to capture (s), capture and exit counts for every pairing."""
@@ -152,24 +170,26 @@ def plot_games(results: dict, system, path: Path, n_show: int = 3) -> Path:
     pus = sorted({p for _, p in pairs}, key=[p for _, p in pairs].index)
     fig, axes = plt.subplots(len(evs), len(pus), figsize=(3.6 * len(pus), 2.8 * len(evs)), squeeze=False)
     colors = plt.cm.tab10.colors
+    ex, ey = system.evader.position_dims[:2]
+    px, py = (system.evader.state_dim + i for i in system.pursuer.position_dims[:2])
     for (e, p), res in results.items():
         ax = axes[evs.index(e)][pus.index(p)]
         for i in range(min(n_show, res.xs.shape[1])):
             steps = res.xs.shape[0]
             stop = steps if not np.isfinite(res.failure_time[i]) else int(round(res.failure_time[i] / res.dt)) + 1
             tr = res.xs[:stop, i]
-            ax.plot(tr[:, 0], tr[:, 1], "-", color=colors[i], lw=1.5)
-            ax.plot(tr[:, 3], tr[:, 4], "--", color=colors[i], lw=1.0)
-            ax.plot(tr[0, 0], tr[0, 1], "o", color=colors[i], ms=4)
-            ax.plot(tr[0, 3], tr[0, 4], "s", color=colors[i], ms=4)
+            ax.plot(tr[:, ex], tr[:, ey], "-", color=colors[i], lw=1.5)
+            ax.plot(tr[:, px], tr[:, py], "--", color=colors[i], lw=1.0)
+            ax.plot(tr[0, ex], tr[0, ey], "o", color=colors[i], ms=4)
+            ax.plot(tr[0, px], tr[0, py], "s", color=colors[i], ms=4)
             if np.isfinite(res.failure_time[i]):
-                ax.plot(tr[-1, 0], tr[-1, 1], "x", color="k", ms=8, mew=2)
+                ax.plot(tr[-1, ex], tr[-1, ey], "x", color="k", ms=8, mew=2)
         if getattr(system, "arena", None) is not None:
             (lo, hi) = system.arena
-            ax.add_patch(plt.Rectangle(lo, hi[0] - lo[0], hi[1] - lo[1], fill=False, color="0.5"))
+            ax.add_patch(plt.Rectangle(lo[:2], hi[0] - lo[0], hi[1] - lo[1], fill=False, color="0.5"))
         ax.set_aspect("equal")
         ax.set_title(f"evader {e} vs pursuer {p}", fontsize=9)
-    fig.suptitle("solid: evader (o start), dashed: pursuer (s start), x: capture")
+    fig.suptitle("top view (x, y): solid evader (o start), dashed pursuer (s start), x: capture")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
