@@ -3,7 +3,9 @@
 From states the value calls safe (``V(x, T) > 0``, uniform in the sampling
 box), roll out for the horizon T with the value's optimal control against
 the value's worst-case disturbance (both from ``grad_x V`` at the remaining
-time-to-go ``T - t``), RK4 at a fine ``dt``. ``safe_rate`` = share whose
+time-to-go ``T - t``), RK4 at a fine ``dt``. Rollouts run in chunks of
+``chunk`` states; each chunk compiles the game once, so the default plays
+100,000 rollouts in one compiled call. ``safe_rate`` = share whose
 ``min_t l(x(t)) > 0``; the cost error is ``min_t l - V(x0, T)``: negative
 means the value overestimated safety.
 """
@@ -39,7 +41,7 @@ def safe_states(trained, n: int, seed: int = 0, batch: int = 50_000, max_rounds:
     return np.concatenate(xs_out)[:n], np.concatenate(vs_out)[:n]
 
 
-def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, chunk: int = 25_000,
+def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, chunk: int = 100_000,
                    disturbance: str = "value") -> dict:
     system = trained.system
     T = system.horizon
