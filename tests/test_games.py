@@ -126,6 +126,10 @@ def test_matchup_command_writes_tables_and_figures(tiny_runs, relative_grid, tmp
     assert code == 0
     long = json.loads(capsys.readouterr().out)
     assert set(long["capture_rate"]) == {"madr", "dp-walls"}
+    png = tmp_path / "games.png"
+    assert main(["plot", "game", "dubins6d", "--evaders", "madr", "--pursuers", "dp,madr-follow", "--grid", str(g),
+                 "--runs", *runs, "--n", "2", "--duration", "1.0", "--out", str(png), "--no-progress"]) == 0
+    assert png.read_bytes()[:4] == b"\x89PNG"
     with pytest.raises(ValueError, match="needs a game with an arena"):
         P.grid_player(make_system("dubins6d_nowalls"), relative_grid, "evader", walls=True)
 
