@@ -166,19 +166,21 @@ def cmd_evaluate_brt(args) -> int:
 
 def cmd_plot_game(args) -> int:
     from madr.evaluate import matchup as Mt
+    from madr.plots import plot_games
 
     system, evaders, pursuers, x0, _, duration = _matchup_setup(args)
     _, results = Mt.play_matchups(system, evaders, pursuers, x0, duration, args.dt, progress=not args.no_progress)
     path = Path(args.out)
     path.parent.mkdir(parents=True, exist_ok=True)
-    print(Mt.plot_games(results, system, path, n_show=args.n))
+    print(plot_games(results, system, path, n_show=args.n))
     return 0
 
 
 def cmd_evaluate_safety(args) -> int:
     import json
 
-    from madr.evaluate.safety import plot_cost_error, safety_metrics
+    from madr.evaluate.safety import safety_metrics
+    from madr.plots import plot_cost_error
     from madr.training import config as C
     from madr.training.trainer import load_value
 
@@ -306,14 +308,15 @@ def cmd_matchup(args) -> int:
     import json
 
     from madr.evaluate import matchup as Mt
+    from madr.plots import plot_games, plot_heatmap
 
     system, evaders, pursuers, x0, which, duration = _matchup_setup(args)
     table, results = Mt.play_matchups(system, evaders, pursuers, x0, duration, args.dt, progress=not args.no_progress)
     out = Path(args.out)
     Mt.write_tables(table, out)
-    Mt.plot_heatmap(table, out / "capture_rate.png",
+    plot_heatmap(table, out / "capture_rate.png",
                     f"{system.name}: capture rate (%), n = {args.n}, {duration:g} s")
-    Mt.plot_games(results, system, out / "games.png")
+    plot_games(results, system, out / "games.png")
     if args.json:
         print(json.dumps({"capture_rate": table["capture_rate"], "time_to_capture": table["time_to_capture"]},
                          indent=2))

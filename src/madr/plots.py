@@ -1,4 +1,4 @@
-"""Figures: zero-level sets of learned values against grid ground truth."""
+"""Figures: BRT slices (learned vs grid), capture-rate heatmaps, game trajectories, cost-error histograms."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -72,3 +72,72 @@ def _panel(ax, xs, ys, vl, vg, title, xlabel, ylabel):
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.legend(loc="lower left", fontsize=7)
+
+
+def plot_heatmap(table: dict, path: Path, title: str = "") -> Path:
+    """Capture rates: blue = evader stronger (low), red = pursuer stronger (high)."""
+    rows = list(table["capture_rate"])
+    cols = list(next(iter(table["capture_rate"].values())))
+    a = np.array([[table["capture_rate"][r][c] for c in cols] for r in rows])
+    fig, ax = plt.subplots(figsize=(1.3 * len(cols) + 2.5, 0.8 * len(rows) + 1.8))
+    im = ax.imshow(a, cmap="coolwarm", vmin=0, vmax=100)
+    for i in range(len(rows)):
+        for j in range(len(cols)):
+            ax.text(j, i, f"{a[i, j]:.0f}", ha="center", va="center", fontsize=11)
+    ax.set_xticks(range(len(cols)), cols)
+    ax.set_yticks(range(len(rows)), rows)
+    ax.set_xlabel("pursuer")
+    ax.set_ylabel("evader")
+    ax.set_title(title or f"capture rate (%), n = {table['n']}, {table['duration']:g} s")
+    fig.colorbar(im, ax=ax, label="capture rate % (blue: evader stronger, red: pursuer stronger)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_games(results: dict, system, path: Path, n_show: int = 3) -> Path:
+    """Both players' paths for the first few initial states, one panel per pairing; captures marked."""
+    pairs = list(results)
+    evs = sorted({e for e, _ in pairs}, key=[e for e, _ in pairs].index)
+    pus = sorted({p for _, p in pairs}, key=[p for _, p in pairs].index)
+    fig, axes = plt.subplots(len(evs), len(pus), figsize=(3.6 * len(pus), 2.8 * len(evs)), squeeze=False)
+    colors = plt.cm.tab10.colors
+    ex, ey = system.evader.position_dims[:2]
+    px, py = (system.evader.state_dim + i for i in system.pursuer.position_dims[:2])
+    for (e, p), res in results.items():
+        ax = axes[evs.index(e)][pus.index(p)]
+        for i in range(min(n_show, res.xs.shape[1])):
+            steps = res.xs.shape[0]
+            stop = steps if not np.isfinite(res.failure_time[i]) else int(round(res.failure_time[i] / res.dt)) + 1
+            tr = res.xs[:stop, i]
+            ax.plot(tr[:, ex], tr[:, ey], "-", color=colors[i], lw=1.5)
+            ax.plot(tr[:, px], tr[:, py], "--", color=colors[i], lw=1.0)
+            ax.plot(tr[0, ex], tr[0, ey], "o", color=colors[i], ms=4)
+            ax.plot(tr[0, px], tr[0, py], "s", color=colors[i], ms=4)
+            if np.isfinite(res.failure_time[i]):
+                ax.plot(tr[-1, ex], tr[-1, ey], "x", color="k", ms=8, mew=2)
+        if getattr(system, "arena", None) is not None:
+            (lo, hi) = system.arena
+            ax.add_patch(plt.Rectangle(lo[:2], hi[0] - lo[0], hi[1] - lo[1], fill=False, color="0.5"))
+        ax.set_aspect("equal")
+        ax.set_title(f"evader {e} vs pursuer {p}", fontsize=9)
+    fig.suptitle("top view (x, y): solid evader (o start), dashed pursuer (s start), x: capture")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def plot_cost_error(errors: np.ndarray, path: Path, title: str) -> Path:
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.hist(errors, bins=100, color="tab:blue", alpha=0.8)
+    ax.axvline(0.0, color="tab:red", lw=1.5, label="actual = predicted")
+    ax.set_xlabel("actual min l along the rollout - predicted V(x0, T)")
+    ax.set_ylabel("rollouts")
+    ax.set_title(title)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

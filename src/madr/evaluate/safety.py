@@ -11,8 +11,6 @@ means the value overestimated safety.
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -74,22 +72,3 @@ def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, 
         out["high_speed_safe_rate"] = float(np.mean(min_l[fast] > 0)) if fast.any() else None
     out["_errors"] = err
     return out
-
-
-def plot_cost_error(errors: np.ndarray, path: Path, title: str) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 4))
-    ax.hist(errors, bins=100, color="tab:blue", alpha=0.8)
-    ax.axvline(0.0, color="tab:red", lw=1.5, label="actual = predicted")
-    ax.set_xlabel("actual min l along the rollout - predicted V(x0, T)")
-    ax.set_ylabel("rollouts")
-    ax.set_title(title)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
