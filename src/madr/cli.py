@@ -46,8 +46,9 @@ def cmd_train(args) -> int:
     from madr.training.trainer import train
 
     overrides = _parse_set(args.set or [])
+    isaacs = args.method == "isaacs"
     if args.steps is not None:
-        overrides["train.steps"] = args.steps
+        overrides["isaacs.rounds" if isaacs else "train.steps"] = args.steps
     if args.seed is not None:
         overrides["train.seed"] = args.seed
     if args.objective is not None:
@@ -68,13 +69,18 @@ def cmd_train(args) -> int:
         cfg = C.load_preset(args.system, args.preset)
     if args.method != cfg.method:
         overrides["method"] = args.method
-    if args.steps is not None and not args.resume and "train.curriculum_steps" not in overrides:
+    if args.steps is not None and not args.resume and not isaacs and "train.curriculum_steps" not in overrides:
         # Keep the preset's curriculum shape: tau_max reaches T at the same fraction of the run.
         frac = min(1.0, cfg.train.curriculum_steps / cfg.train.steps)
         overrides["train.curriculum_steps"] = max(1, round(frac * args.steps))
     if overrides:
         cfg = C.apply_overrides(cfg, overrides)
-    if not args.quiet:
+    if not args.quiet and cfg.method == "isaacs":
+        i = cfg.isaacs
+        print(f"madr train {cfg.system} method=isaacs rounds={i.rounds} envs={i.envs}x{i.env_steps} steps of {i.dt:g} s "
+              f"updates={i.updates}x{i.batch_size} critic={i.critic_depth}x{i.critic_width} "
+              f"actors={i.actor_depth}x{i.actor_width} seed={cfg.train.seed} -> {out}", file=sys.stderr)
+    elif not args.quiet:
         m, t = cfg.model, cfg.train
         print(f"madr train {cfg.system} method={cfg.method} objective={cfg.objective} "
               f"net={m.depth}x{m.width} batch={t.batch_size} steps={t.steps} lr={t.lr:g} seed={t.seed} -> {out}",
@@ -187,7 +193,10 @@ def cmd_evaluate_safety(args) -> int:
     if args.n < 1 or args.dt <= 0:
         raise C.ConfigError(f"--n must be >= 1 and --dt > 0, got {args.n}, {args.dt}")
     trained = load_value(args.run)
-    m = safety_metrics(trained, n=args.n, seed=args.seed, dt=args.dt, disturbance=args.disturbance)
+    try:
+        m = safety_metrics(trained, n=args.n, seed=args.seed, dt=args.dt, disturbance=args.disturbance)
+    except ValueError as exc:
+        raise C.ConfigError(str(exc)) from None
     errors = m.pop("_errors")
     run_dir = Path(args.run) if Path(args.run).is_dir() else Path(args.run).parent
     png = plot_cost_error(errors, run_dir / "cost_error.png",
@@ -221,7 +230,7 @@ def cmd_plot_brt(args) -> int:
     return 0
 
 
-PLAYERS = ("dp", "dp-walls", "madr", "mpc", "vanilla", "madr-follow", "online-mpc", "zero", "random")
+PLAYERS = ("dp", "dp-walls", "madr", "mpc", "vanilla", "isaacs", "madr-follow", "online-mpc", "zero", "random")
 
 
 def _resolve_players(names, side, system, grid, runs, args):
@@ -241,7 +250,7 @@ def _resolve_players(names, side, system, grid, runs, args):
             if grid is None:
                 raise C.ConfigError(f"player {name} needs --grid")
             out[name] = P.grid_player(system, grid, side, walls=name == "dp-walls")
-        elif name in ("madr", "mpc", "vanilla"):
+        elif name in ("madr", "mpc", "vanilla", "isaacs"):
             out[name] = P.value_player(run_for(name), side)
         elif name == "madr-follow":
             if side != "pursuer":
@@ -251,9 +260,9 @@ def _resolve_players(names, side, system, grid, runs, args):
                 raise C.ConfigError("player madr-follow needs a run with objective follow in --runs")
             out[name] = P.follow_pursuer(system, run_for("madr"), follow, args.eps)
         elif name == "online-mpc":
-            src = next((tv for tv in runs if tv.config.objective == "avoid"), None)
+            src = next((tv for tv in runs if tv.config.objective == "avoid" and hasattr(tv, "model")), None)
             if src is None:
-                raise C.ConfigError("player online-mpc needs an avoid run in --runs")
+                raise C.ConfigError("player online-mpc needs a learned-value avoid run (not isaacs) in --runs")
             out[name] = P.mpc_player(src, side, dt=args.dt)
             print(f"online-mpc ({side}): {out[name].budget} value gradients per state per step, from the "
                   f"{src.config.method} run", file=sys.stderr)
@@ -344,7 +353,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--preset", default="quick", choices=PRESETS)
     t.add_argument("--config", help="a YAML config file instead of a preset")
     t.add_argument("--out", required=True, help="run directory (config.yaml, metrics.jsonl, checkpoint_*.npz)")
-    t.add_argument("--steps", type=int, help="total steps; the curriculum keeps its share of the run")
+    t.add_argument("--steps", type=int, help="total steps (isaacs: rounds); the curriculum keeps its share of the run")
     t.add_argument("--seed", type=int)
     t.add_argument("--objective", choices=("avoid", "follow"))
     t.add_argument("--set", action="append", metavar="FIELD=VALUE", help="override a config field, e.g. train.lr=1e-4")

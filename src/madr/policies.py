@@ -59,6 +59,10 @@ def value_gradient(trained, time_to_go: str | float = "full", game_duration: flo
 
 
 def value_player(trained, side: str, time_to_go: str | float = "full", game_duration: float | None = None):
+    """The learned value's optimal ``side``; an ISAACS run (no value gradient) plays its actor's mean action."""
+    if hasattr(trained, "policy"):
+        _check_side(side)
+        return trained.policy(side)
     return gradient_policy(trained.system, value_gradient(trained, time_to_go, game_duration), side)
 
 
@@ -126,6 +130,8 @@ def mpc_player(trained, side: str, samples: int = 50, iterations: int = 5, horiz
     Budget per call and state: ``samples x iterations x horizon_steps`` value gradients.
     """
     _check_side(side)
+    if not hasattr(trained, "model"):
+        raise ValueError(f"online MPC needs a learned value function; a {trained.config.method} run has none")
     perspective = "control" if side == "evader" else "disturbance"
     mpc = MPC(trained.system, trained.model.value, perspective=perspective, samples=samples, iterations=iterations,
               horizon_steps=horizon_steps, dt=dt)

@@ -17,8 +17,8 @@ import yaml
 from madr.pde import OBJECTIVES
 from madr.systems import SYSTEMS, system_parameters
 
-METHODS = ("vanilla", "mpc", "madr")
-MPC_PERSPECTIVES = {"vanilla": (), "mpc": ("control",), "madr": ("control", "disturbance")}
+METHODS = ("vanilla", "mpc", "madr", "isaacs")
+MPC_PERSPECTIVES = {"vanilla": (), "mpc": ("control",), "madr": ("control", "disturbance"), "isaacs": ()}
 PRESETS = ("quick", "paper")
 LR_DECAYS = ("none", "cosine", "linear")
 PDE_LOSSES = ("l1", "l2")
@@ -119,6 +119,60 @@ class MPCConfig:
 
 
 @dataclass
+class ISAACSConfig:
+    """ISAACS baseline (``--method isaacs``); ignored by the value-learning methods.
+
+    A round: every one of ``envs`` environments takes ``env_steps`` RK4 steps of
+    ``dt`` seconds (episodes end at failure or after ``episode_steps``), then
+    ``updates`` gradient steps on batches of ``batch_size`` transitions. The
+    first ``warmup_rounds`` play uniform random inputs and do not update. The
+    discount starts at ``gamma_start`` and every ``gamma_anneal_every`` rounds
+    moves 10x closer to 1 (0.9 -> 0.99 -> 0.999), capped at ``gamma_end``. The
+    controller updates every ``ctrl_every``-th round; every ``eval_every``
+    rounds the leaderboards (``leaderboard_size`` each) are re-ranked from a
+    safe-rate matrix over ``eval_states`` states and ``eval_steps`` steps
+    (0: the horizon). Episodes draw their disturbance from the board, or the
+    current actor with probability ``current_dstb_prob``.
+
+    Temperatures start at ``init_alpha`` = 0.01: one step moves the margin by
+    about ``dt`` x speed, so the critic's action gaps are ~0.01-0.1, and a
+    larger start (SAC's usual 1) drowns them in the entropy bonus; on the
+    tiny integrator test, 0.1 with actor lr 1e-4 left the controller at
+    |u| < 0.25 after 600 rounds, 0.01 with lr 1e-3 reached |u| = 0.9.
+    """
+
+    rounds: int = field(default=3000, metadata={"check": _int_at_least(1)})
+    envs: int = field(default=64, metadata={"check": _int_at_least(1)})
+    env_steps: int = field(default=8, metadata={"check": _int_at_least(1)})
+    updates: int = field(default=8, metadata={"check": _int_at_least(1)})
+    dt: float = field(default=0.05, metadata={"check": _positive_float})
+    episode_steps: int = field(default=100, metadata={"check": _int_at_least(1)})
+    warmup_rounds: int = field(default=20, metadata={"check": _int_at_least(0)})
+    buffer_size: int = field(default=200_000, metadata={"check": _int_at_least(1)})
+    batch_size: int = field(default=256, metadata={"check": _int_at_least(1)})
+    critic_width: int = field(default=128, metadata={"check": _int_at_least(1)})
+    critic_depth: int = field(default=3, metadata={"check": _int_at_least(1)})
+    actor_width: int = field(default=256, metadata={"check": _int_at_least(1)})
+    actor_depth: int = field(default=3, metadata={"check": _int_at_least(1)})
+    critic_lr: float = field(default=3e-4, metadata={"check": _positive_float})
+    actor_lr: float = field(default=1e-3, metadata={"check": _positive_float})
+    alpha_lr: float = field(default=1e-3, metadata={"check": _positive_float})
+    init_alpha: float = field(default=0.01, metadata={"check": _positive_float})
+    polyak: float = field(default=0.005, metadata={"check": _decay})
+    gamma_start: float = field(default=0.9, metadata={"check": _fraction})
+    gamma_end: float = field(default=0.999, metadata={"check": _fraction})
+    gamma_anneal_every: int = field(default=1000, metadata={"check": _int_at_least(1)})
+    ctrl_every: int = field(default=2, metadata={"check": _int_at_least(1)})
+    leaderboard_size: int = field(default=4, metadata={"check": _int_at_least(1)})
+    eval_every: int = field(default=250, metadata={"check": _int_at_least(1)})
+    eval_states: int = field(default=256, metadata={"check": _int_at_least(1)})
+    eval_steps: int = field(default=0, metadata={"check": _int_at_least(0)})
+    current_dstb_prob: float = field(default=0.5, metadata={"check": _fraction})
+    checkpoint_every: int = field(default=500, metadata={"check": _int_at_least(1)})
+    log_every: int = field(default=50, metadata={"check": _int_at_least(1)})
+
+
+@dataclass
 class RunConfig:
     system: str = field(default="dubins6d", metadata={"check": _one_of(sorted(SYSTEMS))})
     system_params: dict = field(default_factory=dict)
@@ -127,12 +181,13 @@ class RunConfig:
     model: ModelConfig = field(default_factory=ModelConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     mpc: MPCConfig = field(default_factory=MPCConfig)
+    isaacs: ISAACSConfig = field(default_factory=ISAACSConfig)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
 
-_SECTIONS = {"model": ModelConfig, "train": TrainConfig, "mpc": MPCConfig}
+_SECTIONS = {"model": ModelConfig, "train": TrainConfig, "mpc": MPCConfig, "isaacs": ISAACSConfig}
 
 
 def _build(cls, data: Any, prefix: str):
@@ -165,6 +220,11 @@ def config_from_dict(data: dict) -> RunConfig:
     cfg = _build(RunConfig, data, "")
     if not isinstance(cfg.system_params, dict):
         raise ConfigError("config error: system_params must be a mapping of constructor arguments")
+    i = cfg.isaacs
+    if i.gamma_end < i.gamma_start:
+        raise ConfigError(f"config error: isaacs.gamma_end ({i.gamma_end}) must be >= isaacs.gamma_start ({i.gamma_start})")
+    if i.gamma_end >= 1.0:
+        raise ConfigError(f"config error: isaacs.gamma_end must be < 1 (a discounted target), got {i.gamma_end}")
     allowed = system_parameters(cfg.system)
     for key in cfg.system_params:
         if key not in allowed:

@@ -164,7 +164,14 @@ class TrainResult:
 
 
 def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: bool = True) -> TrainResult:
-    """Train (or resume) a run in ``out_dir``; returns where the final checkpoint is."""
+    """Train (or resume) a run in ``out_dir``; returns where the final checkpoint is.
+
+    ``method: isaacs`` runs the adversarial actor-critic baseline (``madr.baselines.isaacs``) instead.
+    """
+    if cfg.method == "isaacs":
+        from madr.baselines.isaacs import train_isaacs
+
+        return train_isaacs(cfg, out_dir, resume=resume, progress=progress)
     out = Path(out_dir)
     latest = latest_checkpoint(out)
     if resume:
@@ -313,14 +320,22 @@ class TrainedValue:
         return self.model.value_and_grads(self.params, jnp.asarray(xs), jnp.asarray(taus))
 
 
-def load_value(path: str | Path) -> TrainedValue:
-    """Load a run directory (its newest checkpoint) or one checkpoint file."""
+def load_value(path: str | Path):
+    """Load a run directory (its newest checkpoint) or one checkpoint file.
+
+    Returns a ``TrainedValue``, or for an ISAACS run a ``madr.baselines.isaacs.ISAACSAgent`` (same
+    ``config``, ``system``, ``step``, ``meta`` and ``value(xs, taus)``; players through ``policy(side)``).
+    """
     path = Path(path)
     ckpt = latest_checkpoint(path) if path.is_dir() else path
     if ckpt is None or not ckpt.exists():
         raise RunDirError(f"no checkpoint found at {path}")
     saved = read_checkpoint(ckpt)
     cfg = config_from_dict(saved["config"])
+    if cfg.method == "isaacs":
+        from madr.baselines.isaacs import load_isaacs
+
+        return load_isaacs(saved)
     system, model = build_model(cfg)
     params = restore_tree(model.init(jax.random.PRNGKey(0)), saved["params"], "params")
     return TrainedValue(cfg, system, model, params, saved["step"], saved["meta"])

@@ -1,0 +1,1 @@
+"""Baselines users compare MADR against: ISAACS (adversarial soft actor-critic)."""
