@@ -9,7 +9,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from scipy.stats import norm
 
 from madr.baselines import isaacs as I
 from madr.baselines.leaderboard import Leaderboard, pool_scores, sample_slots, select_top
@@ -76,7 +75,8 @@ def test_tanh_gaussian_log_prob_matches_numerical_density():
     log_std = np.array([-0.5, 0.4, -2.0])
     ys = np.array([[0.1, -0.8, 0.02], [0.9, -0.99, -0.05], [-0.6, 0.3, 0.0]])
     h = 1e-6
-    cdf = lambda y: norm.cdf((np.arctanh(y) - mu) / np.exp(log_std))
+    phi = np.vectorize(lambda v: 0.5 * (1.0 + math.erf(v / math.sqrt(2.0))))  # standard normal CDF
+    cdf = lambda y: phi((np.arctanh(y) - mu) / np.exp(log_std))
     for y in ys:
         numeric = np.sum(np.log((cdf(y + h) - cdf(y - h)) / (2 * h)))
         z = jnp.arctanh(jnp.asarray(y, jnp.float32))

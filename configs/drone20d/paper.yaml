@@ -8,6 +8,6 @@ mpc: {samples: 100, iterations: 10, horizon_steps: 10, dt: 0.02, dataset_size: 3
 # ISAACS baseline (--method isaacs): 50,000 rounds of 64 environments x 8
 # steps and 8 updates = 25.6 M environment steps, 400,000 updates; the
 # discount anneals every 15,000 rounds. Not run on this project's CPU.
-isaacs: {rounds: 50000, envs: 64, env_steps: 8, updates: 8, dt: 0.05, episode_steps: 100, warmup_rounds: 100,
+isaacs: {rounds: 50000, envs: 64, env_steps: 8, updates: 8, dt: 0.02, episode_steps: 100, warmup_rounds: 100,
          batch_size: 256, buffer_size: 1000000, gamma_anneal_every: 15000, eval_every: 1000, leaderboard_size: 4,
          checkpoint_every: 1000}

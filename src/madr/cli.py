@@ -209,6 +209,7 @@ def cmd_evaluate_safety(args) -> int:
           f"disturbance = {m['disturbance']}")
     print("| metric | value |")
     print("|---|---:|")
+    print(f"| sampling box the value calls safe (V > 0) | {100 * m['claimed_safe_fraction']:.2f}% |")
     print(f"| safe rate | {100 * m['safe_rate']:.2f}% |")
     print(f"| safety overestimated (min l < V) | {100 * m['overestimated']:.2f}% |")
     print(f"| cost error mean / median / 5th pct | {m['cost_error_mean']:+.3f} / {m['cost_error_median']:+.3f} / "

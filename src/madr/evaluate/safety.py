@@ -5,7 +5,9 @@ box), roll out for the horizon T with the value's optimal control against
 the value's worst-case disturbance (both from ``grad_x V`` at the remaining
 time-to-go ``T - t``), RK4 at a fine ``dt``. Rollouts run in chunks of
 ``chunk`` states; each chunk compiles the game once, so the default plays
-100,000 rollouts in one compiled call. ``safe_rate`` = share whose
+100,000 rollouts in one compiled call. ``claimed_safe_fraction`` = share of
+the sampling box with ``V > 0`` (a conservative value scores a high safe
+rate on a small set: read the two together). ``safe_rate`` = share whose
 ``min_t l(x(t)) > 0``; the cost error is ``min_t l - V(x0, T)``: negative
 means the value overestimated safety.
 """
@@ -20,7 +22,8 @@ from madr.simulate import simulate
 
 
 def safe_states(trained, n: int, seed: int = 0, batch: int = 50_000, max_rounds: int = 200):
-    """n states with V(x, T) > 0 (uniform in the sampling box), and their values."""
+    """n states with V(x, T) > 0 (uniform in the sampling box), their values, and the share of sampled states
+    with V > 0 (the fraction of the box the value calls safe)."""
     system = trained.system
     T = system.horizon
     value = jax.jit(lambda xs: trained.value(xs, jnp.full(xs.shape[0], T)))
@@ -36,14 +39,14 @@ def safe_states(trained, n: int, seed: int = 0, batch: int = 50_000, max_rounds:
             break
     else:
         raise RuntimeError(f"only {total} of {n} sampled states have V > 0")
-    return np.concatenate(xs_out)[:n], np.concatenate(vs_out)[:n]
+    return np.concatenate(xs_out)[:n], np.concatenate(vs_out)[:n], float(total / (batch * (r + 1)))
 
 
 def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, chunk: int = 100_000,
                    disturbance: str = "value") -> dict:
     system = trained.system
     T = system.horizon
-    x0, v0 = safe_states(trained, n, seed)
+    x0, v0, claimed = safe_states(trained, n, seed)
     u_pol = P.value_player(trained, "evader", "remaining", T)
     if disturbance == "value":
         d_pol = P.value_player(trained, "pursuer", "remaining", T)
@@ -61,7 +64,8 @@ def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, 
         min_l.append(res.ls.min(axis=0)[: chunk - pad])
     min_l = np.concatenate(min_l)
     err = min_l - v0
-    out = {"n": int(n), "dt": dt, "disturbance": disturbance, "safe_rate": float(np.mean(min_l > 0)),
+    out = {"n": int(n), "dt": dt, "disturbance": disturbance, "claimed_safe_fraction": claimed,
+           "safe_rate": float(np.mean(min_l > 0)),
            "overestimated": float(np.mean(err < 0)), "cost_error_mean": float(err.mean()),
            "cost_error_p05": float(np.quantile(err, 0.05)), "cost_error_median": float(np.median(err))}
     if system.name == "quadrotor13d":
