@@ -117,8 +117,10 @@ def test_matchup_command_writes_tables_and_figures(tiny_runs, relative_grid, tmp
     assert all(0 <= v <= 100 for row in table["capture_rate"].values() for v in row.values())
     for name in ("capture_rate.csv", "capture_rate.md", "time_to_capture.csv", "capture_rate.png", "games.png"):
         assert (tmp_path / "m" / name).exists()
+    assert main(["matchup", "dubins6d", "--evaders", "sac", "--grid", str(g), "--runs", *runs]) == 2
+    assert "unknown player 'sac'" in capsys.readouterr().err
     assert main(["matchup", "dubins6d", "--evaders", "isaacs", "--grid", str(g), "--runs", *runs]) == 2
-    assert "unknown player 'isaacs'" in capsys.readouterr().err
+    assert "player isaacs needs a run with method isaacs" in capsys.readouterr().err
     # Long games from far-apart states keep the stationary policies past the training horizon.
     code = main(["matchup", "dubins6d", "--evaders", "madr,dp-walls", "--pursuers", "madr-follow", "--grid", str(g),
                  "--runs", *runs, "--initial", "far", "--n", "2", "--duration", "8", "--out", str(tmp_path / "long"),

@@ -243,7 +243,8 @@ def _resolve_players(names, side, system, grid, runs, args):
             if tv.config.method == method and tv.config.objective == objective:
                 return tv
         have = ", ".join(f"{tv.config.method}/{tv.config.objective}" for tv in runs) or "none"
-        raise C.ConfigError(f"player needs a {method} run with objective {objective} in --runs (have: {have})")
+        raise C.ConfigError(f"player {method} needs a run with method {method} and objective {objective} in --runs "
+                            f"(have: {have})")
 
     out = {}
     for name in names:
