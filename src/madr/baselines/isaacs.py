@@ -159,7 +159,7 @@ def make_round(nets: ISAACSNets, cfg: ISAACSConfig):
         else:
             yu, _ = nets.sample(learner["ctrl"], obs, ku)
             pool = jax.tree_util.tree_map(lambda p, c: p.at[-1].set(c), dstb_pool, learner["dstb"])
-            yd_all, _ = jax.vmap(lambda p, k: nets.sample(p, obs, k))(pool, jax.random.split(kd, slot_count(pool)))
+            yd_all, _ = jax.vmap(lambda p, k: nets.sample(p, obs, k))(pool, jax.random.split(kd, _slot_count(pool)))
             yd = yd_all[slot, jnp.arange(E)]
         l = system.batch_boundary(x)
         x2 = step_one(x, nets.control(yu), nets.disturbance(yd))
@@ -243,7 +243,7 @@ def make_round(nets: ISAACSNets, cfg: ISAACSConfig):
     return round_fn
 
 
-def slot_count(tree) -> int:
+def _slot_count(tree) -> int:
     return jax.tree_util.tree_leaves(tree)[0].shape[0]
 
 
