@@ -275,3 +275,42 @@ def test_cli_isaacs_train_matchup_and_safety(tmp_path, capsys):
     assert "needs a learned value function" in capsys.readouterr().err
     assert main(["matchup", "dubins6d", "--evaders", "isaacs", "--pursuers", "online-mpc", "--runs", str(run),
                  "--initial", "far", "--n", "2", "--out", str(tmp_path / "m2")]) == 2
+
+
+def test_environment_transitions_are_the_systems_rk4_steps():
+    """The replay buffer holds (x, y_u, y_d, l(x), x') with x' = RK4(x, u(y_u), d(y_d)) of the madr system, and
+    environments restart after a failed state."""
+    from madr.mpc import integrate
+    from madr.systems import make_system
+
+    system = make_system("dubins6d")
+    ic = C.ISAACSConfig(envs=32, env_steps=6, buffer_size=1000, critic_width=8, actor_width=8, dt=0.05,
+                        episode_steps=1000)
+    nets = I.ISAACSNets(system, ic)
+    learner = nets.init(jax.random.PRNGKey(0))
+    opt = I._opt_init(I._optimizers(ic), learner)
+    board = Leaderboard(learner["dstb"], 2)
+    pool, _ = board.pool(learner["dstb"])
+    env = I.reset_envs(system, jax.random.PRNGKey(1), ic.envs, board.filled, 0.5)
+    buf = I.empty_buffer(system, ic.buffer_size)
+    round_fn = I.make_round(nets, ic)
+    for explore in (True, False):
+        _, _, buf, env, _ = round_fn(learner, opt, buf, env, jax.tree_util.tree_map(jnp.asarray, pool),
+                                     jnp.asarray(board.filled), jax.random.PRNGKey(2), jnp.float32(0.9),
+                                     explore=explore, update=False)
+    n = int(buf["size"])
+    assert n == 2 * 6 * 32
+    x, yu, yd, l, x2 = (np.asarray(buf[k][:n]) for k in ("x", "yu", "yd", "l", "x2"))
+    u = cube_to_set(system.control_set, jnp.asarray(yu))
+    d = cube_to_set(system.disturbance_set, jnp.asarray(yd))
+    want = jax.vmap(lambda a, b, c: integrate(system, a, b, c, 0.05))(jnp.asarray(x), u, d)
+    np.testing.assert_allclose(x2, want, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(l, system.batch_boundary(jnp.asarray(x)), rtol=1e-6, atol=1e-6)
+    assert np.all(np.abs(np.asarray(u)) <= 1.9 + 1e-6)
+    # environment k's next stored state continues its trajectory unless it failed (then it restarts)
+    E = 32
+    assert (l[:-E] <= 0).sum() > 10  # the sampling box reaches past the arena walls: many starts fail
+    for s in range(n // E - 1):
+        cont = l[s * E:(s + 1) * E] > 0
+        np.testing.assert_array_equal(x[(s + 1) * E:(s + 2) * E][cont], x2[s * E:(s + 1) * E][cont])
+        assert not np.any(np.all(x[(s + 1) * E:(s + 2) * E][~cont] == x2[s * E:(s + 1) * E][~cont], axis=1))
