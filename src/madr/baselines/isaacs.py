@@ -349,6 +349,7 @@ def train_isaacs(cfg: RunConfig, out_dir, resume: bool = False, progress: bool =
     per_round = ic.envs * ic.env_steps
     bar = _progress(progress, ic.rounds, start)
     bar.set_description("isaacs")
+    bar.unit = "round"
     t0 = time.perf_counter()
     window: dict[str, list[float]] = {}
     last_ckpt = latest
