@@ -96,3 +96,7 @@ def test_cli_train_writes_run_directory_and_resumes(capsys, tmp_path):
     assert code == 0 and "done: 12 steps" in stdout
     code, _, err = run_cli(capsys, "train", "point2d", "--resume", "--out", str(out), "--steps", "20", "--no-progress")
     assert code == 1 and "train.steps: run has 12, asked 20" in err
+    code, stdout, _ = run_cli(capsys, "plot", "training", str(out))
+    assert code == 0 and (out / "training.png").stat().st_size > 10_000
+    code, _, err = run_cli(capsys, "plot", "training", str(tmp_path))
+    assert code == 2 and "no metrics.jsonl" in err

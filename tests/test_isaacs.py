@@ -268,6 +268,9 @@ def test_cli_isaacs_train_matchup_and_safety(tmp_path, capsys):
     assert code == 0
     table = json.loads(out)["capture_rate"]
     assert set(table) == {"isaacs", "zero"} and set(table["isaacs"]) == {"isaacs", "zero"}
+    assert main(["plot", "training", str(run), "--out", str(tmp_path / "t.png")]) == 0
+    assert (tmp_path / "t.png").stat().st_size > 10_000
+    capsys.readouterr()
     code = main(["evaluate", "safety", str(run), "--n", "64", "--dt", "0.05", "--json"])
     out, _ = capsys.readouterr()
     assert code == 0 and 0.0 <= json.loads(out)["safe_rate"] <= 1.0

@@ -1,4 +1,4 @@
-"""Command line: ``madr systems | train | grid | evaluate brt | matchup | plot brt | plot game``.
+"""Command line: ``madr systems | train | grid | evaluate brt|safety | matchup | plot brt|game|training``.
 
 Errors a user can fix (bad config, unknown system, run directory conflicts,
 divergence) print one line starting with ``madr: error:`` and exit 2 (usage)
@@ -221,6 +221,22 @@ def cmd_evaluate_safety(args) -> int:
     return 0
 
 
+def cmd_plot_training(args) -> int:
+    from madr.plots import plot_training
+    from madr.training import config as C
+
+    run = Path(args.run)
+    if not (run / "metrics.jsonl").is_file():
+        raise C.ConfigError(f"{run} has no metrics.jsonl (a run directory from `madr train`)")
+    out = Path(args.out) if args.out else run / "training.png"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        print(plot_training(run, out))
+    except ValueError as exc:
+        raise C.ConfigError(str(exc)) from None
+    return 0
+
+
 def cmd_plot_brt(args) -> int:
     from madr.plots import plot_brt
 
@@ -409,6 +425,10 @@ def build_parser() -> argparse.ArgumentParser:
     _matchup_arguments(pg, n_default=3)
     pg.add_argument("--out", default="runs/games.png", help="PNG path")
     pg.set_defaults(func=cmd_plot_game)
+    pt = psub.add_parser("training", help="training curves of a run (losses, curriculum; ISAACS: leaderboard)")
+    pt.add_argument("run")
+    pt.add_argument("--out", help="PNG path (default: RUN/training.png)")
+    pt.set_defaults(func=cmd_plot_training)
     pb = psub.add_parser("brt", help="zero-level sets, learned against grid, on 2D slices")
     pb.add_argument("run")
     pb.add_argument("--grid", required=True)

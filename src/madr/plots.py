@@ -141,3 +141,69 @@ def plot_cost_error(errors: np.ndarray, path: Path, title: str) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def read_metrics(run_dir: Path) -> tuple[list[dict], list[dict]]:
+    """A run's ``metrics.jsonl`` as (logged rows, events); lines cut short by a kill are skipped."""
+    import json
+
+    rows, events = [], []
+    for line in (Path(run_dir) / "metrics.jsonl").read_text().splitlines():
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        (events if "event" in rec else rows).append(rec)
+    return rows, events
+
+
+def plot_training(run_dir: str | Path, path: Path) -> Path:
+    """Training curves of any run. Value methods: losses (PDE, MPC) and the curriculum's tau_max against steps.
+    ISAACS: critic loss, the best leaderboard controller's safe rate and the discount against rounds."""
+    rows, events = read_metrics(run_dir)
+    if not rows:
+        raise ValueError(f"{run_dir}: metrics.jsonl has no logged steps yet")
+    step = np.array([r["step"] for r in rows])
+    col = lambda k: np.array([r.get(k, np.nan) for r in rows], float)
+    fig, axes = plt.subplots(1, 3, figsize=(15, 3.8))
+    isaacs = "critic_loss" in rows[-1] or "fail_rate" in rows[-1]
+    if isaacs:
+        axes[0].semilogy(step, col("critic_loss"), label="critic (TD) loss")
+        axes[0].set_title("critic loss")
+        board = [e for e in events if e.get("event") == "leaderboard"]
+        if board:
+            axes[1].plot([e["step"] for e in board], [100 * max(e["board_ctrl_safe_rate"]) for e in board], "o-",
+                         label="best controller vs disturbance board")
+            axes[1].plot([e["step"] for e in board], [100 * e["ctrl_scores"][-1] for e in board], "x--",
+                         label="current controller")
+        axes[1].set_ylabel("safe rate (%)")
+        axes[1].set_title("leaderboard (safe-rate matrix)")
+        axes[2].plot(step, 1.0 - col("gamma"), label="1 - gamma (discount)")
+        axes[2].plot(step, col("alpha_ctrl"), label="alpha (controller)")
+        axes[2].plot(step, col("alpha_dstb"), label="alpha (disturbance)")
+        axes[2].set_yscale("log")
+        axes[2].set_title("discount and temperatures")
+        xlabel = "round"
+    else:
+        axes[0].semilogy(step, col("loss"), label="total")
+        axes[0].semilogy(step, col("pde_loss"), label="PDE")
+        if np.isfinite(col("mpc_loss")).any():
+            axes[0].semilogy(step, col("mpc_loss"), label="MPC")
+        axes[0].set_title("loss")
+        axes[1].plot(step, col("tau_max"), label="curriculum tau_max (s)")
+        for e in events:
+            if e.get("event") == "dataset":
+                axes[1].axvline(e["step"], color="0.8", lw=0.8)
+        axes[1].set_title("curriculum (grey: MPC datasets)")
+        axes[2].plot(step, col("wall_s"), label="wall (s)")
+        axes[2].set_title("wall time")
+        xlabel = "step"
+    for ax in axes:
+        ax.set_xlabel(xlabel)
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+    fig.suptitle(str(run_dir))
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
