@@ -350,7 +350,7 @@ def cmd_matchup(args) -> int:
     else:
         print(f"capture rate (%), {which}, {duration:g} s, dt {args.dt}")
         print(Mt.table_markdown(table, "capture_rate", ".0f"))
-        print(f"\nmean time to capture (s), over captured runs")
+        print("\nmean time to capture (s), over captured runs")
         print(Mt.table_markdown(table, "time_to_capture", ".2f"))
         print(f"\ntables, heatmap and trajectories in {out}")
     return 0

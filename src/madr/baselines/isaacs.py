@@ -46,8 +46,8 @@ from madr.baselines.sac import (
 )
 from madr.mpc import integrate
 from madr.systems import System, make_system
-from madr.training.checkpoint import latest_checkpoint, read_checkpoint, restore_tree, save_checkpoint
-from madr.training.config import ISAACSConfig, RunConfig, config_from_dict, save_config
+from madr.training.checkpoint import restore_tree, save_checkpoint
+from madr.training.config import ISAACSConfig, RunConfig, config_from_dict
 
 
 # ----- mathematics ---------------------------------------------------------------
@@ -293,22 +293,10 @@ def eval_states(system: System, n: int, seed: int) -> np.ndarray:
 def train_isaacs(cfg: RunConfig, out_dir, resume: bool = False, progress: bool = True):
     """``madr train SYSTEM --method isaacs``: rounds of collection and updates; same run directory, checkpoints,
     resume, metrics and progress bar as the value-learning methods. One "step" in file names is one round."""
-    from madr.training.trainer import (
-        RunDirError, TrainingDiverged, TrainResult, _all_finite, _config_diff, _progress, _trim_metrics,
-    )
+    from madr.training.trainer import TrainingDiverged, TrainResult, _all_finite, _progress, check_run_dir, open_run_dir
 
     out = Path(out_dir)
-    latest = latest_checkpoint(out)
-    if resume:
-        if latest is None:
-            raise RunDirError(f"nothing to resume: {out} has no checkpoint_*.npz")
-        saved = read_checkpoint(latest)
-        saved_cfg = config_from_dict(saved["config"])
-        if saved_cfg != cfg:
-            raise RunDirError(f"--resume continues the run's own config; these differ: "
-                              f"{_config_diff(saved_cfg.to_dict(), cfg.to_dict())}")
-    elif latest is not None:
-        raise RunDirError(f"{out} already holds a run ({latest.name}); pass --resume to continue it or choose a new --out")
+    saved, latest = check_run_dir(cfg, out, resume)
 
     ic, seed = cfg.isaacs, cfg.train.seed
     system = make_system(cfg.system, **cfg.system_params)
@@ -332,13 +320,7 @@ def train_isaacs(cfg: RunConfig, out_dir, resume: bool = False, progress: bool =
         start = saved["step"]
         prior_wall = float(saved["meta"].get("wall_s", 0.0))
 
-    out.mkdir(parents=True, exist_ok=True)
-    save_config(cfg, out / "config.yaml")
-    metrics_path = out / "metrics.jsonl"
-    if resume:
-        _trim_metrics(metrics_path, start)
-    elif metrics_path.exists():
-        metrics_path.unlink()
+    metrics_path = open_run_dir(cfg, out, resume, start)
 
     meta = {"system": system.name, "objective": cfg.objective, "method": "isaacs", "madr_version": __version__,
             "backend": jax.default_backend()}

@@ -163,6 +163,39 @@ class TrainResult:
     checkpoint: Path
 
 
+def check_run_dir(cfg: RunConfig, out: Path, resume: bool):
+    """``(saved, latest)``: the newest checkpoint's contents to resume from (None for a fresh run) and its path.
+
+    Raises ``RunDirError`` when the directory does not fit the request: nothing to
+    resume, a different config on resume, or an existing run without ``resume``.
+    """
+    latest = latest_checkpoint(out)
+    if resume:
+        if latest is None:
+            raise RunDirError(f"nothing to resume: {out} has no checkpoint_*.npz")
+        saved = read_checkpoint(latest)
+        saved_cfg = config_from_dict(saved["config"])
+        if saved_cfg != cfg:
+            diff = _config_diff(saved_cfg.to_dict(), cfg.to_dict())
+            raise RunDirError(f"--resume continues the run's own config; these differ: {diff}")
+        return saved, latest
+    if latest is not None:
+        raise RunDirError(f"{out} already holds a run ({latest.name}); pass --resume to continue it or choose a new --out")
+    return None, None
+
+
+def open_run_dir(cfg: RunConfig, out: Path, resume: bool, start: int) -> Path:
+    """Create ``out``, write ``config.yaml``, and trim (resume from ``start``) or clear ``metrics.jsonl``."""
+    out.mkdir(parents=True, exist_ok=True)
+    save_config(cfg, out / "config.yaml")
+    metrics_path = out / "metrics.jsonl"
+    if resume:
+        _trim_metrics(metrics_path, start)
+    elif metrics_path.exists():
+        metrics_path.unlink()
+    return metrics_path
+
+
 def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: bool = True) -> TrainResult:
     """Train (or resume) a run in ``out_dir``; returns where the final checkpoint is.
 
@@ -173,17 +206,7 @@ def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: b
 
         return train_isaacs(cfg, out_dir, resume=resume, progress=progress)
     out = Path(out_dir)
-    latest = latest_checkpoint(out)
-    if resume:
-        if latest is None:
-            raise RunDirError(f"nothing to resume: {out} has no checkpoint_*.npz")
-        saved = read_checkpoint(latest)
-        saved_cfg = config_from_dict(saved["config"])
-        if saved_cfg != cfg:
-            diff = _config_diff(saved_cfg.to_dict(), cfg.to_dict())
-            raise RunDirError(f"--resume continues the run's own config; these differ: {diff}")
-    elif latest is not None:
-        raise RunDirError(f"{out} already holds a run ({latest.name}); pass --resume to continue it or choose a new --out")
+    saved, latest = check_run_dir(cfg, out, resume)
 
     system, model = build_model(cfg)
     optimizer = make_optimizer(cfg.train)
@@ -200,13 +223,7 @@ def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: b
         prior_wall = float(saved["meta"].get("wall_s", 0.0))
         supervisor.generation_s = float(saved["meta"].get("mpc_gen_s", 0.0))
 
-    out.mkdir(parents=True, exist_ok=True)
-    save_config(cfg, out / "config.yaml")
-    metrics_path = out / "metrics.jsonl"
-    if resume:
-        _trim_metrics(metrics_path, start)
-    elif metrics_path.exists():
-        metrics_path.unlink()
+    metrics_path = open_run_dir(cfg, out, resume, start)
 
     tc = cfg.train
     meta = {"system": system.name, "objective": cfg.objective, "method": cfg.method, "madr_version": __version__,
