@@ -46,7 +46,7 @@ from madr.baselines.sac import (
 )
 from madr.mpc import integrate
 from madr.systems import System, make_system
-from madr.training.checkpoint import restore_tree, save_checkpoint
+from madr.training.checkpoint import restore_tree
 from madr.training.config import ISAACSConfig, RunConfig, config_from_dict
 
 
@@ -293,7 +293,9 @@ def eval_states(system: System, n: int, seed: int) -> np.ndarray:
 def train_isaacs(cfg: RunConfig, out_dir, resume: bool = False, progress: bool = True):
     """``madr train SYSTEM --method isaacs``: rounds of collection and updates; same run directory, checkpoints,
     resume, metrics and progress bar as the value-learning methods. One "step" in file names is one round."""
-    from madr.training.trainer import TrainingDiverged, TrainResult, _all_finite, _progress, check_run_dir, open_run_dir
+    from madr.training.trainer import (
+        TrainingDiverged, TrainResult, _progress, check_run_dir, open_run_dir, save_finite_checkpoint,
+    )
 
     out = Path(out_dir)
     saved, latest = check_run_dir(cfg, out, resume)
@@ -391,14 +393,10 @@ def train_isaacs(cfg: RunConfig, out_dir, resume: bool = False, progress: bool =
                 metrics.flush()
                 window = {}
             if done % ic.checkpoint_every == 0 or done == ic.rounds:
-                if not _all_finite(learner):
-                    bar.close()
-                    raise TrainingDiverged(f"parameters became non-finite at round {done}; not saved. "
-                                           f"Last good checkpoint: {last_ckpt.name if last_ckpt else 'none'}")
-                last_ckpt = save_checkpoint(out, done, learner, opt, cfg.to_dict(),
-                                            {**meta, "wall_s": wall, "loss": critic_loss,
-                                             "env_steps": done * per_round},
-                                            keep=cfg.train.keep_checkpoints, extra=state_arrays())
+                last_ckpt = save_finite_checkpoint(
+                    out, done, learner, opt, cfg, {**meta, "wall_s": wall, "loss": critic_loss,
+                                                   "env_steps": done * per_round},
+                    state_arrays(), last_ckpt, bar, unit="round")
     bar.close()
     wall = prior_wall + time.perf_counter() - t0
     summary = {"steps": ic.rounds, "final_loss": critic_loss, "wall_s": round(wall, 2),

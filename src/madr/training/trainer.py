@@ -196,6 +196,18 @@ def open_run_dir(cfg: RunConfig, out: Path, resume: bool, start: int) -> Path:
     return metrics_path
 
 
+def save_finite_checkpoint(out: Path, step: int, params, opt_state, cfg: RunConfig, meta: dict, extra: dict,
+                           last: Path | None, bar, unit: str = "step") -> Path:
+    """Write ``checkpoint_<step>.npz`` unless ``params`` hold a NaN/inf: then close ``bar`` and raise
+    ``TrainingDiverged`` naming the last good checkpoint (nothing non-finite is ever saved)."""
+    if not _all_finite(params):
+        bar.close()
+        raise TrainingDiverged(f"parameters became non-finite at {unit} {step}; not saved. "
+                               f"Last good checkpoint: {last.name if last else 'none'}")
+    return save_checkpoint(out, step, params, opt_state, cfg.to_dict(), meta, keep=cfg.train.keep_checkpoints,
+                           extra=extra)
+
+
 def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: bool = True) -> TrainResult:
     """Train (or resume) a run in ``out_dir``; returns where the final checkpoint is.
 
@@ -282,14 +294,10 @@ def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: b
                 metrics.flush()
                 window = []
             if done % tc.checkpoint_every == 0 or done == tc.steps:
-                if not _all_finite(params):
-                    bar.close()
-                    raise TrainingDiverged(f"parameters became non-finite at step {done}; not saved. "
-                                           f"Last good checkpoint: {last_ckpt.name if last_ckpt else 'none'}")
-                last_ckpt = save_checkpoint(out, done, params, opt_state, cfg.to_dict(),
-                                            {**meta, "wall_s": wall, "loss": loss_value,
-                                             "mpc_gen_s": supervisor.generation_s},
-                                            keep=tc.keep_checkpoints, extra=supervisor.state_arrays())
+                last_ckpt = save_finite_checkpoint(
+                    out, done, params, opt_state, cfg, {**meta, "wall_s": wall, "loss": loss_value,
+                                                        "mpc_gen_s": supervisor.generation_s},
+                    supervisor.state_arrays(), last_ckpt, bar)
     bar.close()
     wall = prior_wall + time.perf_counter() - t0
     summary = {"steps": tc.steps, "final_loss": loss_value, "wall_s": round(wall, 2),
