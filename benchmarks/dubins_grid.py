@@ -17,7 +17,7 @@ import resource
 import numpy as np
 
 from madr.evaluate.brt import dubins_slice_states
-from madr.grid import lifted_value, solve_grid
+from madr.grid import lifted_value, solve_game
 from madr.systems import make_system
 
 HORIZONS = (0.5, 1.0, 2.0, 3.0)
@@ -31,7 +31,8 @@ def main() -> None:
     ap.add_argument("--n-xy", type=int, default=121)
     ap.add_argument("--n-psi", type=int, default=72)
     args = ap.parse_args()
-    rel = make_system("dubins_relative3d", extent=args.extent, speed=args.speed)
+    game = make_system("dubins6d_nowalls", speed=args.speed)
+    rel = game.reduction(extent=args.extent).system
     taus = np.arange(0.0, 3.0 + 1e-9, 0.5)
     x6, _ = dubins_slice_states(args.n_xy, args.n_psi)
     print(f"# dubins_relative3d, speed {args.speed} m/s, capture radius {rel.capture_radius} m, "
@@ -40,12 +41,12 @@ def main() -> None:
     print(f"| grid | spacing m | solve s | peak MB | {head} | nodes, tau=3 s |")
     print("|" + "---:|" * (5 + len(HORIZONS)))
     for size in map(int, args.sizes.split(",")):
-        sol = solve_grid(rel, size, taus, progress=False)
-        sol.settings["lifted_from"] = "dubins6d_nowalls"
+        sol = solve_game(game, size, taus, reduction_options={"extent": args.extent}, spec="dubins6d_nowalls",
+                         system_params={"speed": args.speed}, progress=False)
         vols = []
         for h in HORIZONS:
             k = int(np.argmin(np.abs(taus - h)))
-            v = np.concatenate([np.asarray(lifted_value(sol, x6[i:i + 65536], k)) for i in range(0, len(x6), 65536)])
+            v = np.concatenate([np.asarray(lifted_value(sol, x6[i:i + 65536], k, game)) for i in range(0, len(x6), 65536)])
             vols.append(100 * np.mean(v <= 0))
         ax = sol.axes[0]
         inside = (np.abs(ax) <= 1.5 + 1e-9)

@@ -33,7 +33,7 @@ def main() -> None:
 
     from madr import policies as P
     from madr.simulate import simulate
-    from madr.training.trainer import load_value
+    from madr.training import load_value
 
     runs = {}
     for item in args.runs:

@@ -12,7 +12,7 @@ from madr.grid import lifted_value, solve_grid
 from madr.simulate import simulate
 from madr.systems import Dubins6D, make_system
 from madr.training.config import config_from_dict
-from madr.training.trainer import load_value, train
+from madr.training import load_value, train
 
 
 def test_dubins_speed_is_conserved_and_headings_wrapped():

@@ -16,7 +16,7 @@ from madr.baselines.sac import cube_to_set, sample_tanh_gaussian, tanh_gaussian_
 from madr.sets import Ball, Box
 from madr.training import config as C
 from madr.training.checkpoint import read_checkpoint
-from madr.training.trainer import RunDirError, load_value, train
+from madr.training import RunDirError, load_value, train
 
 
 # ----- the discounted safety Bellman target ---------------------------------------

@@ -12,7 +12,7 @@ from madr.systems import Integrator1D, make_system
 from madr.training.checkpoint import list_checkpoints, read_checkpoint
 from madr.training.config import MPCConfig, TrainConfig, config_from_dict
 from madr.training.supervision import dataset_schedule
-from madr.training.trainer import load_value, train
+from madr.training import load_value, train
 
 SYS = Integrator1D()  # u in [-0.5, 0.5], d in [-1, 1], failure |x| <= 0.5
 AVOID = lambda params, x, tau: jnp.maximum(jnp.abs(x[0]) - 0.5 * tau, 0.0) - SYS.radius

@@ -4,7 +4,7 @@ import json
 from madr.cli import main
 from madr.evaluate.safety import safety_metrics
 from madr.training.config import config_from_dict
-from madr.training.trainer import load_value, train
+from madr.training import load_value, train
 
 
 def test_learned_safe_set_is_safe_and_cli_reports(tmp_path, capsys):

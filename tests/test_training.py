@@ -9,7 +9,7 @@ import pytest
 
 from madr.training.checkpoint import list_checkpoints, read_checkpoint
 from madr.training.config import config_from_dict
-from madr.training.trainer import RunDirError, TrainingDiverged, load_value, train
+from madr.training import RunDirError, TrainingDiverged, load_value, train
 
 
 def tiny(system="integrator1d", **train_over):

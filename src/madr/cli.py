@@ -1,12 +1,16 @@
 """Command line: ``madr systems | train | grid | evaluate brt|safety | matchup | plot brt|game|training``.
 
-Errors a user can fix (bad config, unknown system, run directory conflicts,
-divergence) print one line starting with ``madr: error:`` and exit 2 (usage)
-or 1 (run failure); no traceback.
+The CLI parses, calls library functions and prints. SYSTEM is a system spec
+(a name, an entry point of the ``madr.systems`` group, or an import path
+``package.module:factory``; the current directory is searched last for the
+module). Errors a user can fix (bad config, unknown system, run directory
+conflicts, divergence) print one line starting with ``madr: error:`` and
+exit 2 (usage) or 1 (run failure); no traceback.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -26,14 +30,18 @@ def _parse_set(items: list[str]) -> dict:
 
 
 def cmd_systems(args) -> int:
-    from madr.systems import SYSTEMS, make_system
+    from madr.systems import known_names, make_system
     from madr.training.config import available_presets
 
     rows = []
-    for name in sorted(SYSTEMS):
-        s = make_system(name)
-        rows.append((name, str(s.state_dim), str(s.control_dim), str(s.disturbance_dim), f"{s.horizon:g}",
-                     ",".join(available_presets(name)) or "-"))
+    for name in known_names():
+        try:
+            sy = make_system(name)
+        except ValueError as exc:
+            rows.append((name, "-", "-", "-", "-", f"cannot build: {exc}"))
+            continue
+        rows.append((name, str(sy.state_dim), str(sy.control_dim), str(sy.disturbance_dim), f"{sy.horizon:g}",
+                     ",".join(available_presets(name, args.preset_dir or ())) or "-"))
     head = ("system", "state", "control", "disturbance", "horizon_s", "presets")
     widths = [max(len(r[i]) for r in rows + [head]) for i in range(len(head))]
     for r in [head] + rows:
@@ -43,12 +51,9 @@ def cmd_systems(args) -> int:
 
 def cmd_train(args) -> int:
     from madr.training import config as C
-    from madr.training.trainer import train
+    from madr.training import train
 
     overrides = _parse_set(args.set or [])
-    isaacs = args.method == "isaacs"
-    if args.steps is not None:
-        overrides["isaacs.rounds" if isaacs else "train.steps"] = args.steps
     if args.seed is not None:
         overrides["train.seed"] = args.seed
     if args.objective is not None:
@@ -63,16 +68,22 @@ def cmd_train(args) -> int:
             raise C.ConfigError(f"--resume: {out} is a {cfg.system} run, not {args.system}")
     elif args.config:
         data = C.load_yaml(Path(args.config))
+        if not isinstance(data, dict):
+            raise C.ConfigError(f"{args.config} must hold a mapping of config fields, got {type(data).__name__}")
         data.setdefault("system", args.system)
+        if data["system"] != args.system:
+            raise C.ConfigError(f"--config {args.config} is for system {data['system']!r}, but the command line "
+                                f"names {args.system!r}")
         cfg = C.config_from_dict(data)
     else:
-        cfg = C.load_preset(args.system, args.preset)
+        cfg = C.load_preset(args.system, args.preset, args.preset_dir or ())
     if args.method != cfg.method:
         overrides["method"] = args.method
-    if args.steps is not None and not args.resume and not isaacs and "train.curriculum_steps" not in overrides:
-        # Keep the preset's curriculum shape: tau_max reaches T at the same fraction of the run.
-        frac = min(1.0, cfg.train.curriculum_steps / cfg.train.steps)
-        overrides["train.curriculum_steps"] = max(1, round(frac * args.steps))
+    if args.steps is not None:
+        if args.resume:
+            overrides["isaacs.rounds" if args.method == "isaacs" else "train.steps"] = args.steps
+        else:
+            overrides = C.steps_overrides(cfg, args.method, args.steps, overrides)
     if overrides:
         cfg = C.apply_overrides(cfg, overrides)
     if not args.quiet and cfg.method == "isaacs":
@@ -94,22 +105,19 @@ def cmd_train(args) -> int:
 def cmd_grid(args) -> int:
     import numpy as np
 
-    from madr.grid import REDUCTIONS, solve_grid
-    from madr.systems import make_system
+    from madr.grid import solve_game
+    from madr.systems import make_system, system_parameters
     from madr.training import config as C
 
-    name = args.system
-    lifted = None
-    if name in REDUCTIONS:
-        lifted = name
-        name, _ = REDUCTIONS[name]()
-        print(f"{args.system}: solving the exact reduction {name} (walls ignored: the relative game is wall-free)",
-              file=sys.stderr)
     params = _parse_set(args.param or [])
-    try:
-        system = make_system(name, **params)
-    except (ValueError, TypeError) as exc:
-        raise C.ConfigError(str(exc)) from None
+    allowed = system_parameters(args.system)
+    system_params = {k: v for k, v in params.items() if allowed is None or k in allowed}
+    system = make_system(args.system, **system_params)
+    options = {k: v for k, v in params.items() if k not in system_params}
+    unknown = [k for k in options if k not in system.reduction_options()]
+    if unknown:
+        raise C.ConfigError(f"--param {unknown[0]}: not a parameter of {args.system} (allowed: "
+                            f"{', '.join(list(allowed or []) + list(system.reduction_options()))})")
     if args.grid < 5:
         raise C.ConfigError(f"--grid must be >= 5 points per dimension, got {args.grid}")
     if args.times < 2:
@@ -117,20 +125,25 @@ def cmd_grid(args) -> int:
     horizon = args.horizon if args.horizon is not None else system.horizon
     if horizon <= 0:
         raise C.ConfigError(f"--horizon must be > 0 seconds, got {horizon}")
+    try:
+        red = system.reduction(**options)
+    except (TypeError, ValueError) as exc:
+        raise C.ConfigError(f"--param: {exc}") from None
+    if red is not None:
+        print(f"{args.system}: solving the exact reduction {red.system.name} ({red.note})", file=sys.stderr)
     taus = np.linspace(0.0, horizon, args.times)
     try:
-        sol = solve_grid(system, args.grid, taus, objective=args.objective, accuracy=args.accuracy,
+        sol = solve_game(system, args.grid, taus, objective=args.objective, accuracy=args.accuracy,
+                         reduction_options=options, spec=args.system, system_params=system_params,
                          progress=not args.no_progress)
     except ValueError as exc:
         raise C.ConfigError(str(exc)) from None
-    if lifted:
-        sol.settings["lifted_from"] = lifted
     sol.save(args.out)
     import resource
 
     cells = int(np.prod(sol.values.shape[1:]))
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"grid {name}: {sol.settings['shape']} ({cells:,} cells), {len(taus)} times to tau={horizon:g} s, "
+    print(f"grid {sol.system_name}: {sol.settings['shape']} ({cells:,} cells), {len(taus)} times to tau={horizon:g} s, "
           f"{args.objective}, accuracy={args.accuracy}: solved in {sol.settings['solve_s']:.1f} s, "
           f"values {sol.values.nbytes / 2**20:.1f} MB, peak process memory {peak_mb:,.0f} MB -> {args.out}")
     return 0
@@ -139,7 +152,7 @@ def cmd_grid(args) -> int:
 def _load_run_and_grid(args):
     from madr.grid import GridSolution
     from madr.training import config as C
-    from madr.training.trainer import load_value
+    from madr.training import load_value
 
     if not Path(args.grid).is_file():
         raise C.ConfigError(f"--grid {args.grid} does not exist (make one with `madr grid SYSTEM --out FILE.npz`)")
@@ -188,7 +201,7 @@ def cmd_evaluate_safety(args) -> int:
     from madr.evaluate.safety import safety_metrics
     from madr.plots import plot_cost_error
     from madr.training import config as C
-    from madr.training.trainer import load_value
+    from madr.training import load_value
 
     if args.n < 1 or args.dt <= 0:
         raise C.ConfigError(f"--n must be >= 1 and --dt > 0, got {args.n}, {args.dt}")
@@ -214,9 +227,10 @@ def cmd_evaluate_safety(args) -> int:
     print(f"| safety overestimated (min l < V) | {100 * m['overestimated']:.2f}% |")
     print(f"| cost error mean / median / 5th pct | {m['cost_error_mean']:+.3f} / {m['cost_error_median']:+.3f} / "
           f"{m['cost_error_p05']:+.3f} |")
-    if m.get("high_speed_n"):
-        print(f"| high-speed subset (|v| >= 3, towards the pillar), n = {m['high_speed_n']} | "
-              f"{100 * m['high_speed_safe_rate']:.2f}% |")
+    for name, description in m.get("subsets", {}).items():
+        rate = m[f"{name}_safe_rate"]
+        print(f"| {name.replace('_', '-')} subset ({description}), n = {m[f'{name}_n']} | "
+              + ("-" if rate is None else f"{100 * rate:.2f}%") + " |")
     print(f"histogram: {png}")
     return 0
 
@@ -240,93 +254,62 @@ def cmd_plot_training(args) -> int:
 def cmd_plot_brt(args) -> int:
     from madr.plots import plot_brt
 
+    from madr.training import config as C
+
     trained, grid = _load_run_and_grid(args)
     out = Path(args.out) if args.out else Path(args.run) / "plots"
-    for path in plot_brt(trained, grid, out):
+    try:
+        paths = plot_brt(trained, grid, out)
+    except ValueError as exc:
+        raise C.ConfigError(str(exc)) from None
+    for path in paths:
         print(path)
     return 0
 
 
-PLAYERS = ("dp", "dp-walls", "madr", "mpc", "vanilla", "isaacs", "madr-follow", "online-mpc", "zero", "random")
-
-
-def _resolve_players(names, side, system, grid, runs, args):
-    from madr import policies as P
-    from madr.training import config as C
-
-    def run_for(method, objective="avoid"):
-        for tv in runs:
-            if tv.config.method == method and tv.config.objective == objective:
-                return tv
-        have = ", ".join(f"{tv.config.method}/{tv.config.objective}" for tv in runs) or "none"
-        raise C.ConfigError(f"player {method} needs a run with method {method} and objective {objective} in --runs "
-                            f"(have: {have})")
-
-    out = {}
-    for name in names:
-        if name in ("dp", "dp-walls"):
-            if grid is None:
-                raise C.ConfigError(f"player {name} needs --grid")
-            out[name] = P.grid_player(system, grid, side, walls=name == "dp-walls")
-        elif name in ("madr", "mpc", "vanilla", "isaacs"):
-            out[name] = P.value_player(run_for(name), side)
-        elif name == "madr-follow":
-            if side != "pursuer":
-                raise C.ConfigError("madr-follow is a pursuer")
-            follow = next((tv for tv in runs if tv.config.objective == "follow"), None)
-            if follow is None:
-                raise C.ConfigError("player madr-follow needs a run with objective follow in --runs")
-            out[name] = P.follow_pursuer(system, run_for("madr"), follow, args.eps)
-        elif name == "online-mpc":
-            src = next((tv for tv in runs if tv.config.objective == "avoid" and hasattr(tv, "model")), None)
-            if src is None:
-                raise C.ConfigError("player online-mpc needs a learned-value avoid run (not isaacs) in --runs")
-            out[name] = P.mpc_player(src, side, dt=args.dt)
-            print(f"online-mpc ({side}): {out[name].budget} value gradients per state per step, from the "
-                  f"{src.config.method} run", file=sys.stderr)
-        elif name == "zero":
-            out[name] = P.constant_player(system, side)
-        elif name == "random":
-            out[name] = P.random_player(system, side, args.seed, args.dt)
-        else:
-            raise C.ConfigError(f"unknown player {name!r} (allowed: {', '.join(PLAYERS)})")
-    return out
-
-
 def _matchup_setup(args):
     from madr.evaluate import matchup as Mt
+    from madr.evaluate.brt import check_grid_matches
+    from madr.evaluate.players import PlayerError, make_players
     from madr.grid import GridSolution
-    from madr.systems import make_system
+    from madr.systems import fingerprint, game_difference, make_system
     from madr.training import config as C
-    from madr.training.trainer import load_value
+    from madr.training import load_value
 
-    try:
-        system = make_system(args.system)
-    except ValueError as exc:
-        raise C.ConfigError(str(exc)) from None
-    if getattr(system, "arena", None) is None:
-        raise C.ConfigError(f"matchup needs a pursuit-evasion game with an arena (dubins6d); {system.name} is not one")
-    grid = GridSolution.load(args.grid) if args.grid else None
     runs = [load_value(r) for r in (args.runs or [])]
-    for tv in runs:
-        if tv.system.name != system.name:
-            raise C.ConfigError(f"run {tv.config.system} does not match system {system.name}")
-    evaders = _resolve_players(args.evaders.split(","), "evader", system, grid, runs, args)
-    pursuers = _resolve_players(args.pursuers.split(","), "pursuer", system, grid, runs, args)
-    initial = args.initial or ("near" if system.name.startswith("dubins") else "random")
-    if initial == "near":
-        if grid is None or not system.name.startswith("dubins"):
-            raise C.ConfigError("--initial near (0 < V_DP < 0.1) needs a Dubins game and --grid")
-        x0 = Mt.dubins_initial_states(system, grid, args.n, args.seed)
-        which = f"{args.n} initial states with 0 < V_DP < 0.1"
-    elif initial == "random":
-        x0 = Mt.random_initial_states(system, args.n, args.seed)
-        which = f"{args.n} random initial states, both players in the arena, not captured"
-    else:
-        if not system.name.startswith("dubins"):
-            raise C.ConfigError("--initial far is for Dubins games")
-        x0 = Mt.far_initial_states(system, args.n, args.seed)
-        which = f"{args.n} initial states with the cars >= 3 m apart"
+    for r, tv in zip(args.runs or [], runs):
+        if tv.config.system != args.system:
+            raise C.ConfigError(f"run {r} is a {tv.config.system} run, not {args.system}")
+    system = runs[0].system if runs else make_system(args.system)
+    for r, tv in zip(args.runs or [], runs):
+        diff = game_difference(fingerprint(system), fingerprint(tv.system), ("first run", f"run {r}"))
+        if diff:
+            raise C.ConfigError(f"--runs describe different games: {diff}")
+    grid = None
+    if args.grid:
+        if not Path(args.grid).is_file():
+            raise C.ConfigError(f"--grid {args.grid} does not exist (make one with `madr grid SYSTEM --out FILE.npz`)")
+        grid = GridSolution.load(args.grid)
+        try:
+            check_grid_matches(system, grid)
+        except ValueError as exc:
+            raise C.ConfigError(str(exc)) from None
+    log = lambda msg: print(msg, file=sys.stderr)
+    try:
+        evaders = make_players(args.evaders.split(","), "evader", system, grid, runs, eps=args.eps, dt=args.dt,
+                               seed=args.seed, log=log)
+        pursuers = make_players(args.pursuers.split(","), "pursuer", system, grid, runs, eps=args.eps, dt=args.dt,
+                                seed=args.seed, log=log)
+        if args.initial == "near" and grid is None:
+            raise PlayerError("--initial near (0 < V_DP < 0.1) needs --grid")
+        offered = system.initial_state_protocols
+        if not args.initial and offered and offered[0] == "near" and grid is None:
+            raise PlayerError(f"{args.system}'s default initial states (near: 0 < V_DP < 0.1) need --grid; "
+                              f"or choose --initial {'/'.join(p for p in offered if p != 'near')}")
+        x0, protocol = Mt.initial_states(system, args.initial, args.n, args.seed, grid)
+    except (PlayerError, ValueError) as exc:
+        raise C.ConfigError(str(exc)) from None
+    which = f"{args.n} {Mt.PROTOCOL_TEXT.get(protocol, f'initial states ({protocol})')}"
     duration = args.duration if args.duration is not None else system.horizon
     return system, evaders, pursuers, x0, which, duration
 
@@ -357,18 +340,21 @@ def cmd_matchup(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from madr.training.config import METHODS, PRESETS
+    from madr.training.config import METHODS
 
     p = argparse.ArgumentParser(prog="madr", description="MPC-guided adversarial DeepReach (HJI reachability).")
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("systems", help="list systems with dimensions, horizons and presets")
+    s.add_argument("--preset-dir", action="append", metavar="DIR", help="also list presets in DIR")
     s.set_defaults(func=cmd_systems)
 
     t = sub.add_parser("train", help="train a value function")
-    t.add_argument("system")
+    t.add_argument("system", help="a system name or an import path package.module:factory")
     t.add_argument("--method", default="vanilla", choices=METHODS)
-    t.add_argument("--preset", default="quick", choices=PRESETS)
+    t.add_argument("--preset", default="quick", help="a preset name (shipped: quick, paper)")
+    t.add_argument("--preset-dir", action="append", metavar="DIR",
+                   help="search DIR/<system>/<preset>.yaml and DIR/<preset>.yaml first (also $MADR_PRESET_PATH)")
     t.add_argument("--config", help="a YAML config file instead of a preset")
     t.add_argument("--out", required=True, help="run directory (config.yaml, metrics.jsonl, checkpoint_*.npz)")
     t.add_argument("--steps", type=int, help="total steps (isaacs: rounds); the curriculum keeps its share of the run")
@@ -389,7 +375,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--horizon", type=float, help="seconds (default: the system's)")
     g.add_argument("--accuracy", default="very_high", choices=("low", "medium", "high", "very_high"))
     g.add_argument("--param", action="append", metavar="NAME=VALUE",
-                   help="system constructor argument, e.g. extent=2.5 or speed=0.6")
+                   help="system parameter (e.g. speed=0.6) or reduction option (e.g. extent=2.5 for dubins6d)")
     g.add_argument("--no-progress", action="store_true")
     g.set_defaults(func=cmd_grid)
 
@@ -439,6 +425,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _matchup_arguments(mt, n_default: int = 100):
     mt.add_argument("system")
+    from madr.evaluate.players import PLAYERS
+
     mt.add_argument("--evaders", default="dp,madr,vanilla", help=f"comma list of {', '.join(PLAYERS)}")
     mt.add_argument("--pursuers", default="dp,madr-follow,madr,vanilla")
     mt.add_argument("--grid", help="a `madr grid` .npz (dp players and initial states)")
@@ -447,9 +435,10 @@ def _matchup_arguments(mt, n_default: int = 100):
     mt.add_argument("--seed", type=int, default=0)
     mt.add_argument("--duration", type=float, help="seconds (default: the system's horizon; longer games keep the "
                     "stationary full-horizon policies)")
-    mt.add_argument("--initial", choices=("near", "far", "random"),
-                    help="near: 0 < V_DP < 0.1 (Dubins protocol, default there); far: cars >= 3 m apart (long games); "
-                         "random: uniform, both in the arena, not captured (default otherwise, e.g. drone20d)")
+    mt.add_argument("--initial",
+                    help="a protocol the system declares (its first is the default). Dubins: near (0 < V_DP < 0.1, "
+                         "default), far (cars >= 3 m apart), random; games with an arena: random (uniform, both in "
+                         "the arena, not captured)")
     mt.add_argument("--dt", type=float, default=0.05)
     mt.add_argument("--eps", type=float, default=0.02, help="MADR-FOLLOW switch threshold")
     mt.add_argument("--no-progress", action="store_true")
@@ -459,7 +448,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     from madr.training.config import ConfigError
-    from madr.training.trainer import RunDirError, TrainingDiverged
+    from madr.training import RunDirError, TrainingDiverged
 
     try:
         return args.func(args)

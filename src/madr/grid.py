@@ -150,22 +150,55 @@ def solve_grid(system: System, points: int | Sequence[int] = 101, taus: Sequence
     return GridSolution(system.name, axes, taus, values, periodic, objective, meta)
 
 
-# Systems solved through an exact lower-dimensional reduction:
-# name -> (reduced system name, map from a full state to the reduced state).
-def _dubins_reduction():
-    from madr.systems.dubins import relative_pose
+def solve_game(system: System, points: int | Sequence[int] = 101, taus: Sequence[float] | None = None,
+               objective: str = "avoid", accuracy: str = "very_high", reduction_options: dict | None = None,
+               spec: str | None = None, system_params: dict | None = None, progress: bool = True) -> GridSolution:
+    """Ground truth for ``system``: on its own grid, or, where it declares ``reduction()``, on the reduced
+    system's grid, lifted back by ``lifted_value``. The solution records the game it describes
+    (``settings["game"]``, the full system's fingerprint), how to rebuild it (``system_spec``,
+    ``system_params``) and the reduction (``reduction``: system, options, note)."""
+    from madr.systems.provenance import fingerprint
 
-    return "dubins_relative3d", relative_pose
+    options = dict(reduction_options or {})
+    red = system.reduction(**options)
+    target = red.system if red is not None else system
+    if taus is None:
+        taus = np.linspace(0.0, system.horizon, 11)
+    sol = solve_grid(target, points, taus, objective=objective, accuracy=accuracy, progress=progress)
+    sol.settings["game"] = fingerprint(system)
+    sol.settings["system_spec"] = spec
+    sol.settings["system_params"] = dict(system_params or {})
+    if red is not None:
+        sol.settings["lifted_from"] = spec or system.name
+        sol.settings["reduction"] = {"system": target.name, "options": options, "note": red.note}
+    return sol
 
 
-REDUCTIONS = {"dubins6d": _dubins_reduction, "dubins6d_nowalls": _dubins_reduction}
+def is_lifted(solution: GridSolution) -> bool:
+    """Whether the solution is of a reduction (values of full states come through ``lifted_value``)."""
+    return bool(solution.settings.get("lifted_from"))
 
 
-def lifted_value(solution: GridSolution, states, tau_index: int = -1):
-    """Value of full states through the solution's reduction (identity if the solution is for the system itself)."""
-    lift = solution.settings.get("lifted_from")
+def solution_system(solution: GridSolution) -> System:
+    """The full system a lifted solution describes, rebuilt from its recorded spec and parameters."""
+    from madr.systems import make_system
+
+    spec = solution.settings.get("system_spec") or solution.settings["lifted_from"]
+    return make_system(spec, **solution.settings.get("system_params", {}))
+
+
+def lifted_value(solution: GridSolution, states, tau_index: int = -1, system: System | None = None):
+    """Value of full states through the solution's reduction (identity if the solution is for the system itself).
+
+    ``system``: the full system (its ``reduction`` maps states); rebuilt from the solution's record if omitted.
+    """
     states = jnp.asarray(states, jnp.float32)
-    if lift:
-        _, mapping = REDUCTIONS[lift]()
-        states = jax.vmap(mapping)(states)
+    if is_lifted(solution):
+        system = solution_system(solution) if system is None else system
+        options = solution.settings.get("reduction", {}).get("options", {})
+        red = system.reduction(**options)
+        if red is None:
+            raise ValueError(f"grid is a reduction of {solution.settings['lifted_from']}, but {system.name} "
+                             f"declares no reduction")
+        states = jax.vmap(red.lift)(states)
     return solution.interpolate(states, tau_index)

@@ -35,11 +35,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from madr.sets import Ball, Box
+from madr.integrate import INTEGRATORS, integrate  # noqa: F401 (integrate: re-exported)
 from madr.systems.base import System
 
 PERSPECTIVES = ("control", "disturbance")
 MODES = ("sbmpc", "mppi")
-INTEGRATORS = ("rk4", "euler")
 
 
 class Labels(NamedTuple):
@@ -49,22 +49,6 @@ class Labels(NamedTuple):
     taus: jax.Array
     values: jax.Array
     valid: jax.Array
-
-
-def integrate(system: System, x, u, d, dt: float, method: str = "rk4"):
-    """One step of length ``dt`` with inputs held constant, then ``system.project``."""
-    f = lambda s: system.dynamics(s, u, d)
-    if method == "euler":
-        nxt = x + dt * f(x)
-    elif method == "rk4":
-        k1 = f(x)
-        k2 = f(x + 0.5 * dt * k1)
-        k3 = f(x + 0.5 * dt * k2)
-        k4 = f(x + dt * k3)
-        nxt = x + (dt / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
-    else:
-        raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}; got {method!r}")
-    return system.project(nxt)
 
 
 def _spread(s) -> np.ndarray:

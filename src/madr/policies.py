@@ -76,7 +76,7 @@ def grid_player(system: System, grid: GridSolution, side: str, tau_index: int = 
         raise ValueError(f"walls=True needs a game with an arena; {system.name} has none")
 
     def value(x):
-        v = lifted_value(grid, x[None], tau_index)[0]
+        v = lifted_value(grid, x[None], tau_index, system)[0]
         if walls:
             v = jnp.minimum(v, system.arena_distance(system.split(x)[0]))
         return v

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from madr.mpc import integrate
+from madr.integrate import integrate
 from madr.systems.base import System
 from madr.systems.game import PursuitEvasionGame
 

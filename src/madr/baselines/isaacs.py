@@ -2,7 +2,7 @@
 
 A zero-sum soft actor-critic on the discounted safety Bellman equation,
 trained on batched environments built from any madr ``System`` (its f, g, w,
-l and RK4 step ``madr.mpc.integrate``):
+l and RK4 step ``madr.integrate.integrate``):
 
 * twin critic ``Q_i(s, u, d)``; target, with ``l = l(s)`` of the stored state,
   ``y = (1 - gamma) l + gamma min(l, min_i Q_i'(s', u', d'))`` and
@@ -27,27 +27,25 @@ sets by ``sac.cube_to_set``; the critic sees ``y``.
 """
 from __future__ import annotations
 
-import json
 import math
-import time
 from dataclasses import dataclass
 from functools import partial
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 
-from madr import __version__
+from madr.batching import rejection_sample
 from madr.baselines.leaderboard import Leaderboard, pool_scores, sample_slots
 from madr.baselines.sac import (
     cube_to_set, gaussian_head, mlp_apply, mlp_init, sample_tanh_gaussian,
 )
-from madr.mpc import integrate
-from madr.systems import System, make_system
+from madr.integrate import integrate
+from madr.systems import System
 from madr.training.checkpoint import restore_tree
-from madr.training.config import ISAACSConfig, RunConfig, config_from_dict
+from madr.training.config import ISAACSConfig, RunConfig
+from madr.training.method import Method
 
 
 # ----- mathematics ---------------------------------------------------------------
@@ -278,134 +276,138 @@ def make_safe_rate_matrix(nets: ISAACSNets, steps: int, dt: float):
 def eval_states(system: System, n: int, seed: int) -> np.ndarray:
     """``n`` fixed states with ``l > 0``, uniform in the sampling box."""
     key = jax.random.fold_in(jax.random.PRNGKey(seed), 424_242)
-    out, total = [], 0
-    for r in range(100):
-        xs = np.asarray(system.sample_states(jax.random.fold_in(key, r), max(4 * n, 1024)))
-        xs = xs[np.asarray(system.batch_boundary(xs)) > 0]
-        out.append(xs)
-        total += len(xs)
-        if total >= n:
-            return np.concatenate(out)[:n]
-    raise RuntimeError(f"{system.name}: could not find {n} states with l > 0")
+    draw = lambda r: np.asarray(system.sample_states(jax.random.fold_in(key, r), max(4 * n, 1024)))
+    accept = lambda xs: np.asarray(system.batch_boundary(xs)) > 0
+    return rejection_sample(draw, accept, n, 100, f"{system.name} states with l > 0")[0]
 
 
-# ----- training loop -------------------------------------------------------------
-def train_isaacs(cfg: RunConfig, out_dir, resume: bool = False, progress: bool = True):
-    """``madr train SYSTEM --method isaacs``: rounds of collection and updates; same run directory, checkpoints,
-    resume, metrics and progress bar as the value-learning methods. One "step" in file names is one round."""
-    from madr.training.trainer import (
-        TrainingDiverged, TrainResult, _progress, check_run_dir, open_run_dir, save_finite_checkpoint,
-    )
+# ----- the method the run loop drives --------------------------------------------
+class ISAACS(Method):
+    """``madr train SYSTEM --method isaacs``: rounds of collection and updates, driven by ``madr.training.run``
+    (same run directory, checkpoints, resume, metrics and progress bar as the value methods). One "step" in
+    file names is one round."""
 
-    out = Path(out_dir)
-    saved, latest = check_run_dir(cfg, out, resume)
+    unit = "round"
+    desc = "isaacs"
 
-    ic, seed = cfg.isaacs, cfg.train.seed
-    system = make_system(cfg.system, **cfg.system_params)
-    nets = ISAACSNets(system, ic)
-    base = jax.random.PRNGKey(seed)
-    learner = nets.init(jax.random.fold_in(base, 1))
-    opt = _opt_init(_optimizers(ic), learner)
-    boards = {"ctrl": Leaderboard(learner["ctrl"], ic.leaderboard_size),
-              "dstb": Leaderboard(learner["dstb"], ic.leaderboard_size)}
-    buf = empty_buffer(system, ic.buffer_size)
-    env = reset_envs(system, jax.random.fold_in(base, 2), ic.envs, boards["dstb"].filled, ic.current_dstb_prob)
-    start, prior_wall = 0, 0.0
-    if resume:
-        learner = restore_tree(learner, saved["params"], "params")
-        opt = restore_tree(opt, saved["opt"], "optimiser state")
+    def __init__(self, cfg: RunConfig, system: System):
+        super().__init__(cfg, system)
+        ic, seed = cfg.isaacs, cfg.train.seed
+        self.ic = ic
+        self.total, self.log_every, self.checkpoint_every, self.keep = (
+            ic.rounds, ic.log_every, ic.checkpoint_every, cfg.train.keep_checkpoints)
+        self.nets = ISAACSNets(system, ic)
+        self.base = jax.random.PRNGKey(seed)
+        self.learner = self.nets.init(jax.random.fold_in(self.base, 1))
+        self.opt = _opt_init(_optimizers(ic), self.learner)
+        self.boards = {"ctrl": Leaderboard(self.learner["ctrl"], ic.leaderboard_size),
+                       "dstb": Leaderboard(self.learner["dstb"], ic.leaderboard_size)}
+        self.buf = empty_buffer(system, ic.buffer_size)
+        self.env = reset_envs(system, jax.random.fold_in(self.base, 2), ic.envs, self.boards["dstb"].filled,
+                              ic.current_dstb_prob)
+        self.round_fn = make_round(self.nets, ic)
+        eval_n = ic.eval_steps or max(1, round(system.horizon / ic.dt))
+        self.matrix_fn = make_safe_rate_matrix(self.nets, eval_n, ic.dt)
+        self.x_eval = jnp.asarray(eval_states(system, ic.eval_states, seed))
+        self.per_round = ic.envs * ic.env_steps
+        self.critic_loss = float("nan")
+        self._board_on_device()
+
+    # params / opt_state are what every checkpoint saves
+    @property
+    def params(self):
+        return self.learner
+
+    @property
+    def opt_state(self):
+        return self.opt
+
+    def _board_on_device(self):  # the disturbance pool changes only when the boards are re-ranked
+        pool, _ = self.boards["dstb"].pool(self.learner["dstb"])
+        self.pool = jax.tree_util.tree_map(jnp.asarray, pool)
+        self.filled = jnp.asarray(self.boards["dstb"].filled)
+
+    def restore(self, saved: dict) -> None:
+        self.learner = restore_tree(self.learner, saved["params"], "params")
+        self.opt = restore_tree(self.opt, saved["opt"], "optimiser state")
         ex = saved["extra"]
-        buf = {k: jnp.asarray(ex[f"buffer.{k}"]) for k in buf}
-        env = {k: jnp.asarray(ex[f"env.{k}"]) for k in env}
-        for side, b in boards.items():
+        self.buf = {k: jnp.asarray(ex[f"buffer.{k}"]) for k in self.buf}
+        self.env = {k: jnp.asarray(ex[f"env.{k}"]) for k in self.env}
+        for side, b in self.boards.items():
             b.restore(ex, f"board.{side}")
-        start = saved["step"]
-        prior_wall = float(saved["meta"].get("wall_s", 0.0))
+        self._board_on_device()
 
-    metrics_path = open_run_dir(cfg, out, resume, start)
+    def step(self, r: int) -> dict:
+        ic = self.ic
+        self.gamma = gamma_schedule(r, ic)
+        warm = r < ic.warmup_rounds
+        self.learner, self.opt, self.buf, self.env, m = self.round_fn(
+            self.learner, self.opt, self.buf, self.env, self.pool, self.filled, jax.random.fold_in(self.base, 1000 + r),
+            jnp.asarray(self.gamma, jnp.float32), explore=warm, update=not warm, ctrl=(r % ic.ctrl_every) == 0)
+        m = {k: float(v) for k, v in m.items()}
+        if not warm:
+            self.critic_loss = m["critic_loss"]
+            return {**m, "loss": self.critic_loss}
+        return m
 
-    meta = {"system": system.name, "objective": cfg.objective, "method": "isaacs", "madr_version": __version__,
-            "backend": jax.default_backend()}
-    round_fn = make_round(nets, ic)
-    eval_n = ic.eval_steps or max(1, round(system.horizon / ic.dt))
-    matrix_fn = make_safe_rate_matrix(nets, eval_n, ic.dt)
-    x_eval = jnp.asarray(eval_states(system, ic.eval_states, seed))
-    per_round = ic.envs * ic.env_steps
-    bar = _progress(progress, ic.rounds, start)
-    bar.set_description("isaacs")
-    bar.unit = "round"
-    t0 = time.perf_counter()
-    window: dict[str, list[float]] = {}
-    last_ckpt = latest
-    critic_loss = float("nan")
+    def divergence(self, m: dict, done: int) -> str | None:
+        loss = m.get("loss")
+        if loss is None or math.isfinite(loss):
+            return None
+        return f"critic loss became {loss} at round {done}"
 
-    def state_arrays():
-        ex = {f"buffer.{k}": np.asarray(v) for k, v in buf.items()}
-        ex.update({f"env.{k}": np.asarray(v) for k, v in env.items()})
-        for side, b in boards.items():
+    def hint(self) -> str:
+        return f"Try a lower isaacs.critic_lr (now {self.ic.critic_lr:g})."
+
+    def after(self, done: int) -> list[dict]:
+        if done % self.ic.eval_every == 0 or done == self.ic.rounds:
+            event = _rank(self.boards, self.learner, self.matrix_fn, self.x_eval, done)
+            self._board_on_device()
+            return [event]
+        return []
+
+    def postfix(self, m: dict) -> dict:
+        b = self.boards["ctrl"]
+        return {"critic": f"{self.critic_loss:.2e}", "gamma": f"{self.gamma:.3f}",
+                "alpha_u": f"{math.exp(float(self.learner['log_alpha_ctrl'])):.3f}",
+                "best_safe": f"{b.scores[0]:.2f}" if b.filled.any() else "-"}
+
+    def record(self, done: int, window: dict, m: dict) -> dict:
+        ic = self.ic
+        rec = {**{k: float(np.mean(v)) for k, v in window.items() if k != "loss"}, "gamma": self.gamma,
+               "alpha_ctrl": math.exp(float(self.learner["log_alpha_ctrl"])),
+               "alpha_dstb": math.exp(float(self.learner["log_alpha_dstb"])),
+               "env_steps": done * self.per_round, "updates": max(0, done - ic.warmup_rounds) * ic.updates}
+        if "critic_loss" in rec:
+            rec["loss"] = rec["critic_loss"]
+        return rec
+
+    def checkpoint_meta(self, done: int) -> dict:
+        return {"env_steps": done * self.per_round}
+
+    def extra_arrays(self) -> dict:
+        ex = {f"buffer.{k}": np.asarray(v) for k, v in self.buf.items()}
+        ex.update({f"env.{k}": np.asarray(v) for k, v in self.env.items()})
+        for side, b in self.boards.items():
             ex.update(b.state_arrays(f"board.{side}"))
         return ex
 
-    def board_on_device():  # the disturbance pool changes only when the boards are re-ranked
-        pool, _ = boards["dstb"].pool(learner["dstb"])
-        return jax.tree_util.tree_map(jnp.asarray, pool), jnp.asarray(boards["dstb"].filled)
+    def summary(self) -> dict:
+        ic, b = self.ic, self.boards
+        return {"env_steps": ic.rounds * self.per_round, "updates": max(0, ic.rounds - ic.warmup_rounds) * ic.updates,
+                "leaderboard_ctrl_safe_rate": b["ctrl"].scores[b["ctrl"].filled].round(4).tolist(),
+                "leaderboard_dstb_unsafe_rate": b["dstb"].scores[b["dstb"].filled].round(4).tolist()}
 
-    pool, filled = board_on_device()
-    with open(metrics_path, "a") as metrics:
-        for r in range(start, ic.rounds):
-            gamma = gamma_schedule(r, ic)
-            warm = r < ic.warmup_rounds
-            learner, opt, buf, env, m = round_fn(
-                learner, opt, buf, env, pool, filled, jax.random.fold_in(base, 1000 + r),
-                jnp.asarray(gamma, jnp.float32), explore=warm, update=not warm, ctrl=(r % ic.ctrl_every) == 0)
-            done = r + 1
-            m = {k: float(v) for k, v in m.items()}
-            if not warm:
-                critic_loss = m["critic_loss"]
-                if not math.isfinite(critic_loss):
-                    metrics.write(json.dumps({"step": done, "event": "diverged", "loss": str(critic_loss)}) + "\n")
-                    bar.close()
-                    raise TrainingDiverged(
-                        f"critic loss became {critic_loss} at round {done}; stopped without saving. Last good "
-                        f"checkpoint: {last_ckpt.name if last_ckpt else 'none written yet'}. "
-                        f"Try a lower isaacs.critic_lr (now {ic.critic_lr:g}).")
-            for k, v in m.items():
-                window.setdefault(k, []).append(v)
-            if done % ic.eval_every == 0 or done == ic.rounds:
-                event = _rank(boards, learner, matrix_fn, x_eval, done)
-                metrics.write(json.dumps(event) + "\n")
-                pool, filled = board_on_device()
-            bar.update(1)
-            bar.set_postfix({"critic": f"{critic_loss:.2e}", "gamma": f"{gamma:.3f}",
-                             "alpha_u": f"{math.exp(float(learner['log_alpha_ctrl'])):.3f}",
-                             "best_safe": f"{boards['ctrl'].scores[0]:.2f}" if boards["ctrl"].filled.any() else "-"},
-                            refresh=False)
-            wall = prior_wall + time.perf_counter() - t0
-            if done % ic.log_every == 0 or done == ic.rounds:
-                rec = {"step": done, **{k: float(np.mean(v)) for k, v in window.items()}, "gamma": gamma,
-                       "alpha_ctrl": math.exp(float(learner["log_alpha_ctrl"])),
-                       "alpha_dstb": math.exp(float(learner["log_alpha_dstb"])),
-                       "env_steps": done * per_round, "updates": max(0, done - ic.warmup_rounds) * ic.updates,
-                       "wall_s": round(wall, 3)}
-                if "critic_loss" in rec:
-                    rec["loss"] = rec["critic_loss"]
-                metrics.write(json.dumps(rec) + "\n")
-                metrics.flush()
-                window = {}
-            if done % ic.checkpoint_every == 0 or done == ic.rounds:
-                last_ckpt = save_finite_checkpoint(
-                    out, done, learner, opt, cfg, {**meta, "wall_s": wall, "loss": critic_loss,
-                                                   "env_steps": done * per_round},
-                    state_arrays(), last_ckpt, bar, unit="round")
-    bar.close()
-    wall = prior_wall + time.perf_counter() - t0
-    summary = {"steps": ic.rounds, "final_loss": critic_loss, "wall_s": round(wall, 2),
-               "env_steps": ic.rounds * per_round, "updates": max(0, ic.rounds - ic.warmup_rounds) * ic.updates,
-               "leaderboard_ctrl_safe_rate": boards["ctrl"].scores[boards["ctrl"].filled].round(4).tolist(),
-               "leaderboard_dstb_unsafe_rate": boards["dstb"].scores[boards["dstb"].filled].round(4).tolist(),
-               "checkpoint": last_ckpt.name if last_ckpt else None, **meta}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    return TrainResult(out, ic.rounds, critic_loss, wall, last_ckpt)
+    @staticmethod
+    def load(saved: dict, cfg: RunConfig, system: System) -> "ISAACSAgent":
+        """The ``ISAACSAgent`` of ``read_checkpoint(...)`` contents."""
+        nets = ISAACSNets(system, cfg.isaacs)
+        learner = restore_tree(nets.init(jax.random.PRNGKey(0)), saved["params"], "params")
+        boards = {}
+        for side in ("ctrl", "dstb"):
+            boards[side] = Leaderboard(learner[side], cfg.isaacs.leaderboard_size)
+            boards[side].restore(saved["extra"], f"board.{side}")
+        return ISAACSAgent(cfg, system, nets, learner, boards, saved["step"], saved["meta"])
 
 
 def _rank(boards: dict, learner: dict, matrix_fn, x_eval, round_idx: int) -> dict:
@@ -464,16 +466,3 @@ class ISAACSAgent:
         pu, pd = self.actor_params("ctrl"), self.actor_params("dstb")
         return jnp.minimum(*self.nets.q(self.learner["critic"], obs, self.nets.mean_action(pu, obs),
                                         self.nets.mean_action(pd, obs)))
-
-
-def load_isaacs(saved: dict) -> ISAACSAgent:
-    """Build an ``ISAACSAgent`` from ``read_checkpoint(...)`` contents."""
-    cfg = config_from_dict(saved["config"])
-    system = make_system(cfg.system, **cfg.system_params)
-    nets = ISAACSNets(system, cfg.isaacs)
-    learner = restore_tree(nets.init(jax.random.PRNGKey(0)), saved["params"], "params")
-    boards = {}
-    for side in ("ctrl", "dstb"):
-        boards[side] = Leaderboard(learner[side], cfg.isaacs.leaderboard_size)
-        boards[side].restore(saved["extra"], f"board.{side}")
-    return ISAACSAgent(cfg, system, nets, learner, boards, saved["step"], saved["meta"])

@@ -11,9 +11,11 @@ samples), so fractions are volume fractions.
 * ``false_safe``: fraction learned safe but unsafe on the grid (the
   dangerous error); ``false_unsafe``: learned unsafe but safe on the grid.
 
-Dubins (solved through the relative reduction) uses the paper's slice:
-evader at the arena centre with heading ``evader_heading``, pursuer at
-relative pose ``(x_r, y_r, psi)`` over ``[-1.5, 1.5]^2 x [-pi, pi)``.
+The points are the system's ``evaluation_slice`` where it declares one
+(Dubins: the paper's slice, evader at the arena centre with heading
+``evader_heading``, pursuer at relative pose ``(x_r, y_r, psi)`` over
+``[-1.5, 1.5]^2 x [-pi, pi)``), else uniform samples of the sampling box.
+A run and a grid that describe different games are refused.
 """
 from __future__ import annotations
 
@@ -21,7 +23,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from madr.grid import GridSolution, lifted_value
+from madr.batching import map_chunks
+from madr.grid import GridSolution, is_lifted, lifted_value
+from madr.systems.dubins import dubins_slice_states  # noqa: F401 (re-exported)
+from madr.systems.provenance import fingerprint, game_difference
 
 
 def set_metrics(v_learned, v_grid) -> dict:
@@ -46,35 +51,24 @@ def set_metrics(v_learned, v_grid) -> dict:
     }
 
 
-def dubins_slice_states(n_xy: int = 121, n_psi: int = 72, extent: float = 1.5, evader_heading: float = 0.0,
-                        evader_position=(0.0, 0.0)):
-    """6D states of the paper's slice and their relative poses, shapes (n_xy^2 n_psi, 6) and (.., 3)."""
-    xr = np.linspace(-extent, extent, n_xy)
-    psi = np.linspace(-np.pi, np.pi, n_psi, endpoint=False)
-    X, Y, P = np.meshgrid(xr, xr, psi, indexing="ij")
-    rel = np.stack([X.ravel(), Y.ravel(), P.ravel()], -1)
-    c, s = np.cos(evader_heading), np.sin(evader_heading)
-    ex, ey = evader_position
-    x6 = np.empty((rel.shape[0], 6))
-    x6[:, 0], x6[:, 1], x6[:, 2] = ex, ey, evader_heading
-    x6[:, 3] = ex + c * rel[:, 0] - s * rel[:, 1]
-    x6[:, 4] = ey + s * rel[:, 0] + c * rel[:, 1]
-    x6[:, 5] = np.mod(evader_heading + rel[:, 2] + np.pi, 2 * np.pi) - np.pi
-    return x6.astype(np.float32), rel.astype(np.float32)
+def check_grid_matches(system, grid: GridSolution) -> None:
+    """Refuse (``ValueError``) a system and a grid that describe different games, naming the difference.
 
-
-def _batched(fn, xs, chunk: int = 32768):
-    """Evaluate ``fn`` compiled once on fixed-size chunks (the last one padded)."""
-    fn = jax.jit(fn)
-    n = len(xs)
-    pad = (-n) % chunk
-    xs = np.concatenate([xs, np.repeat(xs[-1:], pad, axis=0)]) if pad else xs
-    return np.concatenate([np.asarray(fn(xs[i:i + chunk])) for i in range(0, len(xs), chunk)])[:n]
+    Grids written before madr recorded the game (``settings["game"]``) are checked by system name only."""
+    diff = game_difference(fingerprint(system), grid.settings.get("game"), ("run", "grid"))
+    if diff:
+        raise ValueError(f"the run and the grid describe different games: {diff}")
+    if not is_lifted(grid) and not grid.settings.get("game") and grid.system_name != system.name:
+        raise ValueError(f"grid is for {grid.system_name}, learned value for {system.name}")
 
 
 def brt_metrics(trained, grid: GridSolution, tau: float | None = None, n_xy: int = 121, n_psi: int = 72,
                 n_samples: int = 200_000, seed: int = 0, evader_heading: float = 0.0) -> dict:
-    """Compare a learned value (``madr.training.TrainedValue``) with a grid solution at time-to-go ``tau``."""
+    """Compare a learned value (``madr.training.TrainedValue``) with a grid solution at time-to-go ``tau``.
+
+    The points are the system's ``evaluation_slice`` where it declares one (Dubins: ``n_xy``, ``n_psi``,
+    ``evader_heading``), else ``n_samples`` uniform samples of the sampling box.
+    """
     tau = float(grid.taus[-1] if tau is None else tau)
     k = int(np.argmin(np.abs(grid.taus - tau)))
     if abs(grid.taus[k] - tau) > 1e-6:
@@ -82,19 +76,15 @@ def brt_metrics(trained, grid: GridSolution, tau: float | None = None, n_xy: int
     system = trained.system
     if system.horizon < tau - 1e-9:
         raise ValueError(f"tau={tau} exceeds the learned value's horizon {system.horizon}")
-    lifted = grid.settings.get("lifted_from")
+    check_grid_matches(system, grid)
     learned = lambda xs: trained.value(xs, jnp.full(xs.shape[0], tau, jnp.float32))
-    if lifted:
-        x6, _ = dubins_slice_states(n_xy, n_psi, evader_heading=evader_heading)
-        vl = _batched(learned, x6)
-        vg = _batched(lambda xs: lifted_value(grid, xs, k), x6)
-        region = {"region": "dubins slice: evader at arena centre, x_r, y_r in [-1.5, 1.5], psi all",
-                  "resolution": [n_xy, n_xy, n_psi], "evader_heading": evader_heading}
+    slc = system.evaluation_slice(n_xy=n_xy, n_psi=n_psi, evader_heading=evader_heading)
+    if slc is not None:
+        xs = slc.states
+        region = {"region": slc.description, "resolution": slc.resolution, **slc.info}
     else:
-        if grid.system_name != system.name:
-            raise ValueError(f"grid is for {grid.system_name}, learned value for {system.name}")
         xs = np.asarray(system.sample_states(jax.random.PRNGKey(seed), n_samples))
-        vl = _batched(learned, xs)
-        vg = _batched(lambda x: grid.interpolate(x, k), xs)
         region = {"region": "uniform samples of the sampling box", "resolution": n_samples, "seed": seed}
+    vl = map_chunks(learned, xs)
+    vg = map_chunks(lambda x: lifted_value(grid, x, k, system), xs)
     return {"tau": tau, **region, **set_metrics(vl, vg)}

@@ -11,71 +11,43 @@ import csv
 import json
 from pathlib import Path
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 from madr.grid import GridSolution, lifted_value
+from madr.systems.dubins import far_initial_states  # noqa: F401 (re-exported)
+from madr.systems.game import random_initial_states  # noqa: F401 (re-exported)
 from madr.simulate import simulate
 from madr.systems.base import System
 
 
-def dubins_initial_states(system, grid: GridSolution, n: int = 100, seed: int = 0, band=(0.0, 0.1),
-                          max_tries: int = 200) -> np.ndarray:
-    """States with band[0] < V_DP < band[1]: evader uniform in the arena (uniform heading), pursuer at a
-    relative pose drawn uniformly over the grid's relative domain, rejected if outside the arena."""
-    rng = np.random.default_rng(seed)
-    (lo, hi) = system.arena
-    rel_lo = np.array([grid.axes[0][0], grid.axes[1][0]])
-    rel_hi = np.array([grid.axes[0][-1], grid.axes[1][-1]])
-    found = []
-    for _ in range(max_tries):
-        m = 20 * n
-        e = np.column_stack([rng.uniform(lo[0], hi[0], m), rng.uniform(lo[1], hi[1], m), rng.uniform(-np.pi, np.pi, m)])
-        r = np.column_stack([rng.uniform(rel_lo[0], rel_hi[0], m), rng.uniform(rel_lo[1], rel_hi[1], m),
-                             rng.uniform(-np.pi, np.pi, m)])
-        c, s = np.cos(e[:, 2]), np.sin(e[:, 2])
-        p = np.column_stack([e[:, 0] + c * r[:, 0] - s * r[:, 1], e[:, 1] + s * r[:, 0] + c * r[:, 1],
-                             np.mod(e[:, 2] + r[:, 2] + np.pi, 2 * np.pi) - np.pi])
-        x = np.concatenate([e, p], axis=1).astype(np.float32)
-        inside = np.all((p[:, :2] >= lo) & (p[:, :2] <= hi), axis=1)
-        v = np.asarray(lifted_value(grid, x))
-        ok = inside & (v > band[0]) & (v < band[1]) & (np.asarray(system.batch_boundary(jnp.asarray(x))) > 0)
-        found.extend(x[ok])
-        if len(found) >= n:
-            return np.asarray(found[:n])
-    raise RuntimeError(f"found only {len(found)} of {n} initial states with V_DP in {band}")
+def initial_states(system: System, protocol: str | None, n: int = 100, seed: int = 0,
+                   grid: GridSolution | None = None) -> tuple[np.ndarray, str]:
+    """Start states by one of the protocols the system declares (``initial_state_protocols``; None: its
+    first), with the grid's value where the protocol needs one; returns the states and the protocol used."""
+    offered = tuple(system.initial_state_protocols)
+    if not offered:
+        raise ValueError(f"{system.name} declares no matchup initial states (a pursuit-evasion game with an arena "
+                         f"offers 'random'; a system can declare initial_state_protocols)")
+    protocol = protocol or offered[0]
+    if protocol not in offered:
+        raise ValueError(f"--initial must be one of {', '.join(offered)} for {system.name}, got {protocol!r}")
+    value, options = None, None
+    if grid is not None:
+        value = lambda x: np.asarray(lifted_value(grid, x, -1, system))
+        options = grid.settings.get("reduction", {}).get("options", {})
+    return system.initial_states(protocol, n, seed, value=value, reduction_options=options), protocol
 
 
-def far_initial_states(system, n: int = 5, seed: int = 0, min_distance: float = 3.0) -> np.ndarray:
-    """Both cars uniform in the arena with uniform headings, at least ``min_distance`` apart."""
-    rng = np.random.default_rng(seed)
-    (lo, hi) = system.arena
-    found = []
-    while len(found) < n:
-        e = np.r_[rng.uniform(lo, hi), rng.uniform(-np.pi, np.pi)]
-        p = np.r_[rng.uniform(lo, hi), rng.uniform(-np.pi, np.pi)]
-        if np.linalg.norm(e[:2] - p[:2]) >= min_distance:
-            found.append(np.r_[e, p])
-    return np.asarray(found, np.float32)
+PROTOCOL_TEXT = {
+    "near": "initial states with 0 < V_DP < 0.1",
+    "far": "initial states with the cars >= 3 m apart",
+    "random": "random initial states, both players in the arena, not captured",
+}
 
 
-def random_initial_states(system, n: int = 100, seed: int = 0, max_rounds: int = 100) -> np.ndarray:
-    """Uniform states of the sampling box with both players inside the arena and not captured (l > 0)."""
-    lo, hi = system.arena
-    found, total = [], 0
-    for r in range(max_rounds):
-        x = system.sample_states(jax.random.fold_in(jax.random.PRNGKey(seed), r), 20 * n)
-        xe, xp = jax.vmap(system.split)(x)
-        pe = np.asarray(jax.vmap(system.evader.position)(xe))
-        pp = np.asarray(jax.vmap(system.pursuer.position)(xp))
-        inside = np.all((pe >= lo) & (pe <= hi) & (pp >= lo) & (pp <= hi), axis=1)
-        ok = inside & (np.asarray(system.batch_boundary(x)) > 0)
-        found.append(np.asarray(x)[ok])
-        total += ok.sum()
-        if total >= n:
-            return np.concatenate(found)[:n]
-    raise RuntimeError(f"found only {total} of {n} initial states inside the arena")
+def dubins_initial_states(system, grid: GridSolution, n: int = 100, seed: int = 0) -> np.ndarray:
+    """The Dubins protocol (0 < V_DP < 0.1); kept for scripts: ``initial_states(system, "near", ...)``."""
+    return initial_states(system, "near", n, seed, grid)[0]
 
 
 def play_matchups(system: System, evaders: dict, pursuers: dict, x0, duration: float, dt: float = 0.05,

@@ -9,7 +9,9 @@ time-to-go ``T - t``), RK4 at a fine ``dt``. Rollouts run in chunks of
 the sampling box with ``V > 0`` (a conservative value scores a high safe
 rate on a small set: read the two together). ``safe_rate`` = share whose
 ``min_t l(x(t)) > 0``; the cost error is ``min_t l - V(x0, T)``: negative
-means the value overestimated safety.
+means the value overestimated safety. Subsets a system declares
+(``evaluation_subsets``, e.g. the quadrotor's high-speed states) get their
+own ``<name>_n`` and ``<name>_safe_rate``.
 """
 from __future__ import annotations
 
@@ -18,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from madr import policies as P
+from madr.batching import rejection_sample
 from madr.simulate import simulate
 
 
@@ -27,19 +30,9 @@ def safe_states(trained, n: int, seed: int = 0, batch: int = 50_000, max_rounds:
     system = trained.system
     T = system.horizon
     value = jax.jit(lambda xs: trained.value(xs, jnp.full(xs.shape[0], T)))
-    xs_out, vs_out, total = [], [], 0
-    for r in range(max_rounds):
-        xs = system.sample_states(jax.random.fold_in(jax.random.PRNGKey(seed), r), batch)
-        v = np.asarray(value(xs))
-        keep = v > 0
-        xs_out.append(np.asarray(xs)[keep])
-        vs_out.append(v[keep])
-        total += keep.sum()
-        if total >= n:
-            break
-    else:
-        raise RuntimeError(f"only {total} of {n} sampled states have V > 0")
-    return np.concatenate(xs_out)[:n], np.concatenate(vs_out)[:n], float(total / (batch * (r + 1)))
+    draw = lambda r: np.asarray(system.sample_states(jax.random.fold_in(jax.random.PRNGKey(seed), r), batch))
+    xs, claimed = rejection_sample(draw, lambda xs: np.asarray(value(xs)) > 0, n, max_rounds, "states with V > 0")
+    return xs, np.asarray(value(xs)), claimed
 
 
 def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, chunk: int = 100_000,
@@ -68,11 +61,13 @@ def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, 
            "safe_rate": float(np.mean(min_l > 0)),
            "overestimated": float(np.mean(err < 0)), "cost_error_mean": float(err.mean()),
            "cost_error_p05": float(np.quantile(err, 0.05)), "cost_error_median": float(np.median(err))}
-    if system.name == "quadrotor13d":
-        v = x0[:, 7:10]
-        towards = -(x0[:, 0] * v[:, 0] + x0[:, 1] * v[:, 1]) > 0
-        fast = (np.linalg.norm(v, axis=1) >= 3.0) & towards
-        out["high_speed_n"] = int(fast.sum())
-        out["high_speed_safe_rate"] = float(np.mean(min_l[fast] > 0)) if fast.any() else None
+    subsets = {}
+    for name, (mask, description) in system.evaluation_subsets(x0).items():
+        mask = np.asarray(mask, bool)
+        out[f"{name}_n"] = int(mask.sum())
+        out[f"{name}_safe_rate"] = float(np.mean(min_l[mask] > 0)) if mask.any() else None
+        subsets[name] = description
+    if subsets:
+        out["subsets"] = subsets
     out["_errors"] = err
     return out

@@ -16,7 +16,8 @@ provide ``f``, ``g``, ``w`` and ``boundary``.
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -30,8 +31,51 @@ def wrap_angle(a):
     return jnp.mod(a + jnp.pi, 2.0 * jnp.pi) - jnp.pi
 
 
+@dataclass(frozen=True)
+class Reduction:
+    """An exact map of a system onto a lower-dimensional one: ``V_full(x, tau) = V_reduced(lift(x), tau)``.
+
+    ``lift`` maps one full state (n,) to one reduced state; ``note`` says what
+    the reduction leaves out (printed by ``madr grid``).
+    """
+
+    system: "System"
+    lift: Callable
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class EvaluationSlice:
+    """States on which a learned value is compared with ground truth, each with equal weight."""
+
+    states: np.ndarray
+    description: str
+    resolution: list
+    info: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class SlicePanel:
+    """A 2D figure panel: ``states`` (len(xs) * len(ys), n) on the lattice ``xs`` x ``ys`` (ij order)."""
+
+    title: str
+    states: np.ndarray
+    xs: np.ndarray
+    ys: np.ndarray
+    xlabel: str
+    ylabel: str
+
+
 class System:
-    """Base class; subclasses set the attributes in ``__init__`` via ``_setup``."""
+    """Base class; subclasses set the attributes in ``__init__`` via ``_setup``.
+
+    Besides ``f``, ``g``, ``w`` and ``boundary``, a system may declare hooks
+    that evaluation uses instead of knowing systems by name (all optional):
+    ``reduction(**options)`` (an exact lower-dimensional game for the grid),
+    ``evaluation_slice(**resolution)`` (where to compare with the grid),
+    ``initial_state_protocols`` / ``initial_states(...)`` (matchup starts) and
+    ``evaluation_subsets(xs)`` (extra safe-rate subsets). See ``docs/custom_system.md``.
+    """
 
     name: str = "system"
     state_names: tuple[str, ...]
@@ -157,6 +201,48 @@ class System:
 
     def batch_dynamics(self, xs, us, ds):
         return jax.vmap(self.dynamics)(xs, us, ds)
+
+    # ----- hooks for evaluation (override where they apply) ---------------------
+    #: matchup initial-state protocols this system offers; the first is the default
+    initial_state_protocols: tuple[str, ...] = ()
+
+    def reduction(self, **options) -> Reduction | None:
+        """An exact reduction for grid ground truth (``madr grid`` solves the reduced system), or None."""
+        if options:
+            raise ValueError(f"{self.name} has no reduction; options {sorted(options)} do not apply")
+        return None
+
+    def reduction_options(self) -> tuple[str, ...]:
+        """Names ``reduction(**options)`` accepts (``madr grid --param`` keys that are not system parameters)."""
+        return ()
+
+    def evaluation_slice(self, **resolution) -> EvaluationSlice | None:
+        """States for the BRT comparison with a grid; None: uniform samples of the sampling box."""
+        return None
+
+    def brt_panels(self, n: int = 161) -> list[SlicePanel] | None:
+        """2D panels for BRT figures; default: the whole box of a 2D system, None for higher dimensions."""
+        if self.state_dim != 2:
+            return None
+        a0 = np.linspace(self.sampling_box.lo[0], self.sampling_box.hi[0], n)
+        a1 = np.linspace(self.sampling_box.lo[1], self.sampling_box.hi[1], n)
+        X, Y = np.meshgrid(a0, a1, indexing="ij")
+        xs = np.stack([X.ravel(), Y.ravel()], -1).astype(np.float32)
+        return [SlicePanel(self.name, xs, a0, a1, self.state_names[0], self.state_names[1])]
+
+    def initial_states(self, protocol: str, n: int, seed: int = 0, value: Callable | None = None,
+                       reduction_options: dict | None = None) -> np.ndarray:
+        """``n`` matchup start states by ``protocol`` (one of ``initial_state_protocols``).
+
+        ``value`` is the ground-truth value of full states (B, n) -> (B,) where a
+        protocol needs one; ``reduction_options`` those the grid was solved with.
+        """
+        raise ValueError(f"{self.name} defines no matchup initial states (protocols: "
+                         f"{', '.join(self.initial_state_protocols) or 'none'})")
+
+    def evaluation_subsets(self, xs) -> dict[str, tuple[np.ndarray, str]]:
+        """Extra subsets of start states for safe-rate reports: name -> (mask over xs, description)."""
+        return {}
 
     def describe(self) -> str:
         return (

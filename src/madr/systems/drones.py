@@ -15,6 +15,8 @@ C1 blend at ``r_z = 0``.
 """
 from __future__ import annotations
 
+import inspect
+
 import jax.numpy as jnp
 import numpy as np
 
@@ -77,3 +79,9 @@ class Drone20D(PursuitEvasionGame):
         a, b = self.downwash_radius, self.downwash_height
         k = jnp.where(r[2] < 0, a / b, 1.0)
         return jnp.sqrt(r[0] ** 2 + r[1] ** 2 + (k * r[2]) ** 2 + 1e-12) - a
+
+
+# Drone20D passes ``**drone_params`` on to both drones: declare the full list for ``system_params`` checks.
+Drone20D.system_parameters = tuple(
+    [p for p in inspect.signature(Drone20D.__init__).parameters if p not in ("self", "drone_params")]
+    + [p for p in inspect.signature(NearHoverDrone.__init__).parameters if p != "self"])

@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from madr.sets import Box, InputSet
+from madr.batching import rejection_sample
 from madr.systems.base import System, wrap_angle
 
 
@@ -62,7 +63,11 @@ def box_signed_distance_inside(p, lo, hi):
 
 
 class PursuitEvasionGame(System):
-    """Evader (player I, control) against pursuer (player II, disturbance)."""
+    """Evader (player I, control) against pursuer (player II, disturbance).
+
+    A game with an arena offers the matchup protocol ``random``: uniform
+    states of the sampling box with both players inside the arena and l > 0.
+    """
 
     def __init__(
         self,
@@ -86,6 +91,8 @@ class PursuitEvasionGame(System):
                 raise ValueError(f"arena must be (lo, hi) with lo < hi over the evader's position dims, got {arena}")
             arena = (lo, hi)
         self.arena = arena
+        if arena is not None and not type(self).initial_state_protocols:
+            self.initial_state_protocols = ("random",)
         ne = evader.state_dim
         self._ne = ne
         names = [f"{s}_e" for s in evader.state_names] + [f"{s}_p" for s in pursuer.state_names]
@@ -137,6 +144,31 @@ class PursuitEvasionGame(System):
             return capture
         return jnp.minimum(capture, self.arena_distance(xe))
 
+    def initial_states(self, protocol: str, n: int, seed: int = 0, value=None, reduction_options=None):
+        if protocol == "random" and self.arena is not None:
+            return random_initial_states(self, n, seed)
+        return super().initial_states(protocol, n, seed, value, reduction_options)
+
     def project(self, x):
         xe, xp = self.split(x)
         return jnp.concatenate([self.evader.project(xe), self.pursuer.project(xp)])
+
+
+def random_initial_states(system: PursuitEvasionGame, n: int = 100, seed: int = 0, max_rounds: int = 100):
+    """Uniform states of the sampling box with both players inside the arena and not captured (l > 0)."""
+    import jax
+
+    lo, hi = system.arena
+
+    def draw(r):
+        return np.asarray(system.sample_states(jax.random.fold_in(jax.random.PRNGKey(seed), r), 20 * n))
+
+    def accept(x):
+        x = jnp.asarray(x)
+        xe, xp = jax.vmap(system.split)(x)
+        pe = np.asarray(jax.vmap(system.evader.position)(xe))
+        pp = np.asarray(jax.vmap(system.pursuer.position)(xp))
+        inside = np.all((pe >= lo) & (pe <= hi) & (pp >= lo) & (pp <= hi), axis=1)
+        return inside & (np.asarray(system.batch_boundary(x)) > 0)
+
+    return rejection_sample(draw, accept, n, max_rounds, "initial states inside the arena")[0]

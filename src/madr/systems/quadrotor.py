@@ -84,6 +84,14 @@ class Quadrotor13D(System):
         W = jnp.zeros((13, 6), x.dtype)
         return W.at[7:10, 0:3].set(jnp.eye(3, dtype=x.dtype)).at[10:13, 3:6].set(jnp.eye(3, dtype=x.dtype))
 
+    def evaluation_subsets(self, xs):
+        """The high-speed subset: |v| >= 3 m/s and moving towards the pillar (v . p_xy < 0)."""
+        xs = np.asarray(xs)
+        v = xs[:, 7:10]
+        towards = -(xs[:, 0] * v[:, 0] + xs[:, 1] * v[:, 1]) > 0
+        fast = (np.linalg.norm(v, axis=1) >= 3.0) & towards
+        return {"high_speed": (fast, "|v| >= 3, towards the pillar")}
+
     def boundary(self, x):
         q = x[Q] / jnp.sqrt(jnp.sum(x[Q] ** 2) + 1e-12)
         rho = jnp.sqrt(x[0] ** 2 + x[1] ** 2 + 1e-8)

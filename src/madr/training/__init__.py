@@ -1,9 +1,15 @@
+"""Training: configs and presets, checkpoints, the methods, and the one run loop.
+
+``train(cfg, out, system=None)`` and ``load_value(path, system=None)`` are
+the entry points; ``system`` may be any ``madr.systems.System`` object.
+"""
 from madr.training.config import ConfigError, RunConfig, apply_overrides, config_from_dict, load_preset
-from madr.training.trainer import (
-    RunDirError, TrainedValue, TrainingDiverged, TrainResult, build_model, load_value, make_train_step, train,
-)
+from madr.training.method import METHODS, Method, RunDirError, TrainingDiverged
+from madr.training.run import TrainResult, load_value, train
+from madr.training.trainer import TrainedValue, build_model, make_train_step
 
 __all__ = [
-    "ConfigError", "RunConfig", "RunDirError", "TrainResult", "TrainedValue", "TrainingDiverged",
-    "apply_overrides", "build_model", "config_from_dict", "load_preset", "load_value", "make_train_step", "train",
+    "ConfigError", "METHODS", "Method", "RunConfig", "RunDirError", "TrainResult", "TrainedValue",
+    "TrainingDiverged", "apply_overrides", "build_model", "config_from_dict", "load_preset", "load_value",
+    "make_train_step", "train",
 ]

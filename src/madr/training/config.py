@@ -1,7 +1,13 @@
 """Run configuration: dataclasses, YAML presets, validation with one-line errors.
 
-A preset is ``configs/<system>/<preset>.yaml``; fields left out take the
-defaults below. Every error names the field and what is allowed.
+A preset is ``<preset>.yaml`` in a preset directory (``preset_dirs``): the
+user's directories first (``--preset-dir``, then ``$MADR_PRESET_PATH``,
+``os.pathsep``-separated), then the presets shipped inside the package
+(``madr/presets/<system>/<preset>.yaml``, package data, so editable and
+regular installs find them the same way). In a user directory a preset is
+``DIR/<system>/<preset>.yaml`` (``:`` of an import path written as ``.``) or
+``DIR/<preset>.yaml``. Fields left out take the defaults below. Every error
+names the field and what is allowed.
 """
 from __future__ import annotations
 
@@ -15,7 +21,7 @@ from typing import Any
 import yaml
 
 from madr.pde import OBJECTIVES
-from madr.systems import SYSTEMS, system_parameters
+from madr.systems.registry import SystemSpecError, is_import_path, spec_problem, system_parameters
 
 METHODS = ("vanilla", "mpc", "madr", "isaacs")
 MPC_PERSPECTIVES = {"vanilla": (), "mpc": ("control",), "madr": ("control", "disturbance"), "isaacs": ()}
@@ -27,6 +33,10 @@ SINE_IMPLS = ("auto", "poly", "builtin")
 
 class ConfigError(ValueError):
     """A configuration problem; the message is one line naming the field."""
+
+
+def _system_spec(name, v):
+    return spec_problem(v, name)
 
 
 def _int_at_least(lo):
@@ -174,7 +184,7 @@ class ISAACSConfig:
 
 @dataclass
 class RunConfig:
-    system: str = field(default="dubins6d", metadata={"check": _one_of(sorted(SYSTEMS))})
+    system: str = field(default="dubins6d", metadata={"check": _system_spec})
     system_params: dict = field(default_factory=dict)
     objective: str = field(default="avoid", metadata={"check": _one_of(OBJECTIVES)})
     method: str = field(default="vanilla", metadata={"check": _one_of(METHODS)})
@@ -225,30 +235,59 @@ def config_from_dict(data: dict) -> RunConfig:
         raise ConfigError(f"config error: isaacs.gamma_end ({i.gamma_end}) must be >= isaacs.gamma_start ({i.gamma_start})")
     if i.gamma_end >= 1.0:
         raise ConfigError(f"config error: isaacs.gamma_end must be < 1 (a discounted target), got {i.gamma_end}")
-    allowed = system_parameters(cfg.system)
-    for key in cfg.system_params:
-        if key not in allowed:
-            raise ConfigError(
-                f"config error: unknown field 'system_params.{key}' for {cfg.system} (allowed: {', '.join(allowed)})"
-            )
+    if not is_import_path(cfg.system):  # an import path is checked when the system is built
+        try:
+            allowed = system_parameters(cfg.system)
+        except SystemSpecError as exc:
+            raise ConfigError(f"config error: {exc}") from None
+        for key in cfg.system_params:
+            if allowed is not None and key not in allowed:
+                raise ConfigError(f"config error: unknown field 'system_params.{key}' for {cfg.system} "
+                                  f"(allowed: {', '.join(allowed) or 'none'})")
     return cfg
 
 
-def config_dir() -> Path:
-    """Where presets live: $MADR_CONFIG_DIR, else the repository's configs/."""
-    env = os.environ.get("MADR_CONFIG_DIR")
-    if env:
-        return Path(env)
-    return Path(__file__).resolve().parents[3] / "configs"
+def package_preset_dir() -> Path:
+    """The presets shipped with madr (package data)."""
+    from importlib.resources import files
+
+    return Path(str(files("madr") / "presets"))
 
 
-def preset_path(system: str, preset: str) -> Path:
-    return config_dir() / system / f"{preset}.yaml"
+def preset_dirs(extra=()) -> list[Path]:
+    """Directories searched for presets, in order: ``extra``, ``$MADR_PRESET_PATH`` (and the older
+    ``$MADR_CONFIG_DIR``), then the package's own."""
+    dirs = [Path(d) for d in extra]
+    for var in ("MADR_PRESET_PATH", "MADR_CONFIG_DIR"):
+        dirs += [Path(d) for d in os.environ.get(var, "").split(os.pathsep) if d]
+    return dirs + [package_preset_dir()]
 
 
-def available_presets(system: str) -> list[str]:
-    d = config_dir() / system
-    return sorted(p.stem for p in d.glob("*.yaml")) if d.is_dir() else []
+def _system_key(system: str) -> str:
+    return system.replace(":", ".")
+
+
+def _candidates(system: str, preset: str, extra=()) -> list[Path]:
+    out = []
+    for d in preset_dirs(extra):
+        out.append(d / _system_key(system) / f"{preset}.yaml")
+        if d != package_preset_dir():
+            out.append(d / f"{preset}.yaml")
+    return out
+
+
+def preset_path(system: str, preset: str, extra=()) -> Path | None:
+    """The first existing preset file for ``system`` named ``preset``, or None."""
+    return next((p for p in _candidates(system, preset, extra) if p.is_file()), None)
+
+
+def available_presets(system: str, extra=()) -> list[str]:
+    names = set()
+    for d in preset_dirs(extra):
+        sub = d / _system_key(system)
+        if sub.is_dir():
+            names.update(p.stem for p in sub.glob("*.yaml"))
+    return sorted(names)
 
 
 def load_yaml(path: Path) -> dict:
@@ -262,15 +301,18 @@ def load_yaml(path: Path) -> dict:
     return data
 
 
-def load_preset(system: str, preset: str) -> RunConfig:
-    if system not in SYSTEMS:
-        raise ConfigError(f"config error: unknown system {system!r} (allowed: {', '.join(sorted(SYSTEMS))})")
-    path = preset_path(system, preset)
-    if not path.is_file():
-        have = available_presets(system)
+def load_preset(system: str, preset: str, dirs=()) -> RunConfig:
+    """The preset ``preset`` for ``system`` (a name or an import path) from ``dirs`` or the package."""
+    problem = spec_problem(system)
+    if problem:
+        raise ConfigError(f"config error: {problem}")
+    path = preset_path(system, preset, dirs)
+    if path is None:
+        have = available_presets(system, dirs)
+        where = ", ".join(str(d) for d in preset_dirs(dirs)[:-1]) or "none given"
         raise ConfigError(
-            f"config error: no preset {preset!r} for {system} (allowed: {', '.join(have) or 'none; write configs/' + system + '/<preset>.yaml'})"
-        )
+            f"config error: no preset {preset!r} for {system} (available: {', '.join(have) or 'none'}; "
+            f"searched --preset-dir/MADR_PRESET_PATH ({where}) and the package; or use --config FILE)")
     data = load_yaml(path)
     data.setdefault("system", system)
     if data["system"] != system:
@@ -296,3 +338,17 @@ def save_config(cfg: RunConfig, path: Path) -> None:
     from madr.training.checkpoint import atomic_write_text
 
     atomic_write_text(path, yaml.safe_dump(cfg.to_dict(), sort_keys=False))
+
+
+def steps_overrides(cfg: RunConfig, method: str, steps: int, overrides: dict | None = None) -> dict:
+    """Overrides that set a run's length to ``steps`` (ISAACS: rounds), keeping the preset's curriculum shape:
+    tau_max reaches the horizon at the same fraction of the run (unless ``train.curriculum_steps`` is given)."""
+    overrides = dict(overrides or {})
+    if method == "isaacs":
+        overrides["isaacs.rounds"] = steps
+        return overrides
+    overrides["train.steps"] = steps
+    if "train.curriculum_steps" not in overrides:
+        frac = min(1.0, cfg.train.curriculum_steps / cfg.train.steps)
+        overrides["train.curriculum_steps"] = max(1, round(frac * steps))
+    return overrides

@@ -1,0 +1,68 @@
+"""Players by name, for matchups, game figures and scripts.
+
+``make_players(names, side, system, grid, runs)`` turns names into policies
+(``madr.policies``): ``dp`` and ``dp-walls`` (the grid value's gradient),
+``madr``, ``mpc``, ``vanilla``, ``isaacs`` (a run of that method in
+``runs``), ``madr-follow`` (pursuer; a madr avoid run and a follow run),
+``online-mpc`` (re-plans every step with a learned avoid value), ``zero``
+and ``random``. Runs are found by their checkpoint's method and objective.
+Problems are ``PlayerError`` with a one-line message.
+"""
+from __future__ import annotations
+
+from madr import policies as P
+
+PLAYERS = ("dp", "dp-walls", "madr", "mpc", "vanilla", "isaacs", "madr-follow", "online-mpc", "zero", "random")
+
+
+class PlayerError(ValueError):
+    """A player that cannot be built from what was given; one line."""
+
+
+def find_run(runs, method: str, objective: str = "avoid"):
+    for tv in runs:
+        if tv.config.method == method and tv.config.objective == objective:
+            return tv
+    have = ", ".join(f"{tv.config.method}/{tv.config.objective}" for tv in runs) or "none"
+    raise PlayerError(f"player {method} needs a run with method {method} and objective {objective} in --runs "
+                      f"(have: {have})")
+
+
+def make_player(name: str, side: str, system, grid=None, runs=(), eps: float = 0.02, dt: float = 0.05,
+                seed: int = 0, log=None):
+    """One policy ``(xs, t) -> inputs`` for ``side`` ("evader" = control u, "pursuer" = disturbance d)."""
+    if name in ("dp", "dp-walls"):
+        if grid is None:
+            raise PlayerError(f"player {name} needs --grid")
+        try:
+            return P.grid_player(system, grid, side, walls=name == "dp-walls")
+        except ValueError as exc:
+            raise PlayerError(f"player {name}: {exc}") from None
+    if name in ("madr", "mpc", "vanilla", "isaacs"):
+        return P.value_player(find_run(runs, name), side)
+    if name == "madr-follow":
+        if side != "pursuer":
+            raise PlayerError("madr-follow is a pursuer")
+        follow = next((tv for tv in runs if tv.config.objective == "follow"), None)
+        if follow is None:
+            raise PlayerError("player madr-follow needs a run with objective follow in --runs")
+        return P.follow_pursuer(system, find_run(runs, "madr"), follow, eps)
+    if name == "online-mpc":
+        src = next((tv for tv in runs if tv.config.objective == "avoid" and hasattr(tv, "model")), None)
+        if src is None:
+            raise PlayerError("player online-mpc needs a learned-value avoid run (not isaacs) in --runs")
+        player = P.mpc_player(src, side, dt=dt)
+        if log:
+            log(f"online-mpc ({side}): {player.budget} value gradients per state per step, from the "
+                f"{src.config.method} run")
+        return player
+    if name == "zero":
+        return P.constant_player(system, side)
+    if name == "random":
+        return P.random_player(system, side, seed, dt)
+    raise PlayerError(f"unknown player {name!r} (allowed: {', '.join(PLAYERS)})")
+
+
+def make_players(names, side: str, system, grid=None, runs=(), **kwargs) -> dict:
+    """``{name: policy}`` for each name, in order."""
+    return {name: make_player(name, side, system, grid, runs, **kwargs) for name in names}

@@ -1,0 +1,74 @@
+"""What game a run or a grid describes, so that two things are only compared when they describe the same one.
+
+``fingerprint(system)`` records the class, dimensions, horizon, sampling
+box, input sets and the system's own numbers (``l``, ``f``, ``g``, ``w``) at
+a few fixed probe states of its sampling box; ``game_difference(a, b)`` says
+how two fingerprints differ (``None``: the same game up to float rounding).
+A fingerprint is plain JSON, stored in checkpoint metadata and grid headers.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from madr.systems.base import System
+
+_PROBES = 4
+
+
+def _set_summary(s) -> dict:
+    out = {"type": type(s).__name__}
+    for attr in ("lo", "hi", "center", "radius"):
+        if hasattr(s, attr):
+            out[attr] = np.asarray(getattr(s, attr), float).round(9).tolist()
+    return out
+
+
+def fingerprint(system: System) -> dict:
+    """A JSON-able description of the game ``system`` defines (see the module docstring)."""
+    import jax
+    import jax.numpy as jnp
+
+    box = system.sampling_box
+    rng = np.random.default_rng(20_241_214)
+    xs = jnp.asarray(rng.uniform(box.lo, box.hi, (_PROBES, system.state_dim)), jnp.float32)
+    ones_u = jnp.ones(system.control_dim, jnp.float32)
+    ones_d = jnp.ones(system.disturbance_dim, jnp.float32)
+    probe = jax.vmap(lambda x: jnp.concatenate([
+        system.boundary(x)[None], system.f(x), system.g(x) @ ones_u, system.w(x) @ ones_d]))(xs)
+    return {
+        "class": f"{type(system).__module__}:{type(system).__qualname__}",
+        "name": system.name,
+        "state_dim": system.state_dim,
+        "control_dim": system.control_dim,
+        "disturbance_dim": system.disturbance_dim,
+        "horizon": float(system.horizon),
+        "sampling_box": [np.asarray(box.lo, float).round(9).tolist(), np.asarray(box.hi, float).round(9).tolist()],
+        "control_set": _set_summary(system.control_set),
+        "disturbance_set": _set_summary(system.disturbance_set),
+        "probe": np.asarray(probe, float).round(7).tolist(),
+    }
+
+
+def game_difference(a: dict | None, b: dict | None, what=("run", "grid")) -> str | None:
+    """How fingerprints ``a`` and ``b`` differ, in one line; ``None`` if they describe the same game.
+
+    A missing fingerprint (files written before madr recorded them) compares equal.
+    """
+    if not a or not b:
+        return None
+    wa, wb = what
+    for key in ("state_dim", "control_dim", "disturbance_dim"):
+        if a.get(key) != b.get(key):
+            return f"{key}: {wa} has {a.get(key)}, {wb} has {b.get(key)}"
+    for key in ("control_set", "disturbance_set"):
+        if a.get(key) != b.get(key):
+            return f"{key}: {wa} has {a.get(key)}, {wb} has {b.get(key)}"
+    if not np.isclose(a.get("horizon", 0.0), b.get("horizon", 0.0), rtol=1e-9):
+        return f"horizon: {wa} has {a.get('horizon')} s, {wb} has {b.get('horizon')} s"
+    if not np.allclose(a["sampling_box"], b["sampling_box"], rtol=1e-6, atol=1e-9):
+        return f"sampling_box: {wa} has {a['sampling_box']}, {wb} has {b['sampling_box']}"
+    pa, pb = np.asarray(a["probe"]), np.asarray(b["probe"])
+    if pa.shape != pb.shape or not np.allclose(pa, pb, rtol=1e-4, atol=1e-5):
+        return (f"dynamics or failure set differ ({wa}: {a.get('class')} {a.get('name')}, {wb}: {b.get('class')} "
+                f"{b.get('name')}; l, f, g, w disagree at the probe states)")
+    return None

@@ -1,0 +1,96 @@
+"""The interface the run loop drives, and the errors a run can end with.
+
+A *method* (DeepReach with optional MPC supervision in ``trainer.py``,
+ISAACS in ``madr.baselines.isaacs``) is built from ``(cfg, system)`` and
+owns everything numeric about training; ``madr.training.run`` owns the run
+directory, the loop, checkpoints, the NaN guard, metrics, progress and the
+summary. One loop iteration ``k`` (0-based; ``done = k + 1``) calls, in
+order: ``before(k)`` (events to log, e.g. a fresh MPC dataset), ``step(k)``
+(the numbers of that iteration), ``after(done)`` (events, e.g. a leaderboard
+re-rank). Methods are found by ``METHODS`` (name -> ``module:Class``) so the
+loop imports none of them.
+"""
+from __future__ import annotations
+
+import importlib
+import math
+
+
+class TrainingDiverged(RuntimeError):
+    """The loss became NaN or infinite; the last good checkpoint is kept."""
+
+
+class RunDirError(RuntimeError):
+    """The run directory does not fit the request (existing run without --resume, nothing to resume...)."""
+
+
+METHODS = {
+    "vanilla": "madr.training.trainer:DeepReach",
+    "mpc": "madr.training.trainer:DeepReach",
+    "madr": "madr.training.trainer:DeepReach",
+    "isaacs": "madr.baselines.isaacs:ISAACS",
+}
+
+
+def method_class(name: str):
+    """The class implementing method ``name`` (see ``METHODS``)."""
+    module, attr = METHODS[name].split(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+class Method:
+    """Base class: what a training method provides to ``madr.training.run``.
+
+    Attributes set by subclasses: ``unit`` ("step" or "round"), ``total``
+    (iterations of the run), ``log_every``, ``checkpoint_every``, ``keep``
+    (checkpoints kept), ``desc`` (progress-bar label), ``params`` and
+    ``opt_state`` (saved in every checkpoint).
+    """
+
+    unit = "step"
+    desc = "train"
+
+    def __init__(self, cfg, system):
+        self.cfg = cfg
+        self.system = system
+
+    def restore(self, saved: dict) -> None:
+        """Take the state of ``read_checkpoint`` contents (params, opt, extra, meta)."""
+        raise NotImplementedError
+
+    def before(self, k: int, bar) -> list[dict]:
+        return []
+
+    def step(self, k: int) -> dict[str, float]:
+        """One iteration; returns plain floats, ``loss`` among them (NaN where there is no loss yet)."""
+        raise NotImplementedError
+
+    def after(self, done: int) -> list[dict]:
+        return []
+
+    def divergence(self, m: dict, done: int) -> str | None:
+        """A message if this iteration's numbers show divergence (default: a non-finite ``loss``)."""
+        loss = m.get("loss", 0.0)
+        if math.isfinite(loss) or m.get("warmup"):
+            return None
+        return f"loss became {loss} at {self.unit} {done}"
+
+    def hint(self) -> str:
+        return ""
+
+    def record(self, done: int, window: dict[str, list[float]], m: dict) -> dict:
+        """The metrics line written every ``log_every`` iterations (without step and wall_s)."""
+        raise NotImplementedError
+
+    def postfix(self, m: dict) -> dict:
+        return {"loss": f"{m.get('loss', float('nan')):.3e}"}
+
+    def checkpoint_meta(self, done: int) -> dict:
+        return {}
+
+    def extra_arrays(self) -> dict:
+        """Named arrays of training state saved with the parameters (datasets, buffers, boards)."""
+        return {}
+
+    def summary(self) -> dict:
+        return {}
