@@ -92,7 +92,7 @@ class GridSolution:
         return jax.vmap(lambda x: grid.interpolate(vals, x))(clamped)
 
     def save(self, path: str | Path) -> None:
-        from madr.training.checkpoint import atomic_write
+        from madr.files import atomic_write
 
         arrays = {f"axis_{i}": a for i, a in enumerate(self.axes)}
         arrays.update(taus=self.taus, values=self.values)

@@ -335,7 +335,7 @@ def apply_overrides(cfg: RunConfig, overrides: dict[str, Any]) -> RunConfig:
 
 
 def save_config(cfg: RunConfig, path: Path) -> None:
-    from madr.training.checkpoint import atomic_write_text
+    from madr.files import atomic_write_text
 
     atomic_write_text(path, yaml.safe_dump(cfg.to_dict(), sort_keys=False))
 
