@@ -97,6 +97,12 @@ def cmd_train(args) -> int:
               f"net={m.depth}x{m.width} batch={t.batch_size} steps={t.steps} lr={t.lr:g} seed={t.seed} -> {out}",
               file=sys.stderr)
     result = train(cfg, out, resume=args.resume, progress=not args.no_progress)
+    if result.finished:
+        from madr.training.method import method_class
+
+        print(f"{out} is already finished ({result.steps} {method_class(cfg.method).unit}s, "
+              f"checkpoint {result.checkpoint.name}); nothing to resume, nothing changed")
+        return 0
     print(f"done: {result.steps} steps, final loss {result.final_loss:.4e}, wall {result.wall_s:.1f} s, "
           f"checkpoint {result.checkpoint}")
     return 0
@@ -447,11 +453,17 @@ def _matchup_arguments(mt, n_default: int = 100):
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    from madr.training.config import ConfigError
+    if os.getcwd() not in sys.path:
+        sys.path.append(os.getcwd())  # user systems named by import path, found after installed modules
+    from madr.systems.registry import SystemSpecError
     from madr.training import RunDirError, TrainingDiverged
+    from madr.training.config import ConfigError
 
     try:
         return args.func(args)
+    except SystemSpecError as exc:
+        print(f"madr: error: {exc}", file=sys.stderr)
+        return 2
     except ConfigError as exc:
         print(f"madr: error: {str(exc).removeprefix('config error: ')}", file=sys.stderr)
         return 2

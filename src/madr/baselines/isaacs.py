@@ -327,6 +327,10 @@ class ISAACS(Method):
         self.pool = jax.tree_util.tree_map(jnp.asarray, pool)
         self.filled = jnp.asarray(self.boards["dstb"].filled)
 
+    @staticmethod
+    def total_of(cfg: RunConfig) -> int:
+        return cfg.isaacs.rounds
+
     def restore(self, saved: dict) -> None:
         self.learner = restore_tree(self.learner, saved["params"], "params")
         self.opt = restore_tree(self.opt, saved["opt"], "optimiser state")

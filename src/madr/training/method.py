@@ -54,6 +54,11 @@ class Method:
         self.cfg = cfg
         self.system = system
 
+    @staticmethod
+    def total_of(cfg) -> int:
+        """Iterations a run of ``cfg`` takes."""
+        raise NotImplementedError
+
     def restore(self, saved: dict) -> None:
         """Take the state of ``read_checkpoint`` contents (params, opt, extra, meta)."""
         raise NotImplementedError

@@ -37,6 +37,7 @@ class TrainResult:
     final_loss: float
     wall_s: float
     checkpoint: Path
+    finished: bool = False  # True: --resume found the run already finished and changed nothing
 
 
 # ----- systems of runs ---------------------------------------------------------------
@@ -176,6 +177,9 @@ def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: b
     saved, latest = check_run_dir(cfg, out, resume)
     if saved is not None:
         check_same_game(saved["meta"], system, out)
+        if saved["step"] >= method_class(cfg.method).total_of(cfg):  # finished: nothing to do, nothing rewritten
+            return TrainResult(out, saved["step"], float(saved["meta"].get("loss", float("nan"))),
+                               float(saved["meta"].get("wall_s", 0.0)), latest, finished=True)
     method = method_class(cfg.method)(cfg, system)
     start, prior_wall = 0, 0.0
     if saved is not None:

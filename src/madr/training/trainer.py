@@ -142,6 +142,10 @@ class DeepReach(Method):
             if self.supervisor.active else None
         self.datasets = 0
 
+    @staticmethod
+    def total_of(cfg: RunConfig) -> int:
+        return cfg.train.steps
+
     def restore(self, saved: dict) -> None:
         self.params = restore_tree(self.params, saved["params"], "params")
         self.opt_state = restore_tree(self.opt_state, saved["opt"], "optimiser state")
