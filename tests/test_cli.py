@@ -91,12 +91,29 @@ def test_cli_train_writes_run_directory_and_resumes(capsys, tmp_path):
     assert [json.loads(l)["step"] for l in (out / "metrics.jsonl").read_text().splitlines()] == [3, 6, 9, 12]
     code, _, err = run_cli(capsys, "train", "point2d", "--config", str(cfg), "--out", str(out), "--no-progress")
     assert code == 1 and "already holds a run" in err
-    # Resuming a finished run is a no-op that keeps the final checkpoint.
+    # Resuming a finished run says so and changes nothing (summary.json keeps its final loss).
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
     code, stdout, _ = run_cli(capsys, "train", "point2d", "--resume", "--out", str(out), "--no-progress")
-    assert code == 0 and "done: 12 steps" in stdout
+    assert code == 0 and "already finished (12 steps" in stdout
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     code, _, err = run_cli(capsys, "train", "point2d", "--resume", "--out", str(out), "--steps", "20", "--no-progress")
     assert code == 1 and "train.steps: run has 12, asked 20" in err
     code, stdout, _ = run_cli(capsys, "plot", "training", str(out))
     assert code == 0 and (out / "training.png").stat().st_size > 10_000
     code, _, err = run_cli(capsys, "plot", "training", str(tmp_path))
     assert code == 2 and "no metrics.jsonl" in err
+
+
+def test_config_file_for_another_system_is_refused(capsys, tmp_path):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(yaml.safe_dump({"system": "integrator1d"}))
+    code, _, err = run_cli(capsys, "train", "point2d", "--config", str(cfg), "--out", str(tmp_path / "r"))
+    assert code == 2 and "is for system 'integrator1d', but the command line names 'point2d'" in err
+    assert not (tmp_path / "r").exists()
+
+
+def test_unknown_import_path_is_one_line(capsys, tmp_path):
+    code, _, err = run_cli(capsys, "train", "no_such_pkg.games:Game", "--out", str(tmp_path / "r"))
+    assert code == 2 and "no preset 'quick' for no_such_pkg.games:Game" in err
+    code, _, err = run_cli(capsys, "grid", "no_such_pkg.games:Game", "--out", str(tmp_path / "g.npz"))
+    assert code == 2 and err.count("\n") == 1 and "cannot import module 'no_such_pkg.games'" in err

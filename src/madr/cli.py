@@ -59,33 +59,9 @@ def cmd_train(args) -> int:
     if args.objective is not None:
         overrides["objective"] = args.objective
     out = Path(args.out)
-    if args.resume:
-        cfg_file = out / "config.yaml"
-        if not cfg_file.is_file():
-            raise C.ConfigError(f"nothing to resume: {cfg_file} does not exist")
-        cfg = C.config_from_dict(C.load_yaml(cfg_file))
-        if cfg.system != args.system:
-            raise C.ConfigError(f"--resume: {out} is a {cfg.system} run, not {args.system}")
-    elif args.config:
-        data = C.load_yaml(Path(args.config))
-        if not isinstance(data, dict):
-            raise C.ConfigError(f"{args.config} must hold a mapping of config fields, got {type(data).__name__}")
-        data.setdefault("system", args.system)
-        if data["system"] != args.system:
-            raise C.ConfigError(f"--config {args.config} is for system {data['system']!r}, but the command line "
-                                f"names {args.system!r}")
-        cfg = C.config_from_dict(data)
-    else:
-        cfg = C.load_preset(args.system, args.preset, args.preset_dir or ())
-    if args.method != cfg.method:
-        overrides["method"] = args.method
-    if args.steps is not None:
-        if args.resume:
-            overrides["isaacs.rounds" if args.method == "isaacs" else "train.steps"] = args.steps
-        else:
-            overrides = C.steps_overrides(cfg, args.method, args.steps, overrides)
-    if overrides:
-        cfg = C.apply_overrides(cfg, overrides)
+    cfg = C.run_config(args.system, args.method, preset=args.preset, preset_dirs=args.preset_dir or (),
+                       config_file=args.config, resume_dir=out if args.resume else None, overrides=overrides,
+                       steps=args.steps)
     if not args.quiet and cfg.method == "isaacs":
         i = cfg.isaacs
         print(f"madr train {cfg.system} method=isaacs rounds={i.rounds} envs={i.envs}x{i.env_steps} steps of {i.dt:g} s "
@@ -111,19 +87,13 @@ def cmd_train(args) -> int:
 def cmd_grid(args) -> int:
     import numpy as np
 
-    from madr.grid import solve_game
-    from madr.systems import make_system, system_parameters
+    from madr.grid import solve_game, split_grid_params
     from madr.training import config as C
 
-    params = _parse_set(args.param or [])
-    allowed = system_parameters(args.system)
-    system_params = {k: v for k, v in params.items() if allowed is None or k in allowed}
-    system = make_system(args.system, **system_params)
-    options = {k: v for k, v in params.items() if k not in system_params}
-    unknown = [k for k in options if k not in system.reduction_options()]
-    if unknown:
-        raise C.ConfigError(f"--param {unknown[0]}: not a parameter of {args.system} (allowed: "
-                            f"{', '.join(list(allowed or []) + list(system.reduction_options()))})")
+    try:
+        system, system_params, options = split_grid_params(args.system, _parse_set(args.param or []))
+    except ValueError as exc:
+        raise C.ConfigError(str(exc)) from None
     if args.grid < 5:
         raise C.ConfigError(f"--grid must be >= 5 points per dimension, got {args.grid}")
     if args.times < 2:
@@ -131,10 +101,7 @@ def cmd_grid(args) -> int:
     horizon = args.horizon if args.horizon is not None else system.horizon
     if horizon <= 0:
         raise C.ConfigError(f"--horizon must be > 0 seconds, got {horizon}")
-    try:
-        red = system.reduction(**options)
-    except (TypeError, ValueError) as exc:
-        raise C.ConfigError(f"--param: {exc}") from None
+    red = system.reduction(**options)
     if red is not None:
         print(f"{args.system}: solving the exact reduction {red.system.name} ({red.note})", file=sys.stderr)
     taus = np.linspace(0.0, horizon, args.times)

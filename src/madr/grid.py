@@ -174,6 +174,26 @@ def solve_game(system: System, points: int | Sequence[int] = 101, taus: Sequence
     return sol
 
 
+def split_grid_params(spec: str, params: dict):
+    """``(system, system_params, reduction_options)`` from ``madr grid --param`` values: keys the system's
+    factory takes build the system, the rest must be options of its ``reduction`` (``ValueError`` otherwise)."""
+    from madr.systems import make_system, system_parameters
+
+    allowed = system_parameters(spec)
+    system_params = {k: v for k, v in params.items() if allowed is None or k in allowed}
+    system = make_system(spec, **system_params)
+    options = {k: v for k, v in params.items() if k not in system_params}
+    for key in options:
+        if key not in system.reduction_options():
+            raise ValueError(f"--param {key}: not a parameter of {spec} (allowed: "
+                             f"{', '.join(list(allowed or []) + list(system.reduction_options()))})")
+    try:
+        system.reduction(**options)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"--param: {exc}") from None
+    return system, system_params, options
+
+
 def is_lifted(solution: GridSolution) -> bool:
     """Whether the solution is of a reduction (values of full states come through ``lifted_value``)."""
     return bool(solution.settings.get("lifted_from"))

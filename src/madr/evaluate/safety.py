@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from madr import policies as P
-from madr.batching import rejection_sample
+from madr.batching import map_chunks, rejection_sample
 from madr.simulate import simulate
 
 
@@ -47,15 +47,8 @@ def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, 
         d_pol = P.mpc_player(trained, "pursuer", dt=dt)
     else:
         raise ValueError(f"disturbance must be value or mpc; got {disturbance!r}")
-    min_l = []
-    for i in range(0, n, chunk):
-        part = x0[i:i + chunk]
-        pad = chunk - len(part)
-        if pad:
-            part = np.concatenate([part, np.repeat(part[-1:], pad, 0)])
-        res = simulate(system, u_pol, d_pol, part, T, dt, record=False)
-        min_l.append(res.ls.min(axis=0)[: chunk - pad])
-    min_l = np.concatenate(min_l)
+    min_l = map_chunks(lambda part: simulate(system, u_pol, d_pol, part, T, dt, record=False).ls.min(axis=0), x0,
+                       chunk, jit=False)
     err = min_l - v0
     out = {"n": int(n), "dt": dt, "disturbance": disturbance, "claimed_safe_fraction": claimed,
            "safe_rate": float(np.mean(min_l > 0)),

@@ -352,3 +352,37 @@ def steps_overrides(cfg: RunConfig, method: str, steps: int, overrides: dict | N
         frac = min(1.0, cfg.train.curriculum_steps / cfg.train.steps)
         overrides["train.curriculum_steps"] = max(1, round(frac * steps))
     return overrides
+
+
+def run_config(system: str, method: str, preset: str = "quick", preset_dirs=(), config_file=None, resume_dir=None,
+               overrides: dict | None = None, steps: int | None = None) -> RunConfig:
+    """The config ``madr train`` runs: a run's own (``resume_dir``), a config file, or a preset; then the
+    method, ``overrides`` (dotted fields) and ``steps`` (see ``steps_overrides``). A config file or run that
+    names another system than ``system`` is refused."""
+    overrides = dict(overrides or {})
+    if resume_dir is not None:
+        cfg_file = Path(resume_dir) / "config.yaml"
+        if not cfg_file.is_file():
+            raise ConfigError(f"nothing to resume: {cfg_file} does not exist")
+        cfg = config_from_dict(load_yaml(cfg_file))
+        if cfg.system != system:
+            raise ConfigError(f"--resume: {resume_dir} is a {cfg.system} run, not {system}")
+    elif config_file:
+        data = load_yaml(Path(config_file))
+        if not isinstance(data, dict):
+            raise ConfigError(f"{config_file} must hold a mapping of config fields, got {type(data).__name__}")
+        data.setdefault("system", system)
+        if data["system"] != system:
+            raise ConfigError(f"--config {config_file} is for system {data['system']!r}, but the command line "
+                              f"names {system!r}")
+        cfg = config_from_dict(data)
+    else:
+        cfg = load_preset(system, preset, preset_dirs)
+    if method != cfg.method:
+        overrides["method"] = method
+    if steps is not None:
+        if resume_dir is not None:
+            overrides["isaacs.rounds" if method == "isaacs" else "train.steps"] = steps
+        else:
+            overrides = steps_overrides(cfg, method, steps, overrides)
+    return apply_overrides(cfg, overrides) if overrides else cfg
