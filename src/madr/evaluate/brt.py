@@ -85,6 +85,16 @@ def brt_metrics(trained, grid: GridSolution, tau: float | None = None, n_xy: int
     else:
         xs = np.asarray(system.sample_states(jax.random.PRNGKey(seed), n_samples))
         region = {"region": "uniform samples of the sampling box", "resolution": n_samples, "seed": seed}
+    if not is_lifted(grid):
+        lo = np.array([a[0] for a in grid.axes])
+        hi = np.array([a[-1] for a in grid.axes])
+        free = np.ones(len(grid.axes), bool)
+        free[list(grid.periodic)] = False
+        outside = np.any(((xs < lo - 1e-6) | (xs > hi + 1e-6)) & free, axis=1)
+        if outside.any():
+            raise ValueError(f"{100 * outside.mean():.1f}% of the evaluation states lie outside the grid's domain "
+                             f"{lo.round(3).tolist()}..{hi.round(3).tolist()}; solve the grid over the run's "
+                             f"sampling box")
     vl = map_chunks(learned, xs)
     vg = map_chunks(lambda x: lifted_value(grid, x, k, system), xs)
     return {"tau": tau, **region, **set_metrics(vl, vg)}

@@ -2,8 +2,12 @@
 
 ``fingerprint(system)`` records the class, dimensions, horizon, sampling
 box, input sets and the system's own numbers (``l``, ``f``, ``g``, ``w``) at
-a few fixed probe states of its sampling box; ``game_difference(a, b)`` says
-how two fingerprints differ (``None``: the same game up to float rounding).
+a few fixed probe states (standard normal, the same for every system of a
+dimension); ``game_difference(a, b)`` says how two fingerprints differ
+(``None``: the same game up to float rounding). The game is the dimensions,
+the input sets, the dynamics and the failure set: the horizon and the
+sampling box are recorded but do not make another game (``V(x, tau)`` does
+not depend on ``T``, and the box is only where a network learns).
 A fingerprint is plain JSON, stored in checkpoint metadata and grid headers.
 """
 from __future__ import annotations
@@ -30,7 +34,7 @@ def fingerprint(system: System) -> dict:
 
     box = system.sampling_box
     rng = np.random.default_rng(20_241_214)
-    xs = jnp.asarray(rng.uniform(box.lo, box.hi, (_PROBES, system.state_dim)), jnp.float32)
+    xs = jnp.asarray(rng.standard_normal((_PROBES, system.state_dim)), jnp.float32)
     ones_u = jnp.ones(system.control_dim, jnp.float32)
     ones_d = jnp.ones(system.disturbance_dim, jnp.float32)
     probe = jax.vmap(lambda x: jnp.concatenate([
@@ -63,10 +67,6 @@ def game_difference(a: dict | None, b: dict | None, what=("run", "grid")) -> str
     for key in ("control_set", "disturbance_set"):
         if a.get(key) != b.get(key):
             return f"{key}: {wa} has {a.get(key)}, {wb} has {b.get(key)}"
-    if not np.isclose(a.get("horizon", 0.0), b.get("horizon", 0.0), rtol=1e-9):
-        return f"horizon: {wa} has {a.get('horizon')} s, {wb} has {b.get('horizon')} s"
-    if not np.allclose(a["sampling_box"], b["sampling_box"], rtol=1e-6, atol=1e-9):
-        return f"sampling_box: {wa} has {a['sampling_box']}, {wb} has {b['sampling_box']}"
     pa, pb = np.asarray(a["probe"]), np.asarray(b["probe"])
     if pa.shape != pb.shape or not np.allclose(pa, pb, rtol=1e-4, atol=1e-5):
         return (f"dynamics or failure set differ ({wa}: {a.get('class')} {a.get('name')}, {wb}: {b.get('class')} "
