@@ -239,7 +239,8 @@ def test_no_import_cycle_in_madr():
 
 
 def test_no_behaviour_keyed_on_system_names():
-    pattern = re.compile(r"(system|\bs|self)\.name\s*(==|!=|\bin\b)|\.name\.startswith|system_name\s*(==|!=)\s*['\"]")
+    pattern = re.compile(r"(system|\bs|self)\.name\s*(==|!=|\bin\b)|(system|\bs|self)\.name\.startswith|"
+                         r"system_name\s*(==|!=)\s*['\"]")
     hits = [f"{p.relative_to(SRC)}:{i}: {line.strip()}" for p in SRC.rglob("*.py")
             for i, line in enumerate(p.read_text().splitlines(), 1) if pattern.search(line)]
     allowed = [h for h in hits if "grid.system_name != system.name" in h]  # the old-grid name check

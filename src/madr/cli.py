@@ -18,14 +18,19 @@ import yaml
 
 
 def _parse_set(items: list[str]) -> dict:
-    from madr.training.config import ConfigError
+    """``FIELD=VALUE`` items as YAML values, numbers as a user writes them (``1e-4`` is a number)."""
+    from madr.training.config import ConfigError, parse_number
 
     out = {}
     for item in items:
         if "=" not in item:
             raise ConfigError(f"expected FIELD=VALUE (e.g. train.lr=1e-4 or extent=2.5), got {item!r}")
         key, raw = item.split("=", 1)
-        out[key.strip()] = yaml.safe_load(raw)
+        try:
+            value = yaml.safe_load(raw)
+        except yaml.YAMLError:
+            value = raw
+        out[key.strip()] = parse_number(value) if isinstance(value, str) else value
     return out
 
 
@@ -87,8 +92,9 @@ def cmd_train(args) -> int:
 def cmd_grid(args) -> int:
     import numpy as np
 
-    from madr.grid import solve_game, split_grid_params
+    from madr.grid import MAX_GRID_DIMS, grid_cost, solve_game, split_grid_params
     from madr.training import config as C
+    from madr.training.run import available_memory
 
     try:
         system, system_params, options = split_grid_params(args.system, _parse_set(args.param or []))
@@ -102,8 +108,23 @@ def cmd_grid(args) -> int:
     if horizon <= 0:
         raise C.ConfigError(f"--horizon must be > 0 seconds, got {horizon}")
     red = system.reduction(**options)
+    target = red.system if red is not None else system
+    if target.state_dim > MAX_GRID_DIMS:
+        raise C.ConfigError(f"grid solving supports at most {MAX_GRID_DIMS} state dims; {target.name} has "
+                            f"{target.state_dim} (a system can declare an exact reduction())")
+    cost = grid_cost(target, (args.grid,) * target.state_dim, args.times, horizon)
+    free = available_memory()
+    if free and cost["bytes"] > free:
+        raise C.ConfigError(f"--grid {args.grid}: {cost['cells']:,.0f} cells need about {cost['bytes'] / 2**30:,.1f} "
+                            f"GiB, {free / 2**30:.1f} GiB are free; use fewer points per dimension")
+    if cost["seconds"] > args.max_hours * 3600:
+        raise C.ConfigError(f"--grid {args.grid}: estimated {cost['seconds'] / 3600:,.1f} h ({cost['cells']:,.0f} cells "
+                            f"x {cost['steps']:,.0f} time steps), over --max-hours {args.max_hours:g}; use fewer "
+                            f"points or raise --max-hours")
     if red is not None:
         print(f"{args.system}: solving the exact reduction {red.system.name} ({red.note})", file=sys.stderr)
+    print(f"estimated: about {cost['bytes'] / 2**20:,.3g} MB and {cost['seconds']:,.3g} s (a factor of a few either "
+          f"way)", file=sys.stderr)
     taus = np.linspace(0.0, horizon, args.times)
     try:
         sol = solve_game(system, args.grid, taus, objective=args.objective, accuracy=args.accuracy,
@@ -127,9 +148,11 @@ def _load_run_and_grid(args):
     from madr.training import config as C
     from madr.training import load_value
 
-    if not Path(args.grid).is_file():
-        raise C.ConfigError(f"--grid {args.grid} does not exist (make one with `madr grid SYSTEM --out FILE.npz`)")
-    return load_value(args.run), GridSolution.load(args.grid)
+    try:
+        grid = GridSolution.load(args.grid)
+    except ValueError as exc:
+        raise C.ConfigError(f"--grid: {exc}") from None
+    return load_value(args.run), grid
 
 
 def cmd_evaluate_brt(args) -> int:
@@ -176,8 +199,11 @@ def cmd_evaluate_safety(args) -> int:
     from madr.training import config as C
     from madr.training import load_value
 
-    if args.n < 1 or args.dt <= 0:
-        raise C.ConfigError(f"--n must be >= 1 and --dt > 0, got {args.n}, {args.dt}")
+    if args.n < 1:
+        raise C.ConfigError(f"--n must be an integer >= 1, got {args.n}")
+    if not args.dt > 0:
+        raise C.ConfigError(f"--dt must be > 0 seconds, got {args.dt}")
+    _check_seed(args.seed)
     trained = load_value(args.run)
     try:
         m = safety_metrics(trained, n=args.n, seed=args.seed, dt=args.dt, disturbance=args.disturbance)
@@ -240,7 +266,27 @@ def cmd_plot_brt(args) -> int:
     return 0
 
 
+def _check_game_args(args):
+    from madr.training import config as C
+
+    if args.n < 1:
+        raise C.ConfigError(f"--n must be an integer >= 1, got {args.n}")
+    if not args.dt > 0:
+        raise C.ConfigError(f"--dt must be > 0 seconds, got {args.dt}")
+    if args.duration is not None and not args.duration >= args.dt:
+        raise C.ConfigError(f"--duration must be at least one step (--dt {args.dt:g} s), got {args.duration}")
+    _check_seed(args.seed)
+
+
+def _check_seed(seed):
+    from madr.training import config as C
+
+    if not 0 <= seed < 2**32:
+        raise C.ConfigError(f"--seed must be an integer in [0, 2**32 - 1], got {seed}")
+
+
 def _matchup_setup(args):
+    _check_game_args(args)
     from madr.evaluate import matchup as Mt
     from madr.evaluate.brt import check_grid_matches
     from madr.evaluate.players import PlayerError, make_players
@@ -260,10 +306,8 @@ def _matchup_setup(args):
             raise C.ConfigError(f"--runs describe different games: {diff}")
     grid = None
     if args.grid:
-        if not Path(args.grid).is_file():
-            raise C.ConfigError(f"--grid {args.grid} does not exist (make one with `madr grid SYSTEM --out FILE.npz`)")
-        grid = GridSolution.load(args.grid)
         try:
+            grid = GridSolution.load(args.grid)
             check_grid_matches(system, grid)
         except ValueError as exc:
             raise C.ConfigError(str(exc)) from None
@@ -349,6 +393,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--accuracy", default="very_high", choices=("low", "medium", "high", "very_high"))
     g.add_argument("--param", action="append", metavar="NAME=VALUE",
                    help="system parameter (e.g. speed=0.6) or reduction option (e.g. extent=2.5 for dubins6d)")
+    g.add_argument("--max-hours", type=float, default=2.0, help="refuse grids estimated to take longer (default 2)")
     g.add_argument("--no-progress", action="store_true")
     g.set_defaults(func=cmd_grid)
 
@@ -437,6 +482,10 @@ def main(argv: list[str] | None = None) -> int:
     except (RunDirError, TrainingDiverged) as exc:
         print(f"madr: error: {exc}", file=sys.stderr)
         return 1
+    except OSError as exc:  # a path the user named cannot be read or written
+        where = f" {exc.filename}" if getattr(exc, "filename", None) else ""
+        print(f"madr: error: cannot use{where}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("madr: interrupted; the newest checkpoint is intact, continue with --resume", file=sys.stderr)
         return 130

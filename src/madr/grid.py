@@ -103,12 +103,52 @@ class GridSolution:
 
     @classmethod
     def load(cls, path: str | Path) -> "GridSolution":
-        with np.load(path, allow_pickle=False) as d:
-            header = json.loads(str(d["header"]))
-            n_axes = sum(1 for k in d.files if k.startswith("axis_"))
-            axes = [np.array(d[f"axis_{i}"]) for i in range(n_axes)]
-            return cls(header["system"], axes, np.array(d["taus"]), np.array(d["values"]),
-                       tuple(header["periodic"]), header["objective"], header["settings"])
+        """Read a ``madr grid`` file; ``ValueError`` (one line) for a missing, truncated or foreign file."""
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"grid file {path} does not exist (make one with `madr grid SYSTEM --out FILE.npz`)")
+        try:
+            with np.load(path, allow_pickle=False) as d:
+                header = json.loads(str(d["header"]))
+                n_axes = sum(1 for k in d.files if k.startswith("axis_"))
+                axes = [np.array(d[f"axis_{i}"]) for i in range(n_axes)]
+                sol = cls(header["system"], axes, np.array(d["taus"]), np.array(d["values"]),
+                          tuple(header["periodic"]), header["objective"], header["settings"])
+        except Exception as exc:  # not an npz, truncated, or an npz of something else
+            raise ValueError(f"{path} is not a readable madr grid file ({type(exc).__name__}: "
+                             f"{(str(exc).splitlines() or [''])[0][:100]})") from None
+        if sol.values.shape != (len(sol.taus), *(len(a) for a in axes)):
+            raise ValueError(f"{path} is not a consistent madr grid file (values {sol.values.shape}, "
+                             f"axes {[len(a) for a in axes]}, {len(sol.taus)} times)")
+        return sol
+
+
+SECONDS_PER_CELL_STEP = 2e-7  # hj_reachability, very_high accuracy, this project's 2-core CPU (Dubins 101^3: 264 s)
+
+
+def grid_cost(system: System, shape: Sequence[int], n_times: int, horizon: float,
+              domain: Box | None = None) -> dict:
+    """Rough cost of ``solve_grid`` before it runs: ``bytes`` (stored values plus ~16 working copies of the
+    value array, float32) and ``seconds`` (cells x time steps x a measured cost per cell and step; time
+    steps from the CFL condition, 0.75 x min_i dx_i / |dx_i/dt|, with |dx/dt| the largest over 4,096
+    sampled states and the input sets' corners). An estimate, good to a factor of a few."""
+    domain = domain or system.sampling_box
+    shape = np.asarray(shape)
+    cells = float(np.prod(shape.astype(np.float64)))
+    widths = np.asarray(domain.hi, float) - np.asarray(domain.lo, float)
+    for i in system.angle_dims:
+        widths[i] = 2 * np.pi
+    dx = widths / np.maximum(shape - 1, 1)
+    xs = system.sample_states(jax.random.PRNGKey(0), 4096)
+    us = jnp.asarray(np.broadcast_to(system.control_set.sample(jax.random.PRNGKey(1), (4096,)),
+                                     (4096, system.control_dim)))
+    ds = jnp.asarray(np.broadcast_to(system.disturbance_set.sample(jax.random.PRNGKey(2), (4096,)),
+                                     (4096, system.disturbance_dim)))
+    speed = np.max(np.abs(np.asarray(system.batch_dynamics(xs, us, ds))), axis=0) * 1.5  # margin for extremes
+    rate = float(np.sum(speed / dx))
+    steps = max(1.0, horizon * rate / 0.75)
+    return {"cells": cells, "bytes": cells * 4 * (n_times + 16), "steps": steps,
+            "seconds": cells * steps * SECONDS_PER_CELL_STEP}
 
 
 def solve_grid(system: System, points: int | Sequence[int] = 101, taus: Sequence[float] | None = None,

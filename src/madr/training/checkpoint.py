@@ -6,8 +6,11 @@ metadata is JSON.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import re
+import warnings
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +44,19 @@ def latest_checkpoint(run_dir: Path) -> Path | None:
     return found[-1][1] if found else None
 
 
+class CorruptCheckpoint(ValueError):
+    """A checkpoint file that cannot be read or whose checksum does not match."""
+
+
+def _digest(arrays: dict[str, np.ndarray]) -> str:
+    h = hashlib.sha256()
+    for key in sorted(arrays):
+        a = np.ascontiguousarray(arrays[key])
+        h.update(f"{key}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
 def save_checkpoint(run_dir: Path, step: int, params, opt_state, config: dict, meta: dict | None = None,
                     keep: int | None = None, extra: dict[str, np.ndarray] | None = None) -> Path:
     """Write ``checkpoint_<step>.npz``; keep only the newest ``keep`` checkpoints if given.
@@ -52,7 +68,8 @@ def save_checkpoint(run_dir: Path, step: int, params, opt_state, config: dict, m
     for prefix, tree in (("params", params), ("opt", opt_state)):
         for i, leaf in enumerate(jax.tree_util.tree_leaves(tree)):
             arrays[f"{prefix}_{i:04d}"] = np.asarray(leaf)
-    header = {"format": FORMAT_VERSION, "step": int(step), "config": config, "meta": meta or {}}
+    header = {"format": FORMAT_VERSION, "step": int(step), "config": config, "meta": meta or {},
+              "sha256": _digest(arrays)}
     arrays["header"] = np.asarray(json.dumps(header))
     path = checkpoint_path(run_dir, step)
     atomic_write(path, lambda fh: np.savez(fh, **arrays))
@@ -64,19 +81,49 @@ def save_checkpoint(run_dir: Path, step: int, params, opt_state, config: dict, m
 
 
 def read_checkpoint(path: Path) -> dict[str, Any]:
-    """Raw contents: header (step, config, meta), the leaf lists ``params`` and ``opt``, and ``extra``."""
-    with np.load(path, allow_pickle=False) as data:
-        header = json.loads(str(data["header"]))
-        if header.get("format") != FORMAT_VERSION:
-            raise ValueError(f"{path}: checkpoint format {header.get('format')} not supported (expected {FORMAT_VERSION})")
-        leaves = {"params": [], "opt": [], "extra": {}}
-        for key in sorted(k for k in data.files if k != "header"):
-            if key.startswith("extra."):
-                leaves["extra"][key[len("extra."):]] = np.array(data[key])
-                continue
-            prefix = key.split("_")[0]
-            leaves[prefix].append(np.array(data[key]))
+    """Raw contents: header (step, config, meta), the leaf lists ``params`` and ``opt``, and ``extra``.
+
+    Raises ``CorruptCheckpoint`` for a file that cannot be read or whose sha256 (over every stored
+    array; checkpoints written before madr stored it are not checked) does not match."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            header = json.loads(str(data["header"]))
+            arrays = {k: np.array(data[k]) for k in data.files if k != "header"}
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, json.JSONDecodeError) as exc:
+        raise CorruptCheckpoint(f"{path}: unreadable checkpoint ({type(exc).__name__}: {str(exc)[:120]})") from None
+    if header.get("format") != FORMAT_VERSION:
+        raise ValueError(f"{path}: checkpoint format {header.get('format')} not supported (expected {FORMAT_VERSION})")
+    if "sha256" in header and header["sha256"] != _digest(arrays):
+        raise CorruptCheckpoint(f"{path}: checksum mismatch (the file was changed or damaged)")
+    leaves = {"params": [], "opt": [], "extra": {}}
+    for key in sorted(arrays):
+        if key.startswith("extra."):
+            leaves["extra"][key[len("extra."):]] = arrays[key]
+            continue
+        leaves[key.split("_")[0]].append(arrays[key])
     return {**header, **leaves}
+
+
+def newest_good_checkpoint(run_dir: Path, warn=None) -> tuple[Path | None, dict | None]:
+    """``(path, contents)`` of the newest checkpoint that reads back intact, skipping (and reporting through
+    ``warn``, default ``warnings.warn``) corrupt newer ones; ``(None, None)`` if there is none."""
+    for _, path in reversed(list_checkpoints(run_dir)):
+        try:
+            return path, read_checkpoint(path)
+        except CorruptCheckpoint as exc:
+            (warn or (lambda m: warnings.warn(m, stacklevel=3)))(f"skipping {exc}")
+    return None, None
+
+
+def remove_stale_temporaries(run_dir: Path) -> list[Path]:
+    """Delete ``.*.tmp`` files an interrupted atomic write left in ``run_dir``; returns what was removed."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        return []
+    stale = [p for p in run_dir.iterdir() if p.name.startswith(".") and p.name.endswith(".tmp") and p.is_file()]
+    for p in stale:
+        p.unlink(missing_ok=True)
+    return stale
 
 
 def restore_tree(template, leaves: list[np.ndarray], what: str):

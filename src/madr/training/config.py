@@ -46,6 +46,24 @@ def _int_at_least(lo):
     return check
 
 
+def _seed(name, v):
+    if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < 2**32:
+        return f"{name} must be an integer in [0, 2**32 - 1] (JAX's PRNGKey takes 32 bits), got {v!r}"
+
+
+def parse_number(raw: str):
+    """``'1e-4'`` -> 1e-4, ``'3'`` -> 3; anything else is returned unchanged (the field's check names it)."""
+    text = raw.strip()
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        return float(text)
+    except ValueError:
+        return raw
+
+
 def _positive_float(name, v):
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
         return f"{name} must be a positive number, got {v!r}"
@@ -90,7 +108,7 @@ class TrainConfig:
     lr_final_fraction: float = field(default=0.1, metadata={"check": _fraction})
     curriculum_steps: int = field(default=150_000, metadata={"check": _int_at_least(1)})
     pde_loss: str = field(default="l1", metadata={"check": _one_of(PDE_LOSSES)})
-    seed: int = field(default=0, metadata={"check": _int_at_least(0)})
+    seed: int = field(default=0, metadata={"check": _seed})
     checkpoint_every: int = field(default=1000, metadata={"check": _int_at_least(1)})
     keep_checkpoints: int = field(default=2, metadata={"check": _int_at_least(1)})
     log_every: int = field(default=100, metadata={"check": _int_at_least(1)})
@@ -216,6 +234,8 @@ def _build(cls, data: Any, prefix: str):
             value = _build(_SECTIONS[f.name], value, f"{prefix}{f.name}.")
         elif isinstance(f.default, float) and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
+        elif isinstance(f.default, (int, float)) and not isinstance(f.default, bool) and isinstance(value, str):
+            value = parse_number(value)  # YAML 1.1 reads 1e-4 as a string
         check = f.metadata.get("check")
         if check is not None:
             msg = check(f"{prefix}{f.name}", value)
@@ -291,13 +311,21 @@ def available_presets(system: str, extra=()) -> list[str]:
 
 
 def load_yaml(path: Path) -> dict:
+    """A YAML file whose top level is a mapping (an empty file is ``{}``); one-line ``ConfigError`` otherwise."""
     try:
-        with open(path) as fh:
-            data = yaml.safe_load(fh) or {}
+        with open(path, encoding="utf-8") as fh:
+            data = yaml.safe_load(fh)
     except yaml.YAMLError as exc:
         raise ConfigError(f"config error: {path} is not valid YAML ({str(exc).splitlines()[0]})") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"config error: {path} is not UTF-8 text") from None
     except OSError as exc:
         raise ConfigError(f"config error: cannot read {path} ({exc.strerror})") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"config error: {path} must hold a mapping of config fields at its top level, "
+                          f"got a {type(data).__name__}")
     return data
 
 

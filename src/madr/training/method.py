@@ -59,6 +59,11 @@ class Method:
         """Iterations a run of ``cfg`` takes."""
         raise NotImplementedError
 
+    @staticmethod
+    def memory_estimate(cfg, system) -> int | None:
+        """Bytes a run of ``cfg`` needs at its peak (None: no estimate); checked before anything is written."""
+        return None
+
     def restore(self, saved: dict) -> None:
         """Take the state of ``read_checkpoint`` contents (params, opt, extra, meta)."""
         raise NotImplementedError

@@ -13,7 +13,10 @@ method's loaded form (``TrainedValue`` or ``ISAACSAgent``).
 """
 from __future__ import annotations
 
+import fcntl
 import json
+import os
+import shutil
 import time
 import warnings
 from dataclasses import dataclass
@@ -21,11 +24,16 @@ from pathlib import Path
 
 import jax
 import numpy as np
+import yaml
 
 from madr import __version__
 from madr.systems import System, fingerprint, game_difference, make_system
 from madr.systems.registry import SystemSpecError
-from madr.training.checkpoint import latest_checkpoint, read_checkpoint, save_checkpoint
+from madr.training.checkpoint import (
+    CorruptCheckpoint, latest_checkpoint, list_checkpoints, newest_good_checkpoint, read_checkpoint,
+    remove_stale_temporaries, save_checkpoint,
+)
+from madr.files import atomic_write_text
 from madr.training.config import ConfigError, RunConfig, config_from_dict, save_config
 from madr.training.method import RunDirError, TrainingDiverged, method_class
 
@@ -91,25 +99,84 @@ def check_same_game(saved_meta: dict, system: System, where) -> None:
 
 
 # ----- run directory -------------------------------------------------------------------
-def check_run_dir(cfg: RunConfig, out: Path, resume: bool):
-    """``(saved, latest)``: the newest checkpoint's contents to resume from (None for a fresh run) and its path.
+def is_run_dir(out: Path) -> bool:
+    """A madr run directory: it holds a checkpoint or a config.yaml that madr wrote."""
+    if list_checkpoints(out):
+        return True
+    cfg = out / "config.yaml"
+    try:
+        data = yaml.safe_load(cfg.read_text()) if cfg.is_file() else None
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        return False
+    return isinstance(data, dict) and {"system", "method", "train"} <= set(data)
 
-    Raises ``RunDirError`` when the directory does not fit the request: nothing to
-    resume, a different config on resume, or an existing run without ``resume``.
+
+def check_run_dir(cfg: RunConfig, out: Path, resume: bool, warn=None):
+    """``(saved, latest)``: the newest intact checkpoint's contents to resume from (None for a fresh run) and
+    its path. Reads only; nothing is written.
+
+    Raises ``RunDirError`` when the directory does not fit the request: ``out`` a file, not writable, a
+    non-empty directory that is not a madr run, nothing (intact) to resume, a different config on resume,
+    or an existing run without ``resume``. Corrupt newer checkpoints are skipped with a warning.
     """
-    latest = latest_checkpoint(out)
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise RunDirError(f"--out {out} is a file, not a directory")
+    parent = out if out.exists() else next((p for p in out.parents if p.exists()), Path("."))
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise RunDirError(f"--out {out}: {parent} is not writable")
+    if out.is_dir() and any(out.iterdir()) and not is_run_dir(out):
+        raise RunDirError(f"--out {out} is a non-empty directory that is not a madr run; refusing to write into "
+                          f"it (choose a new or empty --out)")
     if resume:
+        latest, saved = newest_good_checkpoint(out, warn)
         if latest is None:
-            raise RunDirError(f"nothing to resume: {out} has no checkpoint_*.npz")
-        saved = read_checkpoint(latest)
+            what = "no intact checkpoint_*.npz" if list_checkpoints(out) else "no checkpoint_*.npz"
+            raise RunDirError(f"nothing to resume: {out} has {what}")
         saved_cfg = config_from_dict(saved["config"])
         if saved_cfg != cfg:
             diff = config_diff(saved_cfg.to_dict(), cfg.to_dict())
             raise RunDirError(f"--resume continues the run's own config; these differ: {diff}")
         return saved, latest
+    latest = latest_checkpoint(out)
     if latest is not None:
         raise RunDirError(f"{out} already holds a run ({latest.name}); pass --resume to continue it or choose a new --out")
     return None, None
+
+
+class RunLock:
+    """One writer per run directory: an exclusive ``flock`` on ``out/.madr.lock``, held while training.
+
+    The kernel drops the lock when its process dies (``kill -9`` included), so a dead process never
+    holds a run; a second live writer gets ``RunDirError`` naming the holder's pid.
+    """
+
+    NAME = ".madr.lock"
+
+    def __init__(self, out: Path):
+        self.path = Path(out) / self.NAME
+        self.fd = None
+
+    def acquire(self) -> "RunLock":
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise RunDirError(f"{self.path.parent} is in use by another madr process (pid {holder}); wait for it "
+                              f"to finish or choose another --out") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self.fd = fd
+        return self
+
+    def release(self) -> None:
+        if self.fd is not None:
+            self.path.unlink(missing_ok=True)
+            fcntl.flock(self.fd, fcntl.LOCK_UN)
+            os.close(self.fd)
+            self.fd = None
 
 
 def trim_metrics(path: Path, last_step: int) -> None:
@@ -165,12 +232,30 @@ def progress_bar(enabled: bool, total: int, initial: int, unit: str = "step", de
 
 
 # ----- the loop ----------------------------------------------------------------------------
+def available_memory() -> int | None:
+    """Bytes this machine can still give (``MemAvailable``), None where unknown."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
+
+
+def _is_out_of_memory(exc: BaseException) -> bool:
+    return isinstance(exc, MemoryError) or "RESOURCE_EXHAUSTED" in str(exc) or "Out of memory" in str(exc)
+
+
 def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: bool = True,
           system: System | None = None) -> TrainResult:
     """Train (or resume) ``cfg`` in ``out_dir`` with the method ``cfg.method``; returns the final checkpoint.
 
     ``system``: a ``System`` object to train instead of building ``cfg.system``
-    (see ``system_for_run`` for what the run directory records).
+    (see ``system_for_run`` for what the run directory records). Before anything is
+    written: the directory rules (``check_run_dir``), the same game on resume, and the
+    method's memory estimate against the machine's free memory. A fresh run that fails
+    for lack of memory before its first checkpoint leaves nothing behind.
     """
     out = Path(out_dir)
     cfg, system = system_for_run(cfg, system)
@@ -180,20 +265,50 @@ def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: b
         if saved["step"] >= method_class(cfg.method).total_of(cfg):  # finished: nothing to do, nothing rewritten
             return TrainResult(out, saved["step"], float(saved["meta"].get("loss", float("nan"))),
                                float(saved["meta"].get("wall_s", 0.0)), latest, finished=True)
+    need, free = method_class(cfg.method).memory_estimate(cfg, system), available_memory()
+    if need and free and need > free:
+        raise RunDirError(f"this run needs about {need / 2**30:.1f} GiB (estimated from the network, batch and "
+                          f"datasets) but {free / 2**30:.1f} GiB are free; lower train.batch_size or model.width")
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    lock = RunLock(out).acquire()
+    try:
+        remove_stale_temporaries(out)
+        return _run(cfg, system, out, resume, progress, saved, latest)
+    except Exception as exc:
+        if not _is_out_of_memory(exc):
+            raise
+        if not resume and not list_checkpoints(out):  # nothing worth keeping was written
+            for name in ("config.yaml", "metrics.jsonl"):
+                (out / name).unlink(missing_ok=True)
+            lock.release()
+            if created:
+                shutil.rmtree(out, ignore_errors=True)
+        first = (str(exc).strip().splitlines() or ["out of memory"])[0][:200]
+        raise RunDirError(f"out of memory while training ({first}); lower train.batch_size or model.width") from None
+    finally:
+        lock.release()
+
+
+WINDOW = "loop.window."
+
+
+def _run(cfg, system, out, resume, progress, saved, latest) -> TrainResult:
     method = method_class(cfg.method)(cfg, system)
     start, prior_wall = 0, 0.0
+    window: dict[str, list[float]] = {}
     if saved is not None:
         method.restore(saved)
         start = saved["step"]
         prior_wall = float(saved["meta"].get("wall_s", 0.0))
+        window = {k[len(WINDOW):]: [float(v) for v in a] for k, a in saved["extra"].items() if k.startswith(WINDOW)}
     metrics_path = open_run_dir(cfg, out, resume, start)
     meta = {"system": system.name, "objective": cfg.objective, "method": cfg.method, "madr_version": __version__,
             "backend": jax.default_backend(), "system_fingerprint": fingerprint(system)}
     bar = progress_bar(progress, method.total, start, method.unit, method.desc)
     t0 = time.perf_counter()
-    window: dict[str, list[float]] = {}
     last_ckpt = latest
-    loss = float("nan")
+    loss = float(saved["meta"].get("loss", float("nan"))) if saved is not None else float("nan")
     m: dict = {}
     try:
         with open(metrics_path, "a") as metrics:
@@ -208,8 +323,7 @@ def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: b
                     where = last_ckpt.name if last_ckpt else "none written yet"
                     raise TrainingDiverged(f"{problem}; stopped without saving. Last good checkpoint: {where}. "
                                            f"{method.hint()}".rstrip())
-                if not m.get("warmup"):
-                    loss = m.get("loss", loss)
+                loss = m.get("loss", loss)
                 for key, v in m.items():
                     window.setdefault(key, []).append(v)
                 for event in method.after(done):
@@ -226,17 +340,19 @@ def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: b
                     if not _all_finite(method.params):
                         raise TrainingDiverged(f"parameters became non-finite at {method.unit} {done}; not saved. "
                                                f"Last good checkpoint: {last_ckpt.name if last_ckpt else 'none'}")
+                    extra = {**method.extra_arrays(),
+                             **{WINDOW + key: np.asarray(v, np.float64) for key, v in window.items()}}
                     last_ckpt = save_checkpoint(
                         out, done, method.params, method.opt_state, cfg.to_dict(),
                         {**meta, "wall_s": wall, "loss": loss, **method.checkpoint_meta(done)},
-                        keep=method.keep, extra=method.extra_arrays())
+                        keep=method.keep, extra=extra)
     finally:
         bar.close()
     wall = prior_wall + time.perf_counter() - t0
     summary = {"steps": method.total, "final_loss": loss, "wall_s": round(wall, 2), **method.summary(),
                "checkpoint": last_ckpt.name if last_ckpt else None,
                **{k: v for k, v in meta.items() if k != "system_fingerprint"}}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     return TrainResult(out, method.total, loss, wall, last_ckpt)
 
 
@@ -250,10 +366,17 @@ def load_value(path: str | Path, system: System | None = None):
     instead of building the config's (it must describe the same game).
     """
     path = Path(path)
-    ckpt = latest_checkpoint(path) if path.is_dir() else path
-    if ckpt is None or not ckpt.exists():
+    if path.is_dir():
+        ckpt, saved = newest_good_checkpoint(path)
+        if ckpt is None:
+            raise RunDirError(f"no {'intact ' if list_checkpoints(path) else ''}checkpoint found in {path}")
+    elif path.is_file():
+        try:
+            saved = read_checkpoint(path)
+        except CorruptCheckpoint as exc:
+            raise RunDirError(str(exc)) from None
+    else:
         raise RunDirError(f"no checkpoint found at {path}")
-    saved = read_checkpoint(ckpt)
     cfg = config_from_dict(saved["config"])
     system = build_system(cfg) if system is None else system
     check_same_game(saved["meta"], system, path)

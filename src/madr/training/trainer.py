@@ -23,7 +23,7 @@ import optax
 from madr.pde import hji_residual, pde_loss
 from madr.systems import System, make_system
 from madr.training.checkpoint import restore_tree
-from madr.training.config import RunConfig, TrainConfig
+from madr.training.config import MPC_PERSPECTIVES, RunConfig, TrainConfig
 from madr.training.method import Method, RunDirError, TrainingDiverged  # noqa: F401 (re-exported)
 from madr.training.supervision import MPCSupervisor
 from madr.value import ValueModel
@@ -145,6 +145,20 @@ class DeepReach(Method):
     @staticmethod
     def total_of(cfg: RunConfig) -> int:
         return cfg.train.steps
+
+    @staticmethod
+    def memory_estimate(cfg: RunConfig, system: System) -> int:
+        """Peak bytes of a step plus state: XLA's temporaries for the HJI step measure 4.3 x
+        batch x width x (depth + 1) float32 on CPU (3 x 512 and 3 x 256, several systems; we use 5 x),
+        parameters with Adam's moments and a gradient (4 copies), and the label buffers (MPC methods)."""
+        m, t = cfg.model, cfg.train
+        step = 5 * t.batch_size * m.width * (m.depth + 1) * 4
+        n_params = (system.encoding_dim + 2) * m.width + m.depth * (m.width + 1) * m.width + m.width + 1
+        labels = 0
+        if MPC_PERSPECTIVES[cfg.method]:
+            per = cfg.mpc.horizon_steps + 1 if cfg.mpc.trajectory_labels else 1
+            labels = 2 * 2 * cfg.mpc.dataset_size * per * (system.state_dim + 2) * 4
+        return int(step + 16 * n_params + labels)
 
     def restore(self, saved: dict) -> None:
         self.params = restore_tree(self.params, saved["params"], "params")
