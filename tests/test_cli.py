@@ -90,14 +90,14 @@ def test_cli_train_writes_run_directory_and_resumes(capsys, tmp_path):
     assert names == ["checkpoint_00000006.npz", "checkpoint_00000012.npz", "config.yaml", "metrics.jsonl", "summary.json"]
     assert [json.loads(l)["step"] for l in (out / "metrics.jsonl").read_text().splitlines()] == [3, 6, 9, 12]
     code, _, err = run_cli(capsys, "train", "point2d", "--config", str(cfg), "--out", str(out), "--no-progress")
-    assert code == 1 and "already holds a run" in err
+    assert code == 2 and "already holds a run" in err
     # Resuming a finished run says so and changes nothing (summary.json keeps its final loss).
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     code, stdout, _ = run_cli(capsys, "train", "point2d", "--resume", "--out", str(out), "--no-progress")
     assert code == 0 and "already finished (12 steps" in stdout
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     code, _, err = run_cli(capsys, "train", "point2d", "--resume", "--out", str(out), "--steps", "20", "--no-progress")
-    assert code == 1 and "train.steps: run has 12, asked 20" in err
+    assert code == 2 and "train.steps: run has 12, asked 20" in err
     code, stdout, _ = run_cli(capsys, "plot", "training", str(out))
     assert code == 0 and (out / "training.png").stat().st_size > 10_000
     code, _, err = run_cli(capsys, "plot", "training", str(tmp_path))

@@ -3,9 +3,10 @@
 The CLI parses, calls library functions and prints. SYSTEM is a system spec
 (a name, an entry point of the ``madr.systems`` group, or an import path
 ``package.module:factory``; the current directory is searched last for the
-module). Errors a user can fix (bad config, unknown system, run directory
-conflicts, divergence) print one line starting with ``madr: error:`` and
-exit 2 (usage) or 1 (run failure); no traceback.
+module). Errors a user can fix print one line starting with ``madr: error:``: exit
+2 for a request that cannot be carried out (bad config or arguments, unknown
+system, run-directory conflicts, unreadable files, games that differ), 1 for
+a run that failed (divergence, out of memory); a traceback only for bugs.
 """
 from __future__ import annotations
 
@@ -468,7 +469,7 @@ def main(argv: list[str] | None = None) -> int:
     if os.getcwd() not in sys.path:
         sys.path.append(os.getcwd())  # user systems named by import path, found after installed modules
     from madr.systems.registry import SystemSpecError
-    from madr.training import RunDirError, TrainingDiverged
+    from madr.training import OutOfMemory, RunDirError, TrainingDiverged
     from madr.training.config import ConfigError
 
     try:
@@ -479,7 +480,10 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"madr: error: {str(exc).removeprefix('config error: ')}", file=sys.stderr)
         return 2
-    except (RunDirError, TrainingDiverged) as exc:
+    except RunDirError as exc:  # the request does not fit the run directory
+        print(f"madr: error: {exc}", file=sys.stderr)
+        return 2
+    except (TrainingDiverged, OutOfMemory) as exc:  # the run itself failed
         print(f"madr: error: {exc}", file=sys.stderr)
         return 1
     except OSError as exc:  # a path the user named cannot be read or written

@@ -20,6 +20,10 @@ class TrainingDiverged(RuntimeError):
     """The loss became NaN or infinite; the last good checkpoint is kept."""
 
 
+class OutOfMemory(RuntimeError):
+    """The run needs more memory than the machine has (estimated before the start, or hit during the run)."""
+
+
 class RunDirError(RuntimeError):
     """The run directory does not fit the request (existing run without --resume, nothing to resume...)."""
 

@@ -35,7 +35,7 @@ from madr.training.checkpoint import (
 )
 from madr.files import atomic_write_text
 from madr.training.config import ConfigError, RunConfig, config_from_dict, save_config
-from madr.training.method import RunDirError, TrainingDiverged, method_class
+from madr.training.method import OutOfMemory, RunDirError, TrainingDiverged, method_class
 
 
 @dataclass
@@ -267,7 +267,7 @@ def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: b
                                float(saved["meta"].get("wall_s", 0.0)), latest, finished=True)
     need, free = method_class(cfg.method).memory_estimate(cfg, system), available_memory()
     if need and free and need > free:
-        raise RunDirError(f"this run needs about {need / 2**30:.1f} GiB (estimated from the network, batch and "
+        raise OutOfMemory(f"this run needs about {need / 2**30:.1f} GiB (estimated from the network, batch and "
                           f"datasets) but {free / 2**30:.1f} GiB are free; lower train.batch_size or model.width")
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
@@ -285,7 +285,7 @@ def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: b
             if created:
                 shutil.rmtree(out, ignore_errors=True)
         first = (str(exc).strip().splitlines() or ["out of memory"])[0][:200]
-        raise RunDirError(f"out of memory while training ({first}); lower train.batch_size or model.width") from None
+        raise OutOfMemory(f"out of memory while training ({first}); lower train.batch_size or model.width") from None
     finally:
         lock.release()
 
@@ -298,10 +298,11 @@ def _run(cfg, system, out, resume, progress, saved, latest) -> TrainResult:
     start, prior_wall = 0, 0.0
     window: dict[str, list[float]] = {}
     if saved is not None:
-        method.restore(saved)
+        extra = saved["extra"]
+        window = {k[len(WINDOW):]: [float(v) for v in a] for k, a in extra.items() if k.startswith(WINDOW)}
+        method.restore({**saved, "extra": {k: a for k, a in extra.items() if not k.startswith(WINDOW)}})
         start = saved["step"]
         prior_wall = float(saved["meta"].get("wall_s", 0.0))
-        window = {k[len(WINDOW):]: [float(v) for v in a] for k, a in saved["extra"].items() if k.startswith(WINDOW)}
     metrics_path = open_run_dir(cfg, out, resume, start)
     meta = {"system": system.name, "objective": cfg.objective, "method": cfg.method, "madr_version": __version__,
             "backend": jax.default_backend(), "system_fingerprint": fingerprint(system)}
