@@ -42,8 +42,14 @@ def cmd_systems(args) -> int:
 
 
 def cmd_train(args) -> int:
+    from madr import parallel
     from madr.training import config as C
     from madr.training.trainer import train
+
+    try:
+        parallel.initialize(args.coordinator, args.num_processes, args.process_id)
+    except ValueError as exc:
+        raise C.ConfigError(str(exc)) from None
 
     overrides = _parse_set(args.set or [])
     isaacs = args.method == "isaacs"
@@ -378,6 +384,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its newest checkpoint")
     t.add_argument("--no-progress", action="store_true")
     t.add_argument("--quiet", action="store_true")
+    t.add_argument("--coordinator", metavar="HOST:PORT", help="jax.distributed coordinator (process 0's address); "
+                   "with --num-processes and --process-id. Default: detect Slurm/Open MPI, else one process")
+    t.add_argument("--num-processes", type=int)
+    t.add_argument("--process-id", type=int)
     t.set_defaults(func=cmd_train)
 
     g = sub.add_parser("grid", help="ground truth by grid dynamic programming (hj_reachability)")

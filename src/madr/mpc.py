@@ -169,9 +169,15 @@ class MPC:
         return J, Labels(xs_all, taus, suffix, valid)
 
     # ----- Algorithm 1 -----------------------------------------------------
-    def solve(self, params, key, x0s, tau0s, tau_opp):
-        """Best sequences and their J for a batch of start states: (M, H, m), (M,)."""
+    def solve(self, params, key, x0s, tau0s, tau_opp, noise_rows: int | None = None):
+        """Best sequences and their J for a batch of start states: (M, H, m), (M,).
+
+        ``noise_rows`` (default M): draw the sampling noise for the first ``noise_rows``
+        starts only and give the rest zeros, so rows padded on for an even split across
+        devices leave the real rows' noise, hence their labels, unchanged.
+        """
         M = x0s.shape[0]
+        rows = M if noise_rows is None else noise_rows
         own = self._own_set
         m = own.dim
         H, N = self.horizon_steps, self.samples
@@ -183,7 +189,9 @@ class MPC:
         def iteration(carry, inp):
             mu, best_seq, best_J, sigma = carry
             k_key = inp
-            noise = jax.random.normal(k_key, (M, N - 1, H, m), x0s.dtype) * sigma
+            noise = jax.random.normal(k_key, (rows, N - 1, H, m), x0s.dtype) * sigma
+            if rows < M:
+                noise = jnp.concatenate([noise, jnp.zeros((M - rows, N - 1, H, m), x0s.dtype)])
             cand = jax.vmap(jax.vmap(jax.vmap(own.clip)))(mu[:, None] + noise)
             cand = jnp.concatenate([best_seq[:, None], cand], axis=1)  # elitist: incumbent is sample 0
             J = roll(x0s, tau0s, cand)  # (M, N)
@@ -212,9 +220,20 @@ class MPC:
     def compiled_labels(self):
         return jax.jit(self.labels)
 
-    def labels(self, params, key, x0s, tau0s, tau_opp) -> Labels:
+    def sharded_labels(self, mesh, rows: int):
+        """``labels`` compiled for ``mesh``: start states split across its devices, labels gathered
+        (replicated outputs); ``rows`` real starts per call (``noise_rows``), the rest padding."""
+        cache = self.__dict__.setdefault("_sharded_labels", {})
+        if (mesh, rows) not in cache:
+            from madr import parallel as par
+
+            fn = lambda params, key, x0s, tau0s, tau_opp: self.labels(params, key, x0s, tau0s, tau_opp, rows)
+            cache[(mesh, rows)] = par.jit(fn, mesh, 5, sharded_args=(2, 3))
+        return cache[(mesh, rows)]
+
+    def labels(self, params, key, x0s, tau0s, tau_opp, noise_rows: int | None = None) -> Labels:
         """Value labels for a batch of start states (padded: (M (H+1),) with ``valid``, or (M,))."""
-        best_seq, best_J = self.solve(params, key, x0s, tau0s, tau_opp)
+        best_seq, best_J = self.solve(params, key, x0s, tau0s, tau_opp, noise_rows)
         if not self.trajectory_labels:
             return Labels(x0s, tau0s, best_J, jnp.ones_like(best_J, bool))
         _, lab = jax.vmap(lambda x, t, s: self.rollout(params, x, t, s, tau_opp, record=True))(x0s, tau0s, best_seq)
@@ -223,19 +242,40 @@ class MPC:
 
 
 def generate_dataset(mpc: MPC, params, key, n_starts: int, tau_max: float, tau_opp: float,
-                     chunk: int = 500) -> dict[str, np.ndarray]:
+                     chunk: int = 500, mesh=None) -> dict[str, np.ndarray]:
     """Labels from ``n_starts`` uniform start states with times-to-go on the dt lattice in [0, tau_max].
 
     Runs the compiled MPC on fixed-size chunks (the last padded); returns the
-    valid labels as numpy arrays ``xs``, ``taus``, ``values``.
+    valid labels as numpy arrays ``xs``, ``taus``, ``values``. With a ``mesh``
+    (``madr.parallel``) each chunk's starts are split across its devices (padded
+    to a multiple of their number) and the labels gathered; the dataset is the
+    one-device dataset up to float rounding.
     """
     system = mpc.system
     k_x, k_t, k_mpc = jax.random.split(key, 3)
     x0 = system.sample_states(k_x, n_starts)
     max_steps = int(np.floor(tau_max / mpc.dt + 1e-6))
     tau0 = jax.random.randint(k_t, (n_starts,), 0, max_steps + 1).astype(x0.dtype) * mpc.dt
-    fn = mpc.compiled_labels
     chunk = min(chunk, n_starts)
+    if mesh is None:
+        fn = mpc.compiled_labels
+    else:
+        from madr import parallel as par
+
+        rows = -(-chunk // mesh.size) * mesh.size  # chunk rounded up to a multiple of the devices
+        params = par.put(params, mesh)
+        sharded = mpc.sharded_labels(mesh, chunk)
+
+        def fn(params, k, x0c, tau0c, tau_opp):
+            x0c, tau0c = np.asarray(x0c), np.asarray(tau0c)
+            extra = rows - chunk
+            x0c = np.concatenate([x0c, np.repeat(x0c[-1:], extra, 0)])
+            tau0c = np.concatenate([tau0c, np.repeat(tau0c[-1:], extra, 0)])
+            lab = sharded(params, par.put(k, mesh), par.put(x0c, mesh, sharded=True),
+                          par.put(tau0c, mesh, sharded=True), tau_opp)
+            per = lab.valid.shape[0] // rows
+            return Labels(*(np.asarray(a)[:chunk * per] for a in lab))
+
     pad = (-n_starts) % chunk
     if pad:
         x0 = jnp.concatenate([x0, jnp.repeat(x0[-1:], pad, 0)])

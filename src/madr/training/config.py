@@ -51,6 +51,11 @@ def _decay(name, v):
         return f"{name} must be a number in (0, 1], got {v!r}"
 
 
+def _devices(name, v):
+    if v != "all" and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
+        return f"{name} must be 'all' or an integer >= 1, got {v!r}"
+
+
 def _one_of(options):
     def check(name, v):
         if v not in options:
@@ -84,6 +89,7 @@ class TrainConfig:
     checkpoint_every: int = field(default=1000, metadata={"check": _int_at_least(1)})
     keep_checkpoints: int = field(default=2, metadata={"check": _int_at_least(1)})
     log_every: int = field(default=100, metadata={"check": _int_at_least(1)})
+    devices: str | int = field(default="all", metadata={"check": _devices})  # data-parallel mesh (madr.parallel)
 
 
 @dataclass

@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from madr import parallel as par
 from madr.mpc import MPC, generate_dataset
 from madr.training.config import MPC_PERSPECTIVES, MPCConfig, RunConfig, TrainConfig
 from madr.value import ValueModel
@@ -46,11 +47,16 @@ def dataset_schedule(train: TrainConfig, mpc: MPCConfig, horizon: float) -> list
 
 
 class MPCSupervisor:
-    """Datasets and loss for the perspectives of ``cfg.method`` (none for vanilla)."""
+    """Datasets and loss for the perspectives of ``cfg.method`` (none for vanilla).
 
-    def __init__(self, cfg: RunConfig, model: ValueModel):
+    With a ``mesh`` (``madr.parallel``) each dataset's start states are split across its
+    devices, the labels gathered into replicated buffers, and the loss's label batch split.
+    """
+
+    def __init__(self, cfg: RunConfig, model: ValueModel, mesh=None):
         self.cfg = cfg
         self.model = model
+        self.mesh = mesh
         m = cfg.mpc
         self.perspectives = MPC_PERSPECTIVES[cfg.method]
         self.mpcs = {
@@ -75,7 +81,8 @@ class MPCSupervisor:
         data, counts = {}, {}
         for i, (p, mpc) in enumerate(self.mpcs.items()):
             key = jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(self.cfg.train.seed), 1_000_003), step * 8 + i)
-            d = generate_dataset(mpc, params, key, self.cfg.mpc.dataset_size, tau_c, tau_c, self.cfg.mpc.chunk)
+            d = generate_dataset(mpc, params, key, self.cfg.mpc.dataset_size, tau_c, tau_c, self.cfg.mpc.chunk,
+                                 mesh=self.mesh)
             data[p] = self._pad(d)
             counts[p] = int(d["values"].size)
         jax.block_until_ready(data)
@@ -91,6 +98,8 @@ class MPCSupervisor:
         taus = np.zeros(cap, np.float32)
         vals = np.zeros(cap, np.float32)
         xs[:n], taus[:n], vals[:n] = d["xs"], d["taus"], d["values"]
+        if self.mesh is not None:
+            return par.put((xs, taus, vals, np.asarray(max(n, 1), np.int32)), self.mesh)
         return (jnp.asarray(xs), jnp.asarray(taus), jnp.asarray(vals), jnp.asarray(max(n, 1), jnp.int32))
 
     # ----- checkpoint state ------------------------------------------------
@@ -107,6 +116,7 @@ class MPCSupervisor:
             return
         self.data = {p: tuple(jnp.asarray(arrays[f"{p}.{k}"]) for k in ("xs", "taus", "values", "count"))
                      for p in self.perspectives}
+        self.data = par.put(self.data, self.mesh)
 
     # ----- loss -----------------------------------------------------------
     def loss(self, params, data: dict, key):
@@ -115,7 +125,7 @@ class MPCSupervisor:
         for i, p in enumerate(self.perspectives):
             xs, taus, vals, count = data[p]
             u = jax.random.uniform(jax.random.fold_in(key, i), (self.cfg.mpc.batch_size,))
-            idx = jnp.minimum((u * count).astype(jnp.int32), count - 1)
+            idx = par.shard_batch(jnp.minimum((u * count).astype(jnp.int32), count - 1), self.mesh)
             err = self.model.batch_value(params, xs[idx], taus[idx]) - vals[idx]
             total = total + (jnp.mean(jnp.abs(err)) if self.cfg.mpc.loss == "l1" else jnp.mean(err**2))
         return total

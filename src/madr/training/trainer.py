@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,12 +25,15 @@ import numpy as np
 import optax
 
 from madr import __version__
+from madr import parallel as par
 from madr.pde import hji_residual, pde_loss
 from madr.systems import System, make_system
 from madr.training.checkpoint import (
-    latest_checkpoint, read_checkpoint, restore_tree, save_checkpoint,
+    checkpoint_path, latest_checkpoint, read_checkpoint, restore_tree, save_checkpoint,
 )
-from madr.training.config import RunConfig, TrainConfig, config_from_dict, save_config
+from madr.training.config import (
+    MPC_PERSPECTIVES, ConfigError, RunConfig, TrainConfig, config_from_dict, save_config,
+)
 from madr.training.supervision import MPCSupervisor
 from madr.value import ValueModel
 
@@ -67,13 +71,17 @@ def curriculum_tau_max(step, curriculum_steps: int, horizon: float):
     return horizon * jnp.minimum(1.0, step / curriculum_steps)
 
 
-def sample_batch(system: System, cfg: TrainConfig, step):
-    """States uniform in the sampling box and tau ~ U(0, tau_max(step)), from the step's own key."""
+def sample_batch(system: System, cfg: TrainConfig, step, mesh=None):
+    """States uniform in the sampling box and tau ~ U(0, tau_max(step)), from the step's own key.
+
+    With a ``mesh`` the batch is split along it; the values do not depend on the split
+    (JAX's partitionable threefry).
+    """
     key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), step)
     kx, kt = jax.random.split(key)
-    xs = system.sample_states(kx, cfg.batch_size)
+    xs = par.shard_batch(system.sample_states(kx, cfg.batch_size), mesh)
     tau_max = curriculum_tau_max(step, cfg.curriculum_steps, system.horizon)
-    taus = jax.random.uniform(kt, (cfg.batch_size,)) * tau_max
+    taus = par.shard_batch(jax.random.uniform(kt, (cfg.batch_size,)), mesh) * tau_max
     return xs, taus, tau_max
 
 
@@ -85,39 +93,43 @@ def make_loss(model: ValueModel, objective: str, kind: str) -> Callable:
     return loss
 
 
-def make_train_step(cfg: RunConfig, model: ValueModel, optimizer: optax.GradientTransformation):
-    """Compiled ``step(params, opt_state, k) -> (params, opt_state, metrics)``."""
+def make_train_step(cfg: RunConfig, model: ValueModel, optimizer: optax.GradientTransformation, mesh=None):
+    """Compiled ``step(params, opt_state, k) -> (params, opt_state, metrics)``.
+
+    With a ``mesh`` (``madr.parallel``) the batch is split across its devices, everything
+    else replicated; XLA reduces the gradients. Without one: a plain ``jax.jit``.
+    """
     loss_fn = make_loss(model, cfg.objective, cfg.train.pde_loss)
     schedule = learning_rate_schedule(cfg.train)
 
-    @jax.jit
     def step(params, opt_state, k):
-        xs, taus, tau_max = sample_batch(model.system, cfg.train, k)
+        xs, taus, tau_max = sample_batch(model.system, cfg.train, k, mesh)
         loss, grads = jax.value_and_grad(loss_fn)(params, xs, taus)
         updates, opt_state = optimizer.update(grads, opt_state, params)
         params = optax.apply_updates(params, updates)
         return params, opt_state, {"loss": loss, "pde_loss": loss, "tau_max": tau_max, "lr": schedule(k)}
 
-    return step
+    return par.jit(step, mesh, 3)
 
 
 def _global_norm(tree):
     return jnp.sqrt(sum(jnp.sum(x**2) for x in jax.tree_util.tree_leaves(tree)))
 
 
-def make_supervised_step(cfg: RunConfig, model: ValueModel, optimizer: optax.GradientTransformation, supervisor):
+def make_supervised_step(cfg: RunConfig, model: ValueModel, optimizer: optax.GradientTransformation, supervisor,
+                         mesh=None):
     """Compiled ``step(params, opt_state, k, data)``: PDE loss + lambda * MPC loss.
 
     lambda = ``mpc.weight`` (fixed) or ``mpc.weight * |grad PDE| / |grad MPC|``
-    (gradnorm, computed from the two gradients the step needs anyway).
+    (gradnorm, computed from the two gradients the step needs anyway). With a ``mesh``
+    both batches are split across it (the label buffers ``data`` stay replicated).
     """
     loss_fn = make_loss(model, cfg.objective, cfg.train.pde_loss)
     schedule = learning_rate_schedule(cfg.train)
     m = cfg.mpc
 
-    @jax.jit
     def step(params, opt_state, k, data):
-        xs, taus, tau_max = sample_batch(model.system, cfg.train, k)
+        xs, taus, tau_max = sample_batch(model.system, cfg.train, k, mesh)
         l_pde, g_pde = jax.value_and_grad(loss_fn)(params, xs, taus)
         key = jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(cfg.train.seed), 7_000_003), k)
         l_mpc, g_mpc = jax.value_and_grad(supervisor.loss)(params, data, key)
@@ -131,7 +143,7 @@ def make_supervised_step(cfg: RunConfig, model: ValueModel, optimizer: optax.Gra
         return params, opt_state, {"loss": l_pde + lam * l_mpc, "pde_loss": l_pde, "mpc_loss": l_mpc,
                                    "lambda": lam, "tau_max": tau_max, "lr": schedule(k)}
 
-    return step
+    return par.jit(step, mesh, 4)
 
 
 def _all_finite(tree) -> bool:
@@ -204,8 +216,23 @@ def save_finite_checkpoint(out: Path, step: int, params, opt_state, cfg: RunConf
         bar.close()
         raise TrainingDiverged(f"parameters became non-finite at {unit} {step}; not saved. "
                                f"Last good checkpoint: {last.name if last else 'none'}")
+    if not par.is_main_process():
+        return checkpoint_path(out, step)  # process 0 writes it
     return save_checkpoint(out, step, params, opt_state, cfg.to_dict(), meta, keep=cfg.train.keep_checkpoints,
                            extra=extra)
+
+
+def training_mesh(cfg: RunConfig):
+    """The run's device mesh (``train.devices``), None for one device; checks the batch sizes divide."""
+    try:
+        mesh = par.make_mesh(cfg.train.devices)
+        batches = {"train.batch_size": cfg.train.batch_size}
+        if MPC_PERSPECTIVES[cfg.method]:
+            batches["mpc.batch_size"] = cfg.mpc.batch_size
+        par.check_divisible(mesh, **batches)
+    except ValueError as exc:
+        raise ConfigError(f"config error: {exc}") from None
+    return mesh
 
 
 def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: bool = True) -> TrainResult:
@@ -221,10 +248,11 @@ def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: b
     saved, latest = check_run_dir(cfg, out, resume)
 
     system, model = build_model(cfg)
+    mesh = training_mesh(cfg)
     optimizer = make_optimizer(cfg.train)
     params = model.init(jax.random.PRNGKey(cfg.train.seed))
     opt_state = optimizer.init(params)
-    supervisor = MPCSupervisor(cfg, model)
+    supervisor = MPCSupervisor(cfg, model, mesh)
     start = 0
     prior_wall = 0.0
     if resume:
@@ -234,16 +262,18 @@ def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: b
         start = saved["step"]
         prior_wall = float(saved["meta"].get("wall_s", 0.0))
         supervisor.generation_s = float(saved["meta"].get("mpc_gen_s", 0.0))
+    params, opt_state = par.put((params, opt_state), mesh)  # replicated on the mesh (no-op on one device)
 
-    metrics_path = open_run_dir(cfg, out, resume, start)
+    writer = par.is_main_process()
+    metrics_path = open_run_dir(cfg, out, resume, start) if writer else Path(os.devnull)
 
     tc = cfg.train
     meta = {"system": system.name, "objective": cfg.objective, "method": cfg.method, "madr_version": __version__,
-            "backend": jax.default_backend()}
-    step_fn = make_train_step(cfg, model, optimizer)
-    sup_step = make_supervised_step(cfg, model, optimizer, supervisor) if supervisor.active else None
+            "backend": jax.default_backend(), **({"devices": par.size(mesh)} if mesh is not None else {})}
+    step_fn = make_train_step(cfg, model, optimizer, mesh)
+    sup_step = make_supervised_step(cfg, model, optimizer, supervisor, mesh) if supervisor.active else None
     n_datasets = sum(1 for s_ in supervisor.schedule if s_ < start)
-    bar = _progress(progress, tc.steps, start)
+    bar = _progress(progress and writer, tc.steps, start)
     t0 = time.perf_counter()
     window: list[float] = []
     last_ckpt = latest
@@ -303,7 +333,8 @@ def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: b
     summary = {"steps": tc.steps, "final_loss": loss_value, "wall_s": round(wall, 2),
                "mpc_generation_s": round(supervisor.generation_s, 2), "datasets": n_datasets,
                "checkpoint": last_ckpt.name if last_ckpt else None, **meta}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if writer:
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return TrainResult(out, tc.steps, loss_value, wall, last_ckpt)
 
 
