@@ -136,6 +136,14 @@ def test_devices_field_and_flags_are_checked():
         par.initialize("localhost:1234", 2, 2)
 
 
+def test_train_flags_error_is_one_line(capsys):
+    from madr.cli import main
+
+    assert main(["train", "dubins6d", "--out", "runs/never", "--coordinator", "localhost:1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "madr: error: --coordinator, --num-processes and --process-id go together (or none: cluster autodetect)"
+
+
 def test_cluster_detection_from_environment():
     assert not par.cluster_detected({})
     assert not par.cluster_detected({"SLURM_NTASKS": "1", "SLURM_STEP_NODELIST": "n1"})  # one task
@@ -177,6 +185,7 @@ def test_two_processes_train_checkpoint_and_resume(tmp_path):
     cfg_file.write_text(yaml.safe_dump(cfg.to_dict()))
     outs = _two_processes(cfg_file, tmp_path / "full")
     assert "%|" in outs[0][1] and "%|" not in outs[1][1]  # progress bar on process 0 only
+    assert "done: 8 steps" in outs[0][0] and "done:" not in outs[1][0]  # (Gloo prints its own line)
     full = tmp_path / "full"
     assert [s for s, _ in list_checkpoints(full)] == [4, 8]
     lines = [json.loads(l) for l in (full / "metrics.jsonl").read_text().splitlines()]

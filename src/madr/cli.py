@@ -50,6 +50,8 @@ def cmd_train(args) -> int:
         parallel.initialize(args.coordinator, args.num_processes, args.process_id)
     except ValueError as exc:
         raise C.ConfigError(str(exc)) from None
+    main_process = parallel.is_main_process()  # the others train silently
+    args.quiet = args.quiet or not main_process
 
     overrides = _parse_set(args.set or [])
     isaacs = args.method == "isaacs"
@@ -92,8 +94,9 @@ def cmd_train(args) -> int:
               f"net={m.depth}x{m.width} batch={t.batch_size} steps={t.steps} lr={t.lr:g} seed={t.seed} -> {out}",
               file=sys.stderr)
     result = train(cfg, out, resume=args.resume, progress=not args.no_progress)
-    print(f"done: {result.steps} steps, final loss {result.final_loss:.4e}, wall {result.wall_s:.1f} s, "
-          f"checkpoint {result.checkpoint}")
+    if main_process:
+        print(f"done: {result.steps} steps, final loss {result.final_loss:.4e}, wall {result.wall_s:.1f} s, "
+              f"checkpoint {result.checkpoint}")
     return 0
 
 

@@ -243,6 +243,9 @@ def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: b
     if cfg.method == "isaacs":
         from madr.baselines.isaacs import train_isaacs
 
+        if jax.process_count() > 1:
+            raise ConfigError("config error: method isaacs runs in one process on one device (no jax.distributed)")
+
         return train_isaacs(cfg, out_dir, resume=resume, progress=progress)
     out = Path(out_dir)
     saved, latest = check_run_dir(cfg, out, resume)
