@@ -38,7 +38,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # Sizes: (paper/GPU, --cpu-smoke)
 SIZES = {
-    False: dict(width=512, batch=65_536, starts=2_000, chunks=(100, 1_000), mpc={}, train_width=None,
+    False: dict(width=512, batch=65_536, starts=1_000, chunks=(100, 1_000), mpc={}, train_width=None,
                 train_batch=None),
     True: dict(width=64, batch=2_048, starts=40, chunks=(10, 20), mpc={"samples": 20, "iterations": 3},
                train_width=64, train_batch=1_024),
@@ -49,7 +49,9 @@ def device_line(jax) -> str:
     d = jax.devices()
     kind = getattr(d[0], "device_kind", d[0].platform)
     cpu = f", cpu={platform.processor() or platform.machine()}" if d[0].platform == "cpu" else ""
-    return (f"{len(d)} x {kind} ({d[0].platform}), {jax.process_count()} process(es), jax {jax.__version__}{cpu}")
+    prec = jax.config.jax_default_matmul_precision or "default"
+    return (f"{len(d)} x {kind} ({d[0].platform}), {jax.process_count()} process(es), jax {jax.__version__}, "
+            f"matmul precision {prec}{cpu}")
 
 
 def peak_memory_mb(jax) -> float | None:
