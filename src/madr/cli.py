@@ -56,8 +56,16 @@ def cmd_systems(args) -> int:
 
 
 def cmd_train(args) -> int:
+    from madr import parallel
     from madr.training import config as C
     from madr.training import train
+
+    try:
+        parallel.initialize(args.coordinator, args.num_processes, args.process_id)
+    except ValueError as exc:
+        raise C.ConfigError(str(exc)) from None
+    main_process = parallel.is_main_process()  # the others train silently
+    args.quiet = args.quiet or not main_process
 
     overrides = _parse_set(args.set or [])
     if args.seed is not None:
@@ -79,6 +87,8 @@ def cmd_train(args) -> int:
               f"net={m.depth}x{m.width} batch={t.batch_size} steps={t.steps} lr={t.lr:g} seed={t.seed} -> {out}",
               file=sys.stderr)
     result = train(cfg, out, resume=args.resume, progress=not args.no_progress)
+    if not main_process:
+        return 0
     if result.finished:
         from madr.training.method import method_class
 
@@ -382,6 +392,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its newest checkpoint")
     t.add_argument("--no-progress", action="store_true")
     t.add_argument("--quiet", action="store_true")
+    t.add_argument("--coordinator", metavar="HOST:PORT", help="jax.distributed coordinator (process 0's address); "
+                   "with --num-processes and --process-id. Default: detect Slurm/Open MPI, else one process")
+    t.add_argument("--num-processes", type=int)
+    t.add_argument("--process-id", type=int)
     t.set_defaults(func=cmd_train)
 
     g = sub.add_parser("grid", help="ground truth by grid dynamic programming (hj_reachability)")

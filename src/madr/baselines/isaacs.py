@@ -44,7 +44,7 @@ from madr.baselines.sac import (
 from madr.integrate import integrate
 from madr.systems import System
 from madr.training.checkpoint import restore_tree
-from madr.training.config import ISAACSConfig, RunConfig
+from madr.training.config import ConfigError, ISAACSConfig, RunConfig
 from madr.training.method import Method
 
 
@@ -292,6 +292,8 @@ class ISAACS(Method):
 
     def __init__(self, cfg: RunConfig, system: System):
         super().__init__(cfg, system)
+        if jax.process_count() > 1:
+            raise ConfigError("config error: method isaacs runs in one process on one device (no jax.distributed)")
         ic, seed = cfg.isaacs, cfg.train.seed
         self.ic = ic
         self.total, self.log_every, self.checkpoint_every, self.keep = (

@@ -27,10 +27,11 @@ import numpy as np
 import yaml
 
 from madr import __version__
+from madr import parallel as par
 from madr.systems import System, fingerprint, game_difference, make_system
 from madr.systems.registry import SystemSpecError
 from madr.training.checkpoint import (
-    CorruptCheckpoint, latest_checkpoint, list_checkpoints, newest_good_checkpoint, read_checkpoint,
+    CorruptCheckpoint, checkpoint_path, latest_checkpoint, list_checkpoints, newest_good_checkpoint, read_checkpoint,
     remove_stale_temporaries, save_checkpoint,
 )
 from madr.files import atomic_write_text
@@ -259,6 +260,8 @@ def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: b
     """
     out = Path(out_dir)
     cfg, system = system_for_run(cfg, system)
+    if not par.is_main_process():  # several processes: process 0 owns the directory, the others only read
+        return _follower(cfg, system, out, resume, progress)
     saved, latest = check_run_dir(cfg, out, resume)
     if saved is not None:
         check_same_game(saved["meta"], system, out)
@@ -269,12 +272,18 @@ def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: b
     if need and free and need > free:
         raise OutOfMemory(f"this run needs about {need / 2**30:.1f} GiB (estimated from the network, batch and "
                           f"datasets) but {free / 2**30:.1f} GiB are free; lower train.batch_size or model.width")
+    try:
+        method = method_class(cfg.method)(cfg, system)  # config problems surface here, before anything is written
+    except Exception as exc:
+        if _is_out_of_memory(exc):
+            raise OutOfMemory(f"out of memory building the run ({str(exc).strip()[:160]}); lower model.width") from None
+        raise
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     lock = RunLock(out).acquire()
     try:
         remove_stale_temporaries(out)
-        return _run(cfg, system, out, resume, progress, saved, latest)
+        return _run(method, cfg, system, out, resume, progress, saved, latest)
     except Exception as exc:
         if not _is_out_of_memory(exc):
             raise
@@ -290,11 +299,20 @@ def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: b
         lock.release()
 
 
+def _follower(cfg, system, out, resume, progress) -> TrainResult:
+    """Processes other than 0 of a ``jax.distributed`` run: the same loop, nothing written (see ``_run``)."""
+    saved, latest = None, None
+    if resume:
+        latest, saved = newest_good_checkpoint(out)
+        if latest is None:
+            raise RunDirError(f"nothing to resume: {out} has no intact checkpoint_*.npz")
+    return _run(method_class(cfg.method)(cfg, system), cfg, system, out, resume, False, saved, latest, write=False)
+
+
 WINDOW = "loop.window."
 
 
-def _run(cfg, system, out, resume, progress, saved, latest) -> TrainResult:
-    method = method_class(cfg.method)(cfg, system)
+def _run(method, cfg, system, out, resume, progress, saved, latest, write: bool = True) -> TrainResult:
     start, prior_wall = 0, 0.0
     window: dict[str, list[float]] = {}
     if saved is not None:
@@ -303,7 +321,7 @@ def _run(cfg, system, out, resume, progress, saved, latest) -> TrainResult:
         method.restore({**saved, "extra": {k: a for k, a in extra.items() if not k.startswith(WINDOW)}})
         start = saved["step"]
         prior_wall = float(saved["meta"].get("wall_s", 0.0))
-    metrics_path = open_run_dir(cfg, out, resume, start)
+    metrics_path = open_run_dir(cfg, out, resume, start) if write else Path(os.devnull)
     meta = {"system": system.name, "objective": cfg.objective, "method": cfg.method, "madr_version": __version__,
             "backend": jax.default_backend(), "system_fingerprint": fingerprint(system)}
     bar = progress_bar(progress, method.total, start, method.unit, method.desc)
@@ -343,17 +361,21 @@ def _run(cfg, system, out, resume, progress, saved, latest) -> TrainResult:
                                                f"Last good checkpoint: {last_ckpt.name if last_ckpt else 'none'}")
                     extra = {**method.extra_arrays(),
                              **{WINDOW + key: np.asarray(v, np.float64) for key, v in window.items()}}
-                    last_ckpt = save_checkpoint(
-                        out, done, method.params, method.opt_state, cfg.to_dict(),
-                        {**meta, "wall_s": wall, "loss": loss, **method.checkpoint_meta(done)},
-                        keep=method.keep, extra=extra)
+                    if write:
+                        last_ckpt = save_checkpoint(
+                            out, done, method.params, method.opt_state, cfg.to_dict(),
+                            {**meta, "wall_s": wall, "loss": loss, **method.checkpoint_meta(done)},
+                            keep=method.keep, extra=extra)
+                    else:
+                        last_ckpt = checkpoint_path(out, done)  # process 0 writes it
     finally:
         bar.close()
     wall = prior_wall + time.perf_counter() - t0
     summary = {"steps": method.total, "final_loss": loss, "wall_s": round(wall, 2), **method.summary(),
                "checkpoint": last_ckpt.name if last_ckpt else None,
                **{k: v for k, v in meta.items() if k != "system_fingerprint"}}
-    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    if write:
+        atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     return TrainResult(out, method.total, loss, wall, last_ckpt)
 
 

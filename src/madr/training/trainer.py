@@ -20,10 +20,11 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from madr import parallel as par
 from madr.pde import hji_residual, pde_loss
 from madr.systems import System, make_system
 from madr.training.checkpoint import restore_tree
-from madr.training.config import MPC_PERSPECTIVES, RunConfig, TrainConfig
+from madr.training.config import MPC_PERSPECTIVES, ConfigError, RunConfig, TrainConfig
 from madr.training.method import Method, RunDirError, TrainingDiverged  # noqa: F401 (re-exported)
 from madr.training.supervision import MPCSupervisor
 from madr.value import ValueModel
@@ -55,13 +56,17 @@ def curriculum_tau_max(step, curriculum_steps: int, horizon: float):
     return horizon * jnp.minimum(1.0, step / curriculum_steps)
 
 
-def sample_batch(system: System, cfg: TrainConfig, step):
-    """States uniform in the sampling box and tau ~ U(0, tau_max(step)), from the step's own key."""
+def sample_batch(system: System, cfg: TrainConfig, step, mesh=None):
+    """States uniform in the sampling box and tau ~ U(0, tau_max(step)), from the step's own key.
+
+    With a ``mesh`` the batch is split along it; the values do not depend on the split
+    (JAX's partitionable threefry).
+    """
     key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), step)
     kx, kt = jax.random.split(key)
-    xs = system.sample_states(kx, cfg.batch_size)
+    xs = par.shard_batch(system.sample_states(kx, cfg.batch_size), mesh)
     tau_max = curriculum_tau_max(step, cfg.curriculum_steps, system.horizon)
-    taus = jax.random.uniform(kt, (cfg.batch_size,)) * tau_max
+    taus = par.shard_batch(jax.random.uniform(kt, (cfg.batch_size,)), mesh) * tau_max
     return xs, taus, tau_max
 
 
@@ -73,39 +78,43 @@ def make_loss(model: ValueModel, objective: str, kind: str) -> Callable:
     return loss
 
 
-def make_train_step(cfg: RunConfig, model: ValueModel, optimizer: optax.GradientTransformation):
-    """Compiled ``step(params, opt_state, k) -> (params, opt_state, metrics)``."""
+def make_train_step(cfg: RunConfig, model: ValueModel, optimizer: optax.GradientTransformation, mesh=None):
+    """Compiled ``step(params, opt_state, k) -> (params, opt_state, metrics)``.
+
+    With a ``mesh`` (``madr.parallel``) the batch is split across its devices, everything
+    else replicated; XLA reduces the gradients. Without one: a plain ``jax.jit``.
+    """
     loss_fn = make_loss(model, cfg.objective, cfg.train.pde_loss)
     schedule = learning_rate_schedule(cfg.train)
 
-    @jax.jit
     def step(params, opt_state, k):
-        xs, taus, tau_max = sample_batch(model.system, cfg.train, k)
+        xs, taus, tau_max = sample_batch(model.system, cfg.train, k, mesh)
         loss, grads = jax.value_and_grad(loss_fn)(params, xs, taus)
         updates, opt_state = optimizer.update(grads, opt_state, params)
         params = optax.apply_updates(params, updates)
         return params, opt_state, {"loss": loss, "pde_loss": loss, "tau_max": tau_max, "lr": schedule(k)}
 
-    return step
+    return par.jit(step, mesh, 3)
 
 
 def _global_norm(tree):
     return jnp.sqrt(sum(jnp.sum(x**2) for x in jax.tree_util.tree_leaves(tree)))
 
 
-def make_supervised_step(cfg: RunConfig, model: ValueModel, optimizer: optax.GradientTransformation, supervisor):
+def make_supervised_step(cfg: RunConfig, model: ValueModel, optimizer: optax.GradientTransformation, supervisor,
+                         mesh=None):
     """Compiled ``step(params, opt_state, k, data)``: PDE loss + lambda * MPC loss.
 
     lambda = ``mpc.weight`` (fixed) or ``mpc.weight * |grad PDE| / |grad MPC|``
-    (gradnorm, computed from the two gradients the step needs anyway).
+    (gradnorm, computed from the two gradients the step needs anyway). With a ``mesh``
+    both batches are split across it (the label buffers ``data`` stay replicated).
     """
     loss_fn = make_loss(model, cfg.objective, cfg.train.pde_loss)
     schedule = learning_rate_schedule(cfg.train)
     m = cfg.mpc
 
-    @jax.jit
     def step(params, opt_state, k, data):
-        xs, taus, tau_max = sample_batch(model.system, cfg.train, k)
+        xs, taus, tau_max = sample_batch(model.system, cfg.train, k, mesh)
         l_pde, g_pde = jax.value_and_grad(loss_fn)(params, xs, taus)
         key = jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(cfg.train.seed), 7_000_003), k)
         l_mpc, g_mpc = jax.value_and_grad(supervisor.loss)(params, data, key)
@@ -119,7 +128,20 @@ def make_supervised_step(cfg: RunConfig, model: ValueModel, optimizer: optax.Gra
         return params, opt_state, {"loss": l_pde + lam * l_mpc, "pde_loss": l_pde, "mpc_loss": l_mpc,
                                    "lambda": lam, "tau_max": tau_max, "lr": schedule(k)}
 
-    return step
+    return par.jit(step, mesh, 4)
+
+
+def training_mesh(cfg: RunConfig):
+    """The run's device mesh (``train.devices``), None for one device; checks the batch sizes divide."""
+    try:
+        mesh = par.make_mesh(cfg.train.devices)
+        batches = {"train.batch_size": cfg.train.batch_size}
+        if MPC_PERSPECTIVES[cfg.method]:
+            batches["mpc.batch_size"] = cfg.mpc.batch_size
+        par.check_divisible(mesh, **batches)
+    except ValueError as exc:
+        raise ConfigError(f"config error: {exc}") from None
+    return mesh
 
 
 class DeepReach(Method):
@@ -133,14 +155,19 @@ class DeepReach(Method):
         self.total, self.log_every, self.checkpoint_every, self.keep = (
             tc.steps, tc.log_every, tc.checkpoint_every, tc.keep_checkpoints)
         _, self.model = build_model(cfg, system)
+        self.mesh = training_mesh(cfg)
         optimizer = make_optimizer(tc)
         self.params = self.model.init(jax.random.PRNGKey(tc.seed))
         self.opt_state = optimizer.init(self.params)
-        self.supervisor = MPCSupervisor(cfg, self.model)
-        self._step = make_train_step(cfg, self.model, optimizer)
-        self._sup_step = make_supervised_step(cfg, self.model, optimizer, self.supervisor) \
+        self.supervisor = MPCSupervisor(cfg, self.model, self.mesh)
+        self._step = make_train_step(cfg, self.model, optimizer, self.mesh)
+        self._sup_step = make_supervised_step(cfg, self.model, optimizer, self.supervisor, self.mesh) \
             if self.supervisor.active else None
         self.datasets = 0
+        self._place()
+
+    def _place(self):  # replicated on the mesh (a no-op on one device)
+        self.params, self.opt_state = par.put((self.params, self.opt_state), self.mesh)
 
     @staticmethod
     def total_of(cfg: RunConfig) -> int:
@@ -166,6 +193,7 @@ class DeepReach(Method):
         self.supervisor.restore(saved["extra"])
         self.supervisor.generation_s = float(saved["meta"].get("mpc_gen_s", 0.0))
         self.datasets = sum(1 for s_ in self.supervisor.schedule if s_ < saved["step"])
+        self._place()
 
     def before(self, k: int, bar) -> list[dict]:
         sup = self.supervisor
@@ -207,13 +235,15 @@ class DeepReach(Method):
         return post
 
     def checkpoint_meta(self, done: int) -> dict:
-        return {"mpc_gen_s": self.supervisor.generation_s}
+        devices = {"devices": par.size(self.mesh)} if self.mesh is not None else {}
+        return {"mpc_gen_s": self.supervisor.generation_s, **devices}
 
     def extra_arrays(self) -> dict:
         return self.supervisor.state_arrays()
 
     def summary(self) -> dict:
-        return {"mpc_generation_s": round(self.supervisor.generation_s, 2), "datasets": self.datasets}
+        devices = {"devices": par.size(self.mesh)} if self.mesh is not None else {}
+        return {"mpc_generation_s": round(self.supervisor.generation_s, 2), "datasets": self.datasets, **devices}
 
     @staticmethod
     def load(saved: dict, cfg: RunConfig, system: System) -> "TrainedValue":
