@@ -1,0 +1,158 @@
+"""Runtime safety filters for player I (the controller, who maximises V).
+
+A filter wraps a user's nominal policy ``nominal(xs, t) -> u`` (B, m) and a
+value ``value(x, tau)`` (one state, time-to-go ``tau`` in seconds; safe set
+``V > 0``). It is itself a policy ``(xs, t) -> u``, so it plays in
+``madr.simulate.simulate``, matchups and Python code; ``filter.decide(xs, t)``
+also returns where it intervened. Both filters read the value at one fixed
+time-to-go (default: the horizon T), i.e. they are stationary, like the
+paper's policies.
+
+* ``least_restrictive``: the nominal input where ``V(x, tau) > threshold``,
+  the value's optimal input ``u* = argmax_u grad V . g u`` otherwise.
+* ``minimal_change``: the input closest to the nominal one (Euclidean) such
+  that the value cannot fall faster than ``rate (V - threshold)`` whatever the
+  disturbance does:
+  ``grad V . (f + g u + w d) >= -rate (V - threshold)`` for all d in D, i.e.
+  the linear constraint ``a . u >= b`` with ``a = g^T grad V`` and
+  ``b = -rate (V - threshold) - grad V . f + support_D(-w^T grad V)``.
+  For a ``Box`` the projection onto ``box ∩ {a . u >= b}`` is
+  ``clip(u0 + lambda a)`` with the smallest ``lambda >= 0`` meeting the
+  constraint, found exactly on the piecewise-linear path; for a ``Ball`` it
+  is closed form (halfspace, ball, or the circle where both are active).
+  Where no input meets the constraint the filter plays ``argmax_u a . u``.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+
+from madr.sets import Ball, Box
+from madr.systems.base import System
+
+FILTERS = ("least-restrictive", "minimal-change")
+
+
+def project_box_halfspace(u0, a, b, box: Box):
+    """argmin ||u - u0|| over ``box ∩ {a . u >= b}`` for one input (m,); ``argmax_box a . u`` if empty."""
+    lo, hi = jnp.asarray(box.lo, u0.dtype), jnp.asarray(box.hi, u0.dtype)
+    u0 = jnp.clip(u0, lo, hi)
+    path = lambda lam: jnp.clip(u0 + lam * a, lo, hi)
+    # Breakpoints: lambda at which a coordinate hits its bound in the direction of a.
+    safe_a = jnp.where(a == 0, 1.0, a)
+    bp = jnp.where(a > 0, (hi - u0) / safe_a, jnp.where(a < 0, (lo - u0) / safe_a, 0.0))
+    lams = jnp.sort(jnp.concatenate([jnp.zeros(1, u0.dtype), jnp.maximum(bp, 0.0)]))
+    h = jax.vmap(lambda lam: a @ path(lam))(lams)  # nondecreasing along the path
+    j = jnp.argmax(h >= b)  # first breakpoint that meets the constraint (0 if none)
+    j = jnp.maximum(j, 1)
+    h0, h1, l0, l1 = h[j - 1], h[j], lams[j - 1], lams[j]
+    lam = l0 + jnp.where(h1 > h0, (b - h0) / jnp.where(h1 > h0, h1 - h0, 1.0), 0.0) * (l1 - l0)
+    feasible_at_start = a @ u0 >= b
+    reachable = h[-1] >= b
+    extreme = jnp.where(a > 0, hi, jnp.where(a < 0, lo, u0))
+    return jnp.where(feasible_at_start, u0, jnp.where(reachable, path(lam), extreme))
+
+
+def project_ball_halfspace(u0, a, b, ball: Ball):
+    """argmin ||u - u0|| over ``ball ∩ {a . u >= b}`` (closed form); ``argmax_ball a . u`` if empty."""
+    c = jnp.asarray(ball.center, u0.dtype)
+    R = ball.radius
+    aa = jnp.maximum(a @ a, 1e-30)
+    into_ball = lambda v: c + (v - c) * jnp.minimum(1.0, R / jnp.maximum(jnp.linalg.norm(v - c), 1e-30))
+    u_half = u0 + jnp.maximum(0.0, b - a @ u0) / aa * a          # projection onto the halfspace
+    u_ball = into_ball(u0)                                        # projection onto the ball
+    # Both active: the circle {a . u = b} ∩ sphere, centre c_h, radius r_h.
+    dist = (b - a @ c) / jnp.sqrt(aa)
+    c_h = c + (b - a @ c) / aa * a
+    r_h = jnp.sqrt(jnp.maximum(R**2 - dist**2, 0.0))
+    off = u0 + (b - a @ u0) / aa * a - c_h  # u0 projected onto the hyperplane, relative to the circle's centre
+    n_off = jnp.linalg.norm(off)
+    u_circle = c_h + r_h * off / jnp.maximum(n_off, 1e-30)
+    extreme = ball.extreme_point(a)
+    in_ball = jnp.linalg.norm(u_half - c) <= R * (1 + 1e-6)
+    ball_ok = a @ u_ball >= b
+    feasible = dist <= R
+    out = jnp.where(in_ball, u_half, jnp.where(ball_ok, u_ball, u_circle))
+    return jnp.where(feasible, out, extreme)
+
+
+def project_halfspace(u0, a, b, input_set):
+    """Closest input of ``input_set`` to ``u0`` with ``a . u >= b`` (Box or Ball)."""
+    if isinstance(input_set, Box):
+        return project_box_halfspace(u0, a, b, input_set)
+    if isinstance(input_set, Ball):
+        return project_ball_halfspace(u0, a, b, input_set)
+    raise ValueError(f"minimal-change filter supports Box and Ball input sets, got {type(input_set).__name__}")
+
+
+def _clip_nominal(system: System, u):
+    return system.control_set.clip(u)
+
+
+class SafetyFilter:
+    """A filtered policy: ``filter(xs, t) -> u`` (B, m); ``filter.decide(xs, t) -> (u, intervened (B,))``."""
+
+    def __init__(self, decide: Callable, kind: str, description: str):
+        self.decide, self.kind, self.description = decide, kind, description
+
+    def __call__(self, xs, t):
+        return self.decide(xs, t)[0]
+
+
+def least_restrictive(system: System, value: Callable, nominal: Callable, threshold: float = 0.0,
+                      tau: float | None = None) -> SafetyFilter:
+    """Nominal input where ``V(x, tau) > threshold``, the value's optimal input u* elsewhere."""
+    tau = float(system.horizon if tau is None else tau)
+    vg = jax.vmap(jax.value_and_grad(value), in_axes=(0, None))
+
+    def decide(xs, t):
+        v, p = vg(xs, jnp.asarray(tau, xs.dtype))
+        u_star = jax.vmap(system.optimal_control)(xs, p)
+        u_nom = _clip_nominal(system, nominal(xs, t))
+        keep = v > threshold
+        return jnp.where(keep[:, None], u_nom, u_star), ~keep
+
+    return SafetyFilter(decide, "least-restrictive", f"least-restrictive, V(x, {tau:g}) > {threshold:g}")
+
+
+def minimal_change(system: System, value: Callable, nominal: Callable, rate: float = 1.0, threshold: float = 0.0,
+                   tau: float | None = None, tol: float = 1e-6) -> SafetyFilter:
+    """The input nearest the nominal one with ``dV/dt >= -rate (V - threshold)`` against every disturbance."""
+    if not rate > 0:
+        raise ValueError(f"rate must be > 0 (1/s), got {rate}")
+    tau = float(system.horizon if tau is None else tau)
+    vg = jax.value_and_grad(value)
+
+    def one(x, u_nom):
+        v, p = vg(x, jnp.asarray(tau, x.dtype))
+        a = system.g(x).T @ p
+        b = -rate * (v - threshold) - p @ system.f(x) + system.disturbance_set.support(-(system.w(x).T @ p))
+        u = project_halfspace(u_nom, a, b, system.control_set)
+        scale = jnp.maximum(1.0, jnp.linalg.norm(u_nom))
+        return u, jnp.linalg.norm(u - u_nom) > tol * scale
+
+    def decide(xs, t):
+        u_nom = _clip_nominal(system, nominal(xs, t))
+        return jax.vmap(one)(xs, u_nom)
+
+    return SafetyFilter(decide, "minimal-change",
+                        f"minimal-change, dV/dt >= -{rate:g} (V - {threshold:g}) at tau = {tau:g}")
+
+
+def make_filter(kind: str, system: System, value: Callable, nominal: Callable, threshold: float = 0.0,
+                rate: float = 1.0, tau: float | None = None) -> SafetyFilter:
+    if kind == "least-restrictive":
+        return least_restrictive(system, value, nominal, threshold, tau)
+    if kind == "minimal-change":
+        return minimal_change(system, value, nominal, rate, threshold, tau)
+    raise ValueError(f"filter must be one of {', '.join(FILTERS)}; got {kind!r}")
+
+
+def value_of_run(trained) -> Callable:
+    """``value(x, tau)`` of a learned-value run (ISAACS runs have no value gradient in x to filter with)."""
+    if not hasattr(trained, "model"):
+        raise ValueError(f"a safety filter needs a learned value function; a {trained.config.method} run has none")
+    model, params = trained.model, trained.params
+    return lambda x, tau: model.value(params, x, tau)

@@ -1,0 +1,116 @@
+"""Safety filters: the projection is the constrained minimiser, the constraint holds, nominal is kept when safe."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from madr.filters import least_restrictive, minimal_change, project_halfspace
+from madr.sets import Ball, Box
+from madr.simulate import simulate
+from madr.systems import Integrator1D, Point2D
+
+
+def _brute(u0, a, b, s, key, m=200_000):
+    cand = np.asarray(s.sample(key, (m,)))
+    ok = cand @ a >= b
+    if not ok.any():
+        return None
+    return np.min(np.linalg.norm(cand[ok] - u0, axis=1))
+
+
+@pytest.mark.parametrize("s", [Box([-1.0, -2.0], [1.0, 0.5]), Box([-1, -1, -1], [1, 1, 1]), Ball([0.2, -0.1], 1.0),
+                               Ball([0.0, 0.0, 0.0], 2.0)])
+def test_projection_is_feasible_and_nearest(s):
+    rng = np.random.default_rng(0)
+    proj = jax.jit(lambda u0, a, b: project_halfspace(u0, a, b, s))
+    for trial in range(12):
+        u0 = rng.uniform(-2.5, 2.5, s.dim).astype(np.float32)
+        a = rng.normal(size=s.dim).astype(np.float32)
+        b = np.float32(rng.uniform(-1, 1.5))
+        u = np.asarray(proj(jnp.asarray(u0), jnp.asarray(a), b))
+        best = _brute(np.asarray(s.clip(u0)) if isinstance(s, Box) else u0, a, b, s, jax.random.PRNGKey(trial))
+        support = float(s.support(jnp.asarray(a)))
+        assert bool(s.contains(u, atol=1e-5))
+        if support < b:  # no input meets it: the filter plays argmax a . u
+            assert best is None or best > 0
+            assert a @ u == pytest.approx(support, abs=1e-4)
+            continue
+        assert a @ u >= b - 1e-4
+        ref = np.asarray(s.clip(u0)) if isinstance(s, Box) else u0
+        assert np.linalg.norm(u - ref) <= best + 1e-3
+
+
+def test_projection_keeps_feasible_input():
+    s = Box([-1.0, -1.0], [1.0, 1.0])
+    u0 = jnp.array([0.3, -0.2])
+    assert np.allclose(project_halfspace(u0, jnp.array([1.0, 0.0]), -1.0, s), u0)
+    ball = Ball([0.0, 0.0], 1.0)
+    assert np.allclose(project_halfspace(u0, jnp.array([0.0, 1.0]), -0.5, ball), u0)
+
+
+def _stronger_control():
+    """u stronger than d: V(x, tau) = l(x) = |x| - r for every tau (player I can always hold its distance)."""
+    system = Integrator1D(u_max=1.0, d_max=0.5, radius=0.5, horizon=1.0)
+    value = lambda x, tau: jnp.abs(x[0]) - system.radius
+    towards = lambda xs, t: -jnp.sign(xs) * 1.0  # nominal: drive into the failure set
+    return system, value, towards
+
+
+def test_least_restrictive_switches_at_the_threshold():
+    system, value, nominal = _stronger_control()
+    f = least_restrictive(system, value, nominal, threshold=0.1)
+    xs = jnp.array([[1.0], [-0.55], [0.58], [-2.0]])
+    u, hit = f.decide(xs, 0.0)
+    assert np.array_equal(np.asarray(hit), [False, True, True, False])
+    assert np.allclose(np.asarray(u)[:, 0], [-1.0, -1.0, 1.0, 1.0])  # nominal, u* (away), u* (away), nominal
+
+
+def test_minimal_change_constraint_holds_and_nominal_kept_when_safe():
+    system, value, nominal = _stronger_control()
+    rate = 2.0
+    f = minimal_change(system, value, nominal, rate=rate)
+    xs = jnp.linspace(-2.0, 2.0, 401)[:, None]
+    xs = xs[jnp.abs(xs[:, 0]) > 0.51]
+    u, hit = f.decide(xs, 0.0)
+    v = np.abs(np.asarray(xs[:, 0])) - 0.5
+    # worst-case dV/dt = sign(x) u - d_max
+    worst = np.sign(np.asarray(xs[:, 0])) * np.asarray(u[:, 0]) - 0.5
+    assert np.all(worst >= -rate * v - 1e-5)
+    slack = -1.0 - 0.5 >= -rate * v  # the nominal input already meets the constraint
+    assert np.allclose(np.asarray(u[slack, 0]), np.asarray(nominal(xs[slack], 0.0))[:, 0])
+    violated = -1.0 - 0.5 < -rate * v - 1e-4
+    assert not np.asarray(hit)[slack].any() and np.asarray(hit)[violated].all()
+
+
+@pytest.mark.parametrize("kind", ["least-restrictive", "minimal-change"])
+def test_filters_play_in_simulate_and_keep_the_game_safe(kind):
+    system, value, nominal = _stronger_control()
+    worst_d = lambda xs, t: -jnp.sign(xs) * system.d_max  # push towards the failure set
+    x0 = jnp.array([[1.5], [-1.2], [0.9], [2.0]])
+    plain = simulate(system, nominal, worst_d, x0, 2.0, 0.05)
+    assert np.all(np.isfinite(plain.failure_time))
+    f = (least_restrictive(system, value, nominal, threshold=0.1) if kind == "least-restrictive"
+         else minimal_change(system, value, nominal, rate=1.0))
+    res = simulate(system, f, worst_d, x0, 2.0, 0.05)
+    assert np.all(np.isinf(res.failure_time))
+
+
+def test_minimal_change_on_a_ball_input_set():
+    """Point2D (Ball inputs) with the exact value: the filtered input meets the rate constraint."""
+    system = Point2D(u_max=1.0, d_max=0.5)
+    value = lambda x, tau: jnp.sqrt(jnp.sum(x**2) + 1e-12) - system.radius
+    nominal = lambda xs, t: -xs / jnp.linalg.norm(xs, axis=1, keepdims=True)
+    f = minimal_change(system, value, nominal, rate=1.0)
+    xs = jax.random.uniform(jax.random.PRNGKey(0), (200, 2), minval=-2, maxval=2)
+    xs = xs[jnp.linalg.norm(xs, axis=1) > 0.55]
+    u, _ = f.decide(xs, 0.0)
+    r = np.linalg.norm(np.asarray(xs), axis=1)
+    radial = np.sum(np.asarray(xs) * np.asarray(u), axis=1) / r
+    assert np.all(radial - 0.5 >= -(r - 0.5) - 1e-4)
+    assert np.all(np.linalg.norm(np.asarray(u), axis=1) <= 1.0 + 1e-5)
+
+
+def test_bad_filter_arguments():
+    system, value, nominal = _stronger_control()
+    with pytest.raises(ValueError, match="rate must be > 0"):
+        minimal_change(system, value, nominal, rate=0.0)
