@@ -1,4 +1,4 @@
-"""Command line: ``madr systems | train | grid | evaluate brt|safety | matchup | plot brt|game|training``.
+"""Command line: ``madr systems | train | grid | evaluate brt|safety|filter | verify | matchup | plot brt|game|training``.
 
 Errors a user can fix (bad config, unknown system, run directory conflicts,
 divergence) print one line starting with ``madr: error:`` and exit 2 (usage)
@@ -356,6 +356,146 @@ def cmd_matchup(args) -> int:
     return 0
 
 
+def _guarantee_text(m: dict) -> str:
+    return (f"guarantee: with confidence 1 - {m['beta']:g} (over the {m['n']:,} certifying samples), a state drawn "
+            f"uniformly from the certified set {{x in the sampling box : V(x, {m['tau']:g}) >= {m['delta']:.4g}}} "
+            f"fails (l <= 0 at a step of {m['dt']:g} s within {m['tau']:g} s) with probability at most "
+            f"{m['epsilon_hat']:.3g}, in the closed loop 'value's optimal control (remaining time-to-go, "
+            f"zero-order hold, RK4) vs {m['adversary']}'. Not covered: other adversaries, other start "
+            f"distributions, states outside the sampling box, times between steps.")
+
+
+def cmd_verify(args) -> int:
+    import json
+
+    import jax.numpy as jnp
+
+    from madr.evaluate import scenario as S
+    from madr.evaluate import verify as Vf
+    from madr.plots import plot_certified_volume
+    from madr.training import config as C
+    from madr.training.trainer import load_value
+
+    try:
+        S.check_levels(args.epsilon, args.beta)
+    except ValueError as exc:
+        raise C.ConfigError(f"--{str(exc)}") from None
+    if args.attempts < 1:
+        raise C.ConfigError(f"--attempts must be >= 1, got {args.attempts}")
+    need = S.min_samples(args.epsilon, args.beta / args.attempts)
+    if args.n < need:
+        raise C.ConfigError(f"--n {args.n} is too small for any certificate at epsilon={args.epsilon:g}, "
+                            f"beta={args.beta:g} ({args.attempts} attempts): need --n >= {need}")
+    if args.dt <= 0:
+        raise C.ConfigError(f"--dt must be > 0 seconds, got {args.dt}")
+    trained = load_value(args.run)
+    if not hasattr(trained, "model"):
+        raise C.ConfigError(f"madr verify needs a learned value; {args.run} is a {trained.config.method} run")
+    system = trained.system
+    tau = float(system.horizon if args.tau is None else args.tau)
+    if not 0 < tau <= system.horizon + 1e-9:
+        raise C.ConfigError(f"--tau must be in (0, {system.horizon:g}] seconds, got {tau}")
+    mpc_dt = float(trained.config.mpc.dt if args.mpc_dt is None else args.mpc_dt)
+    try:
+        u, d, described = Vf.closed_loop(trained, args.adversary, tau, args.dt, args.mpc_samples, args.mpc_iterations,
+                                         args.mpc_horizon, mpc_dt, args.seed)
+    except ValueError as exc:
+        raise C.ConfigError(f"--adversary: {exc}") from None
+    chunk = args.chunk or (1000 if args.adversary == "mpc" else 10_000)
+    value_batch = lambda xs: trained.model.batch_value(trained.params, xs, jnp.full(xs.shape[0], tau, xs.dtype))
+    try:
+        m = Vf.certify(system, value_batch, u, d, epsilon=args.epsilon, beta=args.beta, n=args.n, n_cal=args.calibration,
+                       tau=tau, dt=args.dt, chunk=chunk, attempts=args.attempts, seed=args.seed,
+                       progress=not args.no_progress)
+    except ValueError as exc:
+        raise C.ConfigError(str(exc)) from None
+    m["adversary"] = described
+    m["run"] = str(args.run)
+    if args.grid:
+        from madr.grid import GridSolution
+
+        if not Path(args.grid).is_file():
+            raise C.ConfigError(f"--grid {args.grid} does not exist (make one with `madr grid SYSTEM --out FILE.npz`)")
+        checks = Vf.grid_check(trained, GridSolution.load(args.grid), tau, m["delta"])
+        m["grid"] = {k: {key: v[key] for key in ("region", "false_safe", "false_unsafe", "iou", "learned_unsafe_volume",
+                                                  "grid_unsafe_volume")} for k, v in checks.items()}
+    out = Path(args.out) if args.out else (Path(args.run) if Path(args.run).is_dir() else Path(args.run).parent) / "verify"
+    out.mkdir(parents=True, exist_ok=True)
+    m["guarantee"] = _guarantee_text(m)
+    png = plot_certified_volume(m, out / "certified_volume.png",
+                                f"{system.name}: certified volume vs delta, adversary {args.adversary}")
+    m["figure"] = str(png)
+    (out / "verify.json").write_text(json.dumps(m, indent=2) + "\n")
+    if args.json:
+        print(json.dumps({k: v for k, v in m.items() if k != "curve"}, indent=2))
+    else:
+        print(f"{system.name} ({trained.config.method}, step {trained.step}), adversary: {described}")
+        print("| quantity | value |")
+        print("|---|---:|")
+        print(f"| certified | {'yes' if m['certified'] else 'NO'} |")
+        print(f"| delta | {m['delta']:.5g} |")
+        print(f"| violations k / samples N | {m['k']} / {m['n']:,} (allowed k <= {m['k_allowed']}) |")
+        print(f"| epsilon (bound) / requested | {m['epsilon_hat']:.3g} / {m['epsilon']:g} |")
+        print(f"| beta (overall; per test) | {m['beta']:g}; {m['beta_per_test']:.3g} |")
+        print(f"| calibration violations | {m['calibration_violations']} / {m['n_calibration']:,} |")
+        print(f"| box share, uncorrected V >= 0 | {100 * m['uncorrected_volume']:.2f}% |")
+        print(f"| box share, certified V >= delta | {100 * m['certified_volume']:.2f}% |")
+        if "grid" in m:
+            for k in ("uncorrected", "certified"):
+                print(f"| false-safe vs grid, {k} | {100 * m['grid'][k]['false_safe']:.3f}% |")
+        print(f"| rollouts / wall time | {m['rollouts']:,} / {m['wall_s']:.1f} s |")
+        print(m["guarantee"])
+        print(f"figure {png}; details {out / 'verify.json'}")
+    return 0 if m["certified"] else 1
+
+
+def cmd_evaluate_filter(args) -> int:
+    import json
+
+    from madr.evaluate import filtering as Fe
+    from madr.plots import plot_filter_games
+    from madr.tasks import task_for
+    from madr.training import config as C
+    from madr.training.trainer import load_value
+
+    if args.n < 1:
+        raise C.ConfigError(f"--n must be >= 1, got {args.n}")
+    if args.rate <= 0:
+        raise C.ConfigError(f"--rate must be > 0 (1/s), got {args.rate}")
+    if args.dt is not None and args.dt <= 0:
+        raise C.ConfigError(f"--dt must be > 0 seconds, got {args.dt}")
+    trained = load_value(args.run)
+    if not hasattr(trained, "model"):
+        raise C.ConfigError(f"a safety filter needs a learned value; {args.run} is a {trained.config.method} run")
+    try:
+        task = task_for(trained.system)
+        advs = Fe.adversary_players(trained, args.adversary.split(","), args.mpc_samples, args.mpc_iterations,
+                                    args.mpc_horizon, args.mpc_dt, args.seed)
+    except ValueError as exc:
+        raise C.ConfigError(str(exc)) from None
+    result, games = Fe.evaluate_filters(trained, task, advs, n=args.n, seed=args.seed, threshold=args.threshold,
+                                        rate=args.rate, duration=args.duration, dt=args.dt,
+                                        progress=not args.no_progress)
+    out = Path(args.out) if args.out else Path(args.run) / "filter"
+    out.mkdir(parents=True, exist_ok=True)
+    strongest = result["meta"]["strongest_adversary"]
+    png = plot_filter_games(games, task, strongest, out / "filter_games.png")
+    result["meta"]["figure"] = str(png)
+    (out / "filter.json").write_text(json.dumps(result, indent=2) + "\n")
+    (out / "filter.md").write_text(Fe.table_markdown(result) + "\n")
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    meta = result["meta"]
+    print(f"{trained.system.name}: {meta['task_description']}; {args.n} games of {meta['duration']:g} s, "
+          f"dt {meta['dt']:g} s; strongest adversary: {strongest}")
+    for c, d in meta["filters"].items():
+        print(f"  {c}: {d}")
+    print(Fe.table_markdown(result))
+    print(f"trajectories (vs {strongest}) {png}; table {out / 'filter.md'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from madr.training.config import METHODS, PRESETS
 
@@ -413,6 +553,41 @@ def build_parser() -> argparse.ArgumentParser:
     es.add_argument("--json", action="store_true")
     es.set_defaults(func=cmd_evaluate_safety)
 
+    ef = esub.add_parser("filter", help="a nominal task controller with and without safety filters vs adversaries")
+    ef.add_argument("run", help="run directory or checkpoint file (a learned value)")
+    ef.add_argument("--adversary", default="value,mpc",
+                    help="comma list of value, mpc, zero or run directories (their player II)")
+    ef.add_argument("--n", type=int, default=100, help="start states")
+    ef.add_argument("--seed", type=int, default=0)
+    ef.add_argument("--threshold", type=float, default=0.0, help="filters act where V <= threshold")
+    ef.add_argument("--rate", type=float, default=1.0, help="minimal-change filter: dV/dt >= -rate (V - threshold)")
+    ef.add_argument("--duration", type=float, help="seconds (default: the task's)")
+    ef.add_argument("--dt", type=float, help="seconds (default: the task's)")
+    _mpc_arguments(ef)
+    ef.add_argument("--out", help="folder (default: RUN/filter)")
+    ef.add_argument("--json", action="store_true")
+    ef.add_argument("--no-progress", action="store_true")
+    ef.set_defaults(func=cmd_evaluate_filter)
+
+    vf = sub.add_parser("verify", help="certified safe set by scenario optimisation against an adversary")
+    vf.add_argument("run", help="run directory or checkpoint file (a learned value)")
+    vf.add_argument("--epsilon", type=float, default=1e-3, help="violation probability to certify, in (0, 1)")
+    vf.add_argument("--beta", type=float, default=1e-10, help="confidence 1 - beta, beta in (0, 1)")
+    vf.add_argument("--n", type=int, default=100_000, help="certifying samples N")
+    vf.add_argument("--calibration", type=int, help="calibration samples that choose delta (default: N)")
+    vf.add_argument("--adversary", default="value", help="value | mpc | RUN_DIR (another run's player II)")
+    vf.add_argument("--tau", type=float, help="time-to-go and rollout length, seconds (default: the horizon)")
+    vf.add_argument("--dt", type=float, default=0.05, help="rollout step, seconds")
+    vf.add_argument("--attempts", type=int, default=3, help="certification attempts (beta is split over them)")
+    vf.add_argument("--chunk", type=int, help="rollouts per compiled call (default 10000; mpc 1000)")
+    vf.add_argument("--grid", help="a `madr grid` .npz: also report false-safe fractions against it")
+    _mpc_arguments(vf)
+    vf.add_argument("--seed", type=int, default=0)
+    vf.add_argument("--out", help="folder for verify.json and certified_volume.png (default: RUN/verify)")
+    vf.add_argument("--json", action="store_true")
+    vf.add_argument("--no-progress", action="store_true")
+    vf.set_defaults(func=cmd_verify)
+
     mt = sub.add_parser("matchup", help="capture-rate and time-to-capture tables for evader/pursuer pairings")
     _matchup_arguments(mt)
     mt.add_argument("--out", default="runs/matchup")
@@ -453,6 +628,13 @@ def _matchup_arguments(mt, n_default: int = 100):
     mt.add_argument("--dt", type=float, default=0.05)
     mt.add_argument("--eps", type=float, default=0.02, help="MADR-FOLLOW switch threshold")
     mt.add_argument("--no-progress", action="store_true")
+
+
+def _mpc_arguments(p):
+    p.add_argument("--mpc-samples", type=int, default=50, help="mpc adversary: samples N per iteration")
+    p.add_argument("--mpc-iterations", type=int, default=5, help="mpc adversary: iterations K")
+    p.add_argument("--mpc-horizon", type=int, default=10, help="mpc adversary: horizon steps H")
+    p.add_argument("--mpc-dt", type=float, help="mpc adversary: planning step, seconds (default: the run's mpc.dt)")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -207,3 +207,66 @@ def plot_training(run_dir: str | Path, path: Path) -> Path:
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+def plot_certified_volume(result: dict, path: Path, title: str = "") -> Path:
+    """Share of the sampling box with V >= delta against delta (``madr verify``), the calibration violation
+    rate among states above each level, and the certified level."""
+    c = result["curve"]
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    ax.plot(c["delta"], 100 * np.asarray(c["volume"]), color="tab:blue", label="box share with V >= delta")
+    ax.axvline(result["delta"], color="tab:green" if result["certified"] else "tab:red", lw=1.5,
+               label=f"delta = {result['delta']:.4g} ({'certified' if result['certified'] else 'not certified'})")
+    ax.axhline(100 * result["certified_volume"], color="tab:green", lw=0.8, ls=":")
+    ax.set_xlabel("level delta (value units)")
+    ax.set_ylabel("share of the sampling box (%)", color="tab:blue")
+    ax2 = ax.twinx()
+    ax2.semilogy(c["delta"], np.maximum(np.asarray(c["calibration_rate"]), 1e-7), color="tab:orange",
+                 label="calibration violation rate")
+    ax2.axhline(result["epsilon"], color="tab:orange", lw=0.8, ls="--", label=f"epsilon = {result['epsilon']:g}")
+    ax2.set_ylabel("violation rate among V >= delta (floor 1e-7)", color="tab:orange")
+    lines = ax.get_legend_handles_labels()
+    lines2 = ax2.get_legend_handles_labels()
+    ax.legend(lines[0] + lines2[0], lines[1] + lines2[1], fontsize=8, loc="upper right")
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_filter_games(games: dict, task, adversary: str, path: Path, n_show: int = 4) -> Path:
+    """Top view of a few games per controller against one adversary; red dots mark filter interventions."""
+    ctrls = [c for (a, c) in games if a == adversary]
+    fig, axes = plt.subplots(1, len(ctrls), figsize=(4.0 * len(ctrls), 3.6), squeeze=False)
+    colors = plt.cm.tab10.colors
+    for ax, c in zip(axes[0], ctrls):
+        res, flags = games[(adversary, c)]
+        pos = np.asarray(task.position(res.xs))
+        opp = np.asarray(task.opponent_position(res.xs)) if task.opponent_position is not None else None
+        for i in range(min(n_show, pos.shape[1])):
+            stop = pos.shape[0] if not np.isfinite(res.failure_time[i]) else int(round(res.failure_time[i] / res.dt)) + 1
+            ax.plot(pos[:stop, i, 0], pos[:stop, i, 1], "-", color=colors[i], lw=1.4)
+            ax.plot(pos[0, i, 0], pos[0, i, 1], "o", color=colors[i], ms=4)
+            if opp is not None:
+                ax.plot(opp[:stop, i, 0], opp[:stop, i, 1], "--", color=colors[i], lw=0.9)
+            if flags is not None:
+                hit = np.flatnonzero(flags[:stop - 1, i]) if stop > 1 else np.array([], int)
+                ax.plot(pos[hit, i, 0], pos[hit, i, 1], ".", color="tab:red", ms=3)
+            if np.isfinite(res.failure_time[i]):
+                ax.plot(pos[stop - 1, i, 0], pos[stop - 1, i, 1], "x", color="k", ms=8, mew=2)
+        if "circle" in task.scene:
+            x, y, r = task.scene["circle"]
+            ax.add_patch(plt.Circle((x, y), r, color="0.6"))
+        if "rectangle" in task.scene:
+            (lo, hi) = task.scene["rectangle"]
+            ax.add_patch(plt.Rectangle(lo[:2], hi[0] - lo[0], hi[1] - lo[1], fill=False, color="0.5"))
+        ax.add_patch(plt.Circle(tuple(task.goal[:2]), task.goal_radius, fill=False, color="tab:green", lw=1.5))
+        ax.set_aspect("equal")
+        ax.set_title(c, fontsize=9)
+    fig.suptitle(f"{task.name} vs {adversary}: top view; red dots: filter intervened, x: failure, "
+                 "green: goal" + (", dashed: opponent" if task.opponent_position is not None else ""), fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

@@ -1,0 +1,119 @@
+"""Safety-filter evaluation: a nominal task controller with and without each filter, against adversaries.
+
+Every (controller, adversary) pair plays the same start states for the
+task's duration (RK4, zero-order hold at the task's ``dt``). Per pair:
+``safety_rate`` = share of runs with ``l > 0`` at every step; ``task_success``
+= share that reached the goal and stayed safe for the whole game;
+``intervention_share`` = mean over runs of the share of steps (until the end
+or the first failure) at which the filter changed the nominal input. The
+*strongest* adversary is the one giving the unfiltered value controller its
+lowest safety rate (ties: lowest mean over all controllers).
+"""
+from __future__ import annotations
+
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from madr import filters as F
+from madr import policies as P
+from madr.simulate import simulate
+from madr.tasks import Task
+
+CONTROLLERS = ("nominal", "least-restrictive", "minimal-change", "value")
+
+
+def adversary_players(trained, names, mpc_samples: int = 50, mpc_iterations: int = 5, mpc_horizon_steps: int = 10,
+                      mpc_dt: float | None = None, seed: int = 0) -> dict:
+    """Player II policies by name: ``value`` (the value's d* at the full horizon), ``mpc`` (online adversarial
+    sampling-based MPC), ``zero``, or a run directory (its player II)."""
+    from pathlib import Path
+
+    from madr.training.trainer import load_value
+
+    out = {}
+    mpc_dt = float(trained.config.mpc.dt if mpc_dt is None else mpc_dt)
+    for name in names:
+        if name == "value":
+            out[name] = P.value_player(trained, "pursuer")
+        elif name == "mpc":
+            out[name] = P.mpc_player(trained, "pursuer", samples=mpc_samples, iterations=mpc_iterations,
+                                     horizon_steps=mpc_horizon_steps, dt=mpc_dt, seed=seed)
+        elif name == "zero":
+            out[name] = P.constant_player(trained.system, "pursuer")
+        elif Path(name).exists():
+            other = load_value(name)
+            if other.system.name != trained.system.name:
+                raise ValueError(f"adversary run {name} is for {other.system.name}, not {trained.system.name}")
+            out[name] = P.value_player(other, "pursuer")
+        else:
+            raise ValueError(f"adversary must be value, mpc, zero or a run directory; got {name!r}")
+    return out
+
+
+def controllers(trained, task: Task, threshold: float = 0.0, rate: float = 1.0) -> dict:
+    value = F.value_of_run(trained)
+    s = trained.system
+    return {"nominal": task.nominal,
+            "least-restrictive": F.least_restrictive(s, value, task.nominal, threshold),
+            "minimal-change": F.minimal_change(s, value, task.nominal, rate, threshold),
+            "value": P.value_player(trained, "evader")}
+
+
+def intervention_flags(flt: F.SafetyFilter, xs: np.ndarray, dt: float) -> np.ndarray:
+    """(steps, B) bool: where ``flt`` changed the nominal input along recorded states ``xs`` (steps + 1, B, n)."""
+    steps = xs.shape[0] - 1
+    fn = jax.jit(jax.vmap(lambda x, t: flt.decide(x, t)[1]))
+    return np.asarray(fn(jnp.asarray(xs[:-1]), jnp.arange(steps) * dt))
+
+
+def evaluate_filters(trained, task: Task, adversaries: dict, n: int = 100, seed: int = 0, threshold: float = 0.0,
+                     rate: float = 1.0, duration: float | None = None, dt: float | None = None,
+                     progress: bool = True) -> tuple[dict, dict]:
+    """Table (nested dicts keyed adversary -> controller -> metric) and the recorded games."""
+    from tqdm.auto import tqdm
+
+    duration = float(task.duration if duration is None else duration)
+    dt = float(task.dt if dt is None else dt)
+    x0 = task.start_states(n, seed)
+    ctrls = controllers(trained, task, threshold, rate)
+    pairs = [(a, c) for a in adversaries for c in ctrls]
+    table, games = {a: {} for a in adversaries}, {}
+    bar = tqdm(pairs, disable=not progress, desc="filter games", unit="pair")
+    for a, c in bar:
+        bar.set_postfix(adversary=a, controller=c)
+        t0 = time.perf_counter()
+        res = simulate(trained.system, ctrls[c], adversaries[a], x0, duration, dt, record=True)
+        safe = np.isinf(res.failure_time)
+        reached = task.reached(res.xs).any(axis=0)
+        row = {"safety_rate": float(safe.mean()), "task_success": float((safe & reached).mean()),
+               "reached_goal": float(reached.mean()), "wall_s": time.perf_counter() - t0}
+        flags = None
+        if isinstance(ctrls[c], F.SafetyFilter):
+            flags = intervention_flags(ctrls[c], res.xs, dt)
+            steps = flags.shape[0]
+            fail_t = np.where(safe, duration, res.failure_time)
+            end = np.minimum(np.round(fail_t / dt).astype(int), steps)
+            live = np.arange(steps)[:, None] < np.maximum(end, 1)[None]
+            row["intervention_share"] = float(np.mean((flags & live).sum(0) / live.sum(0)))
+        table[a][c] = row
+        games[(a, c)] = (res, flags)
+    strongest = min(adversaries, key=lambda a: (table[a]["value"]["safety_rate"],
+                                                np.mean([r["safety_rate"] for r in table[a].values()])))
+    meta = {"n": n, "seed": seed, "duration": duration, "dt": dt, "threshold": threshold, "rate": rate,
+            "task": task.name, "task_description": task.description, "strongest_adversary": strongest,
+            "filters": {c: ctrls[c].description for c in ctrls if isinstance(ctrls[c], F.SafetyFilter)}}
+    return {"meta": meta, "table": table}, games
+
+
+def table_markdown(result: dict) -> str:
+    lines = ["| adversary | controller | safety rate | task success | reached goal | intervention share |",
+             "|---|---|---:|---:|---:|---:|"]
+    for a, rows in result["table"].items():
+        for c, r in rows.items():
+            share = f"{100 * r['intervention_share']:.1f}%" if "intervention_share" in r else "-"
+            lines.append(f"| {a} | {c} | {100 * r['safety_rate']:.1f}% | {100 * r['task_success']:.1f}% | "
+                         f"{100 * r['reached_goal']:.1f}% | {share} |")
+    return "\n".join(lines)

@@ -1,0 +1,53 @@
+"""`madr verify` and `madr evaluate filter` end to end on a tiny run; bad arguments are one-line errors."""
+import json
+
+import pytest
+import yaml
+
+from madr.cli import main
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("tiny")
+    cfg = d / "tiny.yaml"
+    cfg.write_text(yaml.safe_dump({"model": {"width": 8, "depth": 1},
+                                   "train": {"steps": 6, "batch_size": 64, "curriculum_steps": 5,
+                                             "checkpoint_every": 6, "log_every": 3}}))
+    assert main(["train", "dubins6d", "--config", str(cfg), "--out", str(d / "run"), "--no-progress", "--quiet"]) == 0
+    return d / "run"
+
+
+def test_verify_writes_certificate_and_figure(tiny_run, capsys):
+    code = main(["verify", str(tiny_run), "--epsilon", "0.05", "--beta", "0.01", "--n", "300", "--calibration", "200",
+                 "--tau", "0.5", "--dt", "0.1", "--json", "--no-progress", "--out", str(tiny_run / "v")])
+    out = json.loads(capsys.readouterr().out)
+    assert code == (0 if out["certified"] else 1)
+    assert out["n"] == 300 and 0 <= out["k"] <= 300 and out["delta"] >= 0
+    assert out["certified_volume"] <= out["uncorrected_volume"]
+    assert "closed loop" in out["guarantee"] and "value's own worst-case" in out["adversary"]
+    assert (tiny_run / "v" / "certified_volume.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("argv,msg", [
+    (["--epsilon", "1.5"], "--epsilon must be in (0, 1)"),
+    (["--beta", "0"], "--beta must be in (0, 1)"),
+    (["--n", "1000"], "need --n >= 24113"),
+    (["--n", "30000", "--adversary", "nowhere"], "--adversary: adversary must be value, mpc or a run directory"),
+])
+def test_verify_bad_arguments_are_one_line(tiny_run, capsys, argv, msg):
+    code = main(["verify", str(tiny_run), *argv, "--no-progress"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and msg in err
+
+
+def test_evaluate_filter_table_and_figure(tiny_run, capsys):
+    code = main(["evaluate", "filter", str(tiny_run), "--n", "3", "--adversary", "value,zero", "--duration", "0.5",
+                 "--json", "--no-progress", "--out", str(tiny_run / "f")])
+    assert code == 0
+    out = json.loads(capsys.readouterr().out)
+    rows = out["table"]["value"]
+    assert set(rows) == {"nominal", "least-restrictive", "minimal-change", "value"}
+    assert 0 <= rows["minimal-change"]["intervention_share"] <= 1 and "intervention_share" not in rows["nominal"]
+    assert out["meta"]["strongest_adversary"] in ("value", "zero")
+    assert (tiny_run / "f" / "filter_games.png").stat().st_size > 0
