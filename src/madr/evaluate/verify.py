@@ -80,10 +80,12 @@ def _chunked(fn, xs: np.ndarray, chunk: int, bar=None) -> np.ndarray:
 
 
 def sample_level_set(system: System, value_batch: Callable, delta: float, n: int, key, batch: int = 50_000,
-                     max_rounds: int = 400):
-    """n states uniform in ``{x in box : V(x) >= delta}`` by rejection, with their values."""
+                     max_samples: int = 100_000_000):
+    """n states uniform in ``{x in box : V(x) >= delta}`` by rejection, with their values (at most
+    ``max_samples`` box samples: a level set below ~n / max_samples of the box is refused)."""
     xs_out, vs_out, total = [], [], 0
-    for r in range(max_rounds):
+    rounds = -(-max_samples // batch)
+    for r in range(rounds):
         xs = np.asarray(system.sample_states(jax.random.fold_in(key, r), batch))
         v = np.asarray(value_batch(xs))
         keep = v >= delta
@@ -92,8 +94,11 @@ def sample_level_set(system: System, value_batch: Callable, delta: float, n: int
         total += int(keep.sum())
         if total >= n:
             return np.concatenate(xs_out)[:n], np.concatenate(vs_out)[:n]
-    raise ValueError(f"only {total} of {max_rounds * batch:,} box samples have V >= {delta:.4g}; "
-                     f"the level set is too small to draw {n} states from")
+        if r == 9 and total * rounds < 10 * n:  # at this acceptance the budget cannot be met: stop early
+            break
+    raise ValueError(f"only {total} of {(r + 1) * batch:,} box samples have V >= {delta:.4g} (share "
+                     f"{total / ((r + 1) * batch):.2e}); the level set is too small to draw {n} states from "
+                     f"within {max_samples:,} samples")
 
 
 def choose_level(values: np.ndarray, violated: np.ndarray, floor: float, n: int, k_allowed: int) -> float:
