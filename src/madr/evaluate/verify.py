@@ -154,6 +154,8 @@ def certify(system: System, value_batch: Callable, control: Callable, adversary:
     bad_cal = _chunked(run, x_cal, chunk, bar) <= 0
     pool_v, pool_bad = v_cal, bad_cal
     delta = choose_level(pool_v, pool_bad, 0.0, n, k_allowed)
+    if progress:
+        bar.write(f"calibration: {int(bad_cal.sum())} of {n_cal} states from V >= 0 fail; first level {delta:.4g}")
     records, certified = [], False
     for a in range(attempts):
         if a:
@@ -164,6 +166,9 @@ def certify(system: System, value_batch: Callable, control: Callable, adversary:
         k = int(bad.sum())
         eps_hat = S.scenario_epsilon(n, k, beta_test)
         records.append({"delta": delta, "k": k, "n": n, "epsilon_hat": eps_hat})
+        if progress:
+            bar.write(f"attempt {a + 1}: delta {delta:.4g}, k {k} of {n}, epsilon_hat {eps_hat:.3g} "
+                      f"({'certified' if eps_hat <= epsilon else 'not yet'})")
         if eps_hat <= epsilon:
             certified = True
             break
