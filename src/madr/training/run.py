@@ -101,8 +101,8 @@ def check_same_game(saved_meta: dict, system: System, where) -> None:
 
 # ----- run directory -------------------------------------------------------------------
 def is_run_dir(out: Path) -> bool:
-    """A madr run directory: it holds a checkpoint or a config.yaml that madr wrote."""
-    if list_checkpoints(out):
+    """A madr run directory: it holds a checkpoint, madr's lock file or a config.yaml that madr wrote."""
+    if list_checkpoints(out) or (out / RunLock.NAME).exists():
         return True
     cfg = out / "config.yaml"
     try:
