@@ -39,7 +39,7 @@ def plot_brt(trained, grid: GridSolution, out_dir: str | Path, taus=None, n: int
             vg = np.asarray(lifted_value(grid, pn.states, k, system)).reshape(shape)
             _panel(ax, pn.xs, pn.ys, vl, vg, pn.title, pn.xlabel, pn.ylabel)
         fig.suptitle(f"{system.name}: zero level sets at time-to-go {grid.taus[k]:.2f} s "
-                     f"(learned step {trained.step})")
+                     f"(learned step {trained.step})", fontsize=9 if len(panels) == 1 else None)
         fig.tight_layout()
         path = out_dir / f"brt_tau{grid.taus[k]:.2f}.png"
         fig.savefig(path, dpi=110)
