@@ -311,8 +311,9 @@ def _matchup_setup(args):
         if tv.config.system != args.system:
             raise C.ConfigError(f"run {r} is a {tv.config.system} run, not {args.system}")
     system = runs[0].system if runs else make_system(args.system)
+    game = fingerprint(system)
     for r, tv in zip(args.runs or [], runs):
-        diff = game_difference(fingerprint(system), fingerprint(tv.system), ("first run", f"run {r}"))
+        diff = game_difference(game, fingerprint(tv.system), ("first run", f"run {r}"))
         if diff:
             raise C.ConfigError(f"--runs describe different games: {diff}")
     grid = None

@@ -30,9 +30,13 @@ def safe_states(trained, n: int, seed: int = 0, batch: int = 50_000, max_rounds:
     system = trained.system
     T = system.horizon
     value = jax.jit(lambda xs: trained.value(xs, jnp.full(xs.shape[0], T)))
-    draw = lambda r: np.asarray(system.sample_states(jax.random.fold_in(jax.random.PRNGKey(seed), r), batch))
-    xs, claimed = rejection_sample(draw, lambda xs: np.asarray(value(xs)) > 0, n, max_rounds, "states with V > 0")
-    return xs, np.asarray(value(xs)), claimed
+
+    def draw(r):  # states with their values as a last column, so each value is computed once
+        xs = system.sample_states(jax.random.fold_in(jax.random.PRNGKey(seed), r), batch)
+        return np.column_stack([np.asarray(xs), np.asarray(value(xs))])
+
+    rows, claimed = rejection_sample(draw, lambda rows: rows[:, -1] > 0, n, max_rounds, "states with V > 0")
+    return rows[:, :-1], rows[:, -1], claimed
 
 
 def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, chunk: int = 100_000,

@@ -4,6 +4,8 @@ Units: metres, seconds, radians. Headings are wrapped to [-pi, pi).
 """
 from __future__ import annotations
 
+import inspect
+
 import jax.numpy as jnp
 import numpy as np
 
@@ -133,8 +135,9 @@ def dubins6d_nowalls(**kwargs) -> Dubins6D:
     return Dubins6D(**kwargs)
 
 
-dubins6d_nowalls.system_parameters = ("speed", "max_turn", "capture_radius", "horizon", "evader_speed",
-                                      "pursuer_speed", "evader_max_turn", "pursuer_max_turn")
+# dubins6d_nowalls passes ``**kwargs`` on to Dubins6D: its parameters are Dubins6D's, less the arena.
+dubins6d_nowalls.system_parameters = tuple(
+    p for p in inspect.signature(Dubins6D.__init__).parameters if p not in ("self", "name", "arena"))
 
 
 class DubinsRelative3D(System):

@@ -143,15 +143,18 @@ def system_parameters(spec: str) -> list[str] | None:
     return factory_parameters(resolve_factory(spec))
 
 
-def check_system_params(spec: str, params: dict) -> None:
+def check_system_params(spec: str, params: dict, field: str | None = None) -> None:
+    """Every key of ``params`` is a parameter of ``spec``'s factory; the message names ``field`` (a config
+    field such as ``system_params``) where given."""
     if not isinstance(params, dict):
-        raise SystemSpecError("system_params must be a mapping of constructor arguments")
+        raise SystemSpecError(f"{field or 'system_params'} must be a mapping of constructor arguments")
     allowed = system_parameters(spec)
     if allowed is None:
         return
     for key in params:
         if key not in allowed:
-            raise SystemSpecError(f"unknown parameter {key!r} for system {spec} (allowed: {', '.join(allowed) or 'none'})")
+            what = f"field '{field}.{key}' for {spec}" if field else f"parameter {key!r} for system {spec}"
+            raise SystemSpecError(f"unknown {what} (allowed: {', '.join(allowed) or 'none'})")
 
 
 def make_system(spec: str, **params) -> System:

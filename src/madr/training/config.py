@@ -21,7 +21,7 @@ from typing import Any
 import yaml
 
 from madr.pde import OBJECTIVES
-from madr.systems.registry import SystemSpecError, is_import_path, spec_problem, system_parameters
+from madr.systems.registry import SystemSpecError, check_system_params, is_import_path, spec_problem
 
 METHODS = ("vanilla", "mpc", "madr", "isaacs")
 MPC_PERSPECTIVES = {"vanilla": (), "mpc": ("control",), "madr": ("control", "disturbance"), "isaacs": ()}
@@ -263,13 +263,9 @@ def config_from_dict(data: dict) -> RunConfig:
         raise ConfigError(f"config error: isaacs.gamma_end must be < 1 (a discounted target), got {i.gamma_end}")
     if not is_import_path(cfg.system):  # an import path is checked when the system is built
         try:
-            allowed = system_parameters(cfg.system)
+            check_system_params(cfg.system, cfg.system_params, "system_params")
         except SystemSpecError as exc:
             raise ConfigError(f"config error: {exc}") from None
-        for key in cfg.system_params:
-            if allowed is not None and key not in allowed:
-                raise ConfigError(f"config error: unknown field 'system_params.{key}' for {cfg.system} "
-                                  f"(allowed: {', '.join(allowed) or 'none'})")
     return cfg
 
 
@@ -403,8 +399,6 @@ def run_config(system: str, method: str, preset: str = "quick", preset_dirs=(), 
             raise ConfigError(f"--resume: {resume_dir} is a {cfg.system} run, not {system}")
     elif config_file:
         data = load_yaml(Path(config_file))
-        if not isinstance(data, dict):
-            raise ConfigError(f"{config_file} must hold a mapping of config fields, got {type(data).__name__}")
         data.setdefault("system", system)
         if data["system"] != system:
             raise ConfigError(f"--config {config_file} is for system {data['system']!r}, but the command line "
