@@ -59,3 +59,17 @@ def test_evaluate_and_plot_brt_commands(tmp_path, capsys):
     pngs = sorted(p.name for p in (tmp_path / "p").glob("*.png"))
     assert pngs == ["brt_tau0.25.png", "brt_tau0.50.png"]
     assert (tmp_path / "p" / pngs[0]).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_slice_lattice_counts_area_without_edge_bias():
+    """A disc of radius 1 m in the [-1.5, 1.5]^2 slice covers pi / 9 of it. The cell-centred lattice's
+    point count estimates that to lattice accuracy; a lattice with points on both edges (linspace,
+    the old slice) is low by about 1 - (120 / 121)^2 = 1.6%, because the edge half-cells count in full."""
+    _, rel = dubins_slice_states(121, 1)
+    inside = np.hypot(rel[:, 0], rel[:, 1]) <= 1.0
+    assert abs(inside.mean() - np.pi / 9) < 2e-3, inside.mean()  # lattice error at the rim, either sign
+    xr = np.linspace(-1.5, 1.5, 121)
+    X, Y = np.meshgrid(xr, xr, indexing="ij")
+    old = np.mean(np.hypot(X, Y) <= 1.0)
+    assert np.pi / 9 - old > 4e-3  # the bias this lattice removes: the test can fail
+    assert np.all(np.abs(rel[:, :2]) < 1.5) and np.allclose(np.unique(rel[:, 0])[[0, -1]], [-1.5 + 1.5 / 121, 1.5 - 1.5 / 121])

@@ -225,9 +225,18 @@ class MPC:
         return Labels(flat(lab.xs), flat(lab.taus), flat(lab.values), flat(lab.valid))
 
 
+def uniform_starts(system, keys, n: int, tau_max: float, dt: float):
+    """``n`` start states uniform in the sampling box (key ``keys[0]``), times-to-go uniform on the
+    dt lattice in [0, tau_max] (``keys[1]``)."""
+    k_x, k_t = keys
+    x0 = system.sample_states(k_x, n)
+    max_steps = int(np.floor(tau_max / dt + 1e-6))
+    return x0, jax.random.randint(k_t, (n,), 0, max_steps + 1).astype(x0.dtype) * dt
+
+
 def generate_dataset(mpc: MPC, params, key, n_starts: int, tau_max: float, tau_opp: float,
-                     chunk: int = 500, mesh=None) -> dict[str, np.ndarray]:
-    """Labels from ``n_starts`` uniform start states with times-to-go on the dt lattice in [0, tau_max].
+                     chunk: int = 500, mesh=None, starts=None) -> dict[str, np.ndarray]:
+    """Labels from ``n_starts`` start states: ``starts = (x0, tau0)`` if given, else ``uniform_starts``.
 
     Runs the compiled MPC on fixed-size chunks (the last padded); returns the
     valid labels as numpy arrays ``xs``, ``taus``, ``values``. With a ``mesh``
@@ -235,11 +244,13 @@ def generate_dataset(mpc: MPC, params, key, n_starts: int, tau_max: float, tau_o
     to a multiple of their number) and the labels gathered; the dataset is the
     one-device dataset up to float rounding.
     """
-    system = mpc.system
     k_x, k_t, k_mpc = jax.random.split(key, 3)
-    x0 = system.sample_states(k_x, n_starts)
-    max_steps = int(np.floor(tau_max / mpc.dt + 1e-6))
-    tau0 = jax.random.randint(k_t, (n_starts,), 0, max_steps + 1).astype(x0.dtype) * mpc.dt
+    if starts is None:
+        x0, tau0 = uniform_starts(mpc.system, (k_x, k_t), n_starts, tau_max, mpc.dt)
+    else:
+        x0, tau0 = (jnp.asarray(a, jnp.float32) for a in starts)
+        if x0.shape[0] != n_starts or tau0.shape != (n_starts,):
+            raise ValueError(f"starts must be {n_starts} states and times-to-go, got {x0.shape} and {tau0.shape}")
     chunk = min(chunk, n_starts)
     if mesh is None:
         fn = mpc.compiled_labels

@@ -106,7 +106,7 @@ class Dubins6D(PursuitEvasionGame):
 
     def brt_panels(self, n: int = 161, headings=(0.0, np.pi / 2, np.pi, -np.pi / 2), extent: float = 1.5):
         """One panel per relative heading psi over the slice's relative positions (evader heading 0)."""
-        xr = np.linspace(-extent, extent, n)
+        xr = cell_centres(extent, n)
         panels = []
         for psi in headings:
             x6, _ = dubins_slice_states(n, 1, extent=extent)
@@ -197,10 +197,20 @@ def relative_pose(x6):
     return jnp.stack([c * dx + s * dy, -s * dx + c * dy, wrap_angle(x6[5] - x6[2])])
 
 
+def cell_centres(extent: float, n: int) -> np.ndarray:
+    """The centres of ``n`` equal cells tiling [-extent, extent]."""
+    return -extent + (np.arange(n) + 0.5) * (2.0 * extent / n)
+
+
 def dubins_slice_states(n_xy: int = 121, n_psi: int = 72, extent: float = 1.5, evader_heading: float = 0.0,
                         evader_position=(0.0, 0.0)):
-    """6D states of the paper's slice and their relative poses, shapes (n_xy^2 n_psi, 6) and (.., 3)."""
-    xr = np.linspace(-extent, extent, n_xy)
+    """6D states of the paper's slice and their relative poses, shapes (n_xy^2 n_psi, 6) and (.., 3).
+
+    The lattice is cell-centred (``cell_centres``) in x_r, y_r and periodic in psi, so every point stands
+    for the same area and a count of points is an unbiased estimate of an area fraction (a lattice with
+    points on both edges, ``linspace``, gives the edges' half-cells full weight).
+    """
+    xr = cell_centres(extent, n_xy)
     psi = np.linspace(-np.pi, np.pi, n_psi, endpoint=False)
     X, Y, P = np.meshgrid(xr, xr, psi, indexing="ij")
     rel = np.stack([X.ravel(), Y.ravel(), P.ravel()], -1)

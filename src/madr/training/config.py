@@ -25,7 +25,10 @@ from madr.systems.registry import SystemSpecError, check_system_params, is_impor
 
 METHODS = ("vanilla", "mpc", "madr", "isaacs")
 MPC_PERSPECTIVES = {"vanilla": (), "mpc": ("control",), "madr": ("control", "disturbance"), "isaacs": ()}
-PRESETS = ("quick", "paper")
+PRESETS = ("quick", "medium", "paper")
+COLLOCATIONS = ("uniform", "boundary")
+START_STATES = ("uniform", "boundary")
+LABEL_LOSSES = ("regression", "hinge")
 LR_DECAYS = ("none", "cosine", "linear")
 PDE_LOSSES = ("l1", "l2")
 SINE_IMPLS = ("auto", "poly", "builtin")
@@ -118,6 +121,13 @@ class TrainConfig:
     keep_checkpoints: int = field(default=2, metadata={"check": _int_at_least(1)})
     log_every: int = field(default=100, metadata={"check": _int_at_least(1)})
     devices: str | int = field(default="all", metadata={"check": _devices})  # data-parallel mesh (madr.parallel)
+    # Where the PDE points go (madr.training.focus): "uniform" (DeepReach), or "boundary": a share
+    # collocation_uniform_share stays uniform, the rest is drawn from collocation_pool x as many uniform
+    # candidates with weight exp(-|V_theta(x, tau)| / collocation_band), without replacement.
+    collocation: str = field(default="uniform", metadata={"check": _one_of(COLLOCATIONS)})
+    collocation_band: float = field(default=0.1, metadata={"check": _positive_float})
+    collocation_pool: int = field(default=4, metadata={"check": _int_at_least(1)})
+    collocation_uniform_share: float = field(default=0.5, metadata={"check": _fraction})
 
 
 @dataclass
@@ -150,6 +160,16 @@ class MPCConfig:
     loss: str = field(default="l1", metadata={"check": _one_of(PDE_LOSSES)})
     weight: float = field(default=1.0, metadata={"check": _positive_float})
     balance: str = field(default="fixed", metadata={"check": _one_of(("fixed", "gradnorm"))})
+    # Where the MPC starts (madr.training.focus): "uniform" (paper) or "boundary", drawn like
+    # train.collocation "boundary" with V_theta at each start's own time-to-go.
+    start_states: str = field(default="uniform", metadata={"check": _one_of(START_STATES)})
+    start_band: float = field(default=0.1, metadata={"check": _positive_float})
+    start_pool: int = field(default=8, metadata={"check": _int_at_least(1)})
+    start_uniform_share: float = field(default=0.2, metadata={"check": _fraction})
+    # How labels enter the loss: "regression" (paper: |V - label|) or "hinge": a control-perspective
+    # label is an upper bound on V (it best-responds to a fixed pursuer), a disturbance-perspective
+    # label a lower bound, so only V > label (control) and V < label (disturbance) are penalised.
+    label_loss: str = field(default="regression", metadata={"check": _one_of(LABEL_LOSSES)})
 
 
 @dataclass

@@ -15,7 +15,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from madr import parallel as par
-from madr.mpc import MPC, generate_dataset
+from madr.mpc import MPC, generate_dataset, uniform_starts
+from madr.training import focus
 from madr.training.config import MPC_PERSPECTIVES, MPCConfig, RunConfig, TrainConfig
 from madr.value import ValueModel
 
@@ -46,6 +47,19 @@ def dataset_schedule(train: TrainConfig, mpc: MPCConfig, horizon: float) -> list
     return out
 
 
+def label_error(v, label, perspective: str, kind: str = "regression"):
+    """The part of ``v - label`` the MPC loss penalises.
+
+    ``regression`` (paper): all of it. ``hinge``: a control-perspective label best-responds to a
+    fixed disturbance, so it bounds V from above, and only ``v > label`` is an error; a
+    disturbance-perspective label bounds V from below, and only ``v < label`` is.
+    """
+    err = v - label
+    if kind == "regression":
+        return err
+    return jnp.maximum(err, 0.0) if perspective == "control" else jnp.minimum(err, 0.0)
+
+
 class MPCSupervisor:
     """Datasets and loss for the perspectives of ``cfg.method`` (none for vanilla).
 
@@ -70,6 +84,7 @@ class MPCSupervisor:
         self.schedule = dict(dataset_schedule(cfg.train, m, model.system.horizon)) if self.perspectives else {}
         self.data: dict[str, tuple] | None = None
         self.generation_s = 0.0
+        self._pool_value = jax.jit(model.batch_value)
 
     @property
     def active(self) -> bool:
@@ -82,7 +97,7 @@ class MPCSupervisor:
         for i, (p, mpc) in enumerate(self.mpcs.items()):
             key = jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(self.cfg.train.seed), 1_000_003), step * 8 + i)
             d = generate_dataset(mpc, params, key, self.cfg.mpc.dataset_size, tau_c, tau_c, self.cfg.mpc.chunk,
-                                 mesh=self.mesh)
+                                 mesh=self.mesh, starts=self.starts(params, key, tau_c))
             data[p] = self._pad(d)
             counts[p] = int(d["values"].size)
         jax.block_until_ready(data)
@@ -90,6 +105,20 @@ class MPCSupervisor:
         dt = time.perf_counter() - t0
         self.generation_s += dt
         return {"step": step, "event": "dataset", "tau_c": round(tau_c, 6), "labels": counts, "gen_s": round(dt, 3)}
+
+    def starts(self, params, key, tau_c: float):
+        """MPC start states: None (``generate_dataset``'s uniform ones) or, for ``mpc.start_states:
+        boundary``, ``dataset_size`` of a uniform pool picked near the network's zero level set, each
+        candidate's value taken at its own time-to-go (``madr.training.focus``)."""
+        m = self.cfg.mpc
+        if m.start_states == "uniform":
+            return None
+        n = focus.pool_size(m.dataset_size, m.start_pool, m.start_uniform_share)
+        k_pool, k_t, k_pick = jax.random.split(jax.random.fold_in(key, 5), 3)
+        x0, tau0 = uniform_starts(self.model.system, (k_pool, k_t), n, tau_c, m.dt)
+        values = self._pool_value(params, x0, tau0)
+        idx = focus.near_boundary(k_pick, values, m.dataset_size, m.start_band, m.start_uniform_share)
+        return x0[idx], tau0[idx]
 
     def _pad(self, d: dict) -> tuple:
         n = d["values"].size
@@ -120,12 +149,13 @@ class MPCSupervisor:
 
     # ----- loss -----------------------------------------------------------
     def loss(self, params, data: dict, key):
-        """Sum over perspectives of the mean |V - label| (or squared) on ``mpc.batch_size`` labels each."""
+        """Sum over perspectives of the mean |label_error| (or squared) on ``mpc.batch_size`` labels each."""
         total = 0.0
         for i, p in enumerate(self.perspectives):
             xs, taus, vals, count = data[p]
             u = jax.random.uniform(jax.random.fold_in(key, i), (self.cfg.mpc.batch_size,))
             idx = par.shard_batch(jnp.minimum((u * count).astype(jnp.int32), count - 1), self.mesh)
-            err = self.model.batch_value(params, xs[idx], taus[idx]) - vals[idx]
+            err = label_error(self.model.batch_value(params, xs[idx], taus[idx]), vals[idx], p,
+                              self.cfg.mpc.label_loss)
             total = total + (jnp.mean(jnp.abs(err)) if self.cfg.mpc.loss == "l1" else jnp.mean(err**2))
         return total

@@ -13,6 +13,7 @@ bit on the same machine (datasets travel in the checkpoints).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 from typing import Callable
 
 import jax
@@ -23,6 +24,7 @@ import optax
 from madr import parallel as par
 from madr.pde import hji_residual, pde_loss
 from madr.systems import System, make_system
+from madr.training import focus
 from madr.training.checkpoint import restore_tree
 from madr.training.config import MPC_PERSPECTIVES, ConfigError, RunConfig, TrainConfig
 from madr.training.method import Method, RunDirError, TrainingDiverged  # noqa: F401 (re-exported)
@@ -56,18 +58,27 @@ def curriculum_tau_max(step, curriculum_steps: int, horizon: float):
     return horizon * jnp.minimum(1.0, step / curriculum_steps)
 
 
-def sample_batch(system: System, cfg: TrainConfig, step, mesh=None):
-    """States uniform in the sampling box and tau ~ U(0, tau_max(step)), from the step's own key.
+def sample_batch(system: System, cfg: TrainConfig, step, mesh=None, value=None):
+    """States in the sampling box and tau ~ U(0, tau_max(step)), from the step's own key.
 
-    With a ``mesh`` the batch is split along it; the values do not depend on the split
-    (JAX's partitionable threefry).
+    ``train.collocation: uniform``: uniform states. ``boundary``: the same count picked from a
+    larger uniform pool by ``madr.training.focus.near_boundary`` with ``value(xs, taus)``, the
+    current network. With a ``mesh`` the batch is split along it; the values do not depend on
+    the split (JAX's partitionable threefry).
     """
     key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), step)
     kx, kt = jax.random.split(key)
-    xs = par.shard_batch(system.sample_states(kx, cfg.batch_size), mesh)
     tau_max = curriculum_tau_max(step, cfg.curriculum_steps, system.horizon)
-    taus = par.shard_batch(jax.random.uniform(kt, (cfg.batch_size,)), mesh) * tau_max
-    return xs, taus, tau_max
+    if cfg.collocation == "uniform":
+        xs = par.shard_batch(system.sample_states(kx, cfg.batch_size), mesh)
+        taus = par.shard_batch(jax.random.uniform(kt, (cfg.batch_size,)), mesh) * tau_max
+        return xs, taus, tau_max
+    n = focus.pool_size(cfg.batch_size, cfg.collocation_pool, cfg.collocation_uniform_share)
+    xs = system.sample_states(kx, n)
+    taus = jax.random.uniform(kt, (n,)) * tau_max
+    idx = focus.near_boundary(jax.random.fold_in(key, 2), value(xs, taus), cfg.batch_size, cfg.collocation_band,
+                              cfg.collocation_uniform_share)
+    return par.shard_batch(xs[idx], mesh), par.shard_batch(taus[idx], mesh), tau_max
 
 
 def make_loss(model: ValueModel, objective: str, kind: str) -> Callable:
@@ -88,7 +99,7 @@ def make_train_step(cfg: RunConfig, model: ValueModel, optimizer: optax.Gradient
     schedule = learning_rate_schedule(cfg.train)
 
     def step(params, opt_state, k):
-        xs, taus, tau_max = sample_batch(model.system, cfg.train, k, mesh)
+        xs, taus, tau_max = sample_batch(model.system, cfg.train, k, mesh, partial(model.batch_value, params))
         loss, grads = jax.value_and_grad(loss_fn)(params, xs, taus)
         updates, opt_state = optimizer.update(grads, opt_state, params)
         params = optax.apply_updates(params, updates)
@@ -114,7 +125,7 @@ def make_supervised_step(cfg: RunConfig, model: ValueModel, optimizer: optax.Gra
     m = cfg.mpc
 
     def step(params, opt_state, k, data):
-        xs, taus, tau_max = sample_batch(model.system, cfg.train, k, mesh)
+        xs, taus, tau_max = sample_batch(model.system, cfg.train, k, mesh, partial(model.batch_value, params))
         l_pde, g_pde = jax.value_and_grad(loss_fn)(params, xs, taus)
         key = jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(cfg.train.seed), 7_000_003), k)
         l_mpc, g_mpc = jax.value_and_grad(supervisor.loss)(params, data, key)

@@ -1,0 +1,283 @@
+"""Value quality per CPU-minute on Dubins: methods x variants x budgets x seeds against the grid.
+
+    .venv/bin/python benchmarks/frontier.py --budgets quick --variants vanilla,madr --seeds 0,1,2
+    .venv/bin/python benchmarks/frontier.py --report          # table and figure from results.json only
+
+Each (variant, budget, seed) is trained once into ``runs/frontier/<budget>/<variant>_seed<seed>`` (a
+finished run is reused, an interrupted one resumed) and evaluated into one record of
+``benchmarks/frontier/results.json``; a record already there is not recomputed, so an interrupted
+sweep continues where it stopped. A budget is a preset (``quick``, ``medium``); a variant is a method
+and config overrides (``VARIANTS``). Per record: the BRT metrics on the paper's slice (cell-centred
+121 x 121 x 72 lattice, tau = T = 3 s) against the 101-point grid (built if missing), and
+``capture_vs_dp``: the capture rate (%) of the run's evader (its value's gradient at tau = T) against
+the DP pursuer from the 100 "near" initial states (0 < V_DP < 0.1, seed 0), 3 s, RK4 at dt 0.05 s.
+Writes ``table.md`` (mean +- sample standard deviation per row, and the comparisons) and
+``frontier.png`` (safe-set and unsafe-set IOU against training wall time).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+OUT = REPO / "benchmarks" / "frontier"
+GRID = REPO / "runs" / "grid_dubins_101.npz"
+SYSTEM = "dubins6d"
+
+FOCUS_TRAIN = ["train.collocation=boundary"]
+FOCUS_MPC = ["mpc.start_states=boundary", "mpc.label_loss=hinge"]
+# name: (method, overrides). Each option alone against the default, then together.
+VARIANTS = {
+    "vanilla": ("vanilla", []),
+    "vanilla-band": ("vanilla", FOCUS_TRAIN),
+    "madr": ("madr", []),
+    "madr-starts": ("madr", ["mpc.start_states=boundary"]),
+    "madr-hinge": ("madr", ["mpc.label_loss=hinge"]),
+    "madr-band": ("madr", FOCUS_TRAIN),
+    "madr-focus": ("madr", FOCUS_TRAIN + FOCUS_MPC),
+    # MPC budget split at equal MPC work (starts x samples x iterations): twice the starts, half the samples.
+    "madr-focus-split": ("madr", FOCUS_TRAIN + FOCUS_MPC + ["mpc.dataset_size=2x", "mpc.samples=0.5x"]),
+}
+# (better, baseline): the claims the table tests, each against the vanilla with the same collocation.
+COMPARISONS = [("madr-focus", "vanilla-band"), ("madr", "vanilla"), ("vanilla-band", "vanilla"),
+               ("madr-starts", "madr"), ("madr-hinge", "madr"), ("madr-band", "madr"), ("madr-focus", "madr"),
+               ("madr-focus-split", "madr-focus")]
+BUDGETS = ("quick", "medium")
+METRICS = ("iou", "iou_unsafe", "learned_unsafe_volume", "grid_unsafe_volume", "false_safe", "false_unsafe")
+
+
+def madr_cmd(*args) -> list[str]:
+    return [sys.executable, "-m", "madr.cli", *args]
+
+
+def resolve_overrides(overrides: list[str], budget: str) -> list[str]:
+    """``field=2x`` scales the preset's value of ``field``; other overrides pass unchanged."""
+    from madr.training.config import load_preset
+
+    cfg = load_preset(SYSTEM, budget).to_dict()
+    out = []
+    for item in overrides:
+        key, value = item.split("=", 1)
+        if value.endswith("x"):
+            section, name = key.split(".")
+            scaled = cfg[section][name] * float(value[:-1])
+            value = str(max(1, int(round(scaled)))) if isinstance(cfg[section][name], int) else str(scaled)
+        out.append(f"{key}={value}")
+    return out
+
+
+def ensure_grid() -> None:
+    if not GRID.exists():
+        GRID.parent.mkdir(parents=True, exist_ok=True)
+        subprocess.run(madr_cmd("grid", SYSTEM, "--grid", "101", "--out", str(GRID), "--no-progress"), check=True)
+
+
+def train_run(variant: str, budget: str, seed: int) -> Path:
+    method, overrides = VARIANTS[variant]
+    run = REPO / "runs" / "frontier" / budget / f"{variant}_seed{seed}"
+    if (run / "summary.json").exists():
+        return run
+    cmd = madr_cmd("train", SYSTEM, "--method", method, "--preset", budget, "--seed", str(seed), "--out", str(run),
+                   "--no-progress")
+    for item in resolve_overrides(overrides, budget):
+        cmd += ["--set", item]
+    if (run / "config.yaml").exists():
+        cmd.append("--resume")
+    run.parent.mkdir(parents=True, exist_ok=True)
+    print(f"[{time.strftime('%H:%M:%S')}] train {budget} {variant} seed {seed}", flush=True)
+    with open(run.parent / f"{variant}_seed{seed}.log", "a") as log:
+        subprocess.run(cmd, check=True, stdout=log, stderr=subprocess.STDOUT)
+    return run
+
+
+class Evaluator:
+    """The grid, the slice and the DP pursuer, loaded once per sweep."""
+
+    def __init__(self):
+        from madr.evaluate.matchup import initial_states
+        from madr.grid import GridSolution
+        from madr.policies import grid_player
+        from madr.systems import make_system
+
+        self.grid = GridSolution.load(GRID)
+        self.system = make_system(SYSTEM)
+        self.x0, _ = initial_states(self.system, "near", 100, 0, self.grid)
+        self.dp_pursuer = grid_player(self.system, self.grid, "pursuer")
+
+    def record(self, run: Path, variant: str, budget: str, seed: int) -> dict:
+        from madr.evaluate.brt import brt_metrics
+        from madr.policies import value_player
+        from madr.simulate import simulate
+        from madr.training import load_value
+
+        tv = load_value(run)
+        m = brt_metrics(tv, self.grid)
+        res = simulate(self.system, value_player(tv, "evader"), self.dp_pursuer, self.x0, self.system.horizon, 0.05,
+                       record=False)
+        summary = json.loads((run / "summary.json").read_text())
+        return {"system": SYSTEM, "method": tv.config.method, "variant": variant, "budget": budget, "seed": seed,
+                "wall_s": round(float(summary["wall_s"]), 1),
+                "mpc_generation_s": summary.get("mpc_generation_s", 0.0),
+                **{k: m[k] for k in METRICS},
+                "capture_vs_dp": float(100.0 * np.isfinite(res.failure_time).mean()),
+                "steps": tv.step, "resolution": m["resolution"], "tau": m["tau"]}
+
+
+def load_results(path: Path) -> list[dict]:
+    return json.loads(path.read_text()) if path.exists() else []
+
+
+def save_results(path: Path, records: list[dict]) -> None:
+    from madr.files import atomic_write_text
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, json.dumps(records, indent=1) + "\n")
+
+
+def key(r: dict) -> tuple:
+    return r["system"], r["variant"], r["budget"], r["seed"]
+
+
+def mean_std(values) -> tuple[float, float]:
+    v = np.asarray(values, float)
+    return float(v.mean()), float(v.std(ddof=1)) if v.size > 1 else float("nan")
+
+
+def fmt(m: float, s: float, digits: int, scale: float = 1.0) -> str:
+    if math.isnan(s):
+        return f"{scale * m:.{digits}f}"
+    return f"{scale * m:.{digits}f} ± {scale * s:.{digits}f}"
+
+
+def groups(records: list[dict]) -> dict:
+    out: dict = {}
+    for r in records:
+        out.setdefault((r["budget"], r["variant"]), []).append(r)
+    return out
+
+
+def comparison(a: list[dict], b: list[dict], field: str = "iou") -> tuple[float, float]:
+    """Difference of means (a - b) and its standard error sqrt(s_a^2 / n_a + s_b^2 / n_b)."""
+    xa, xb = np.array([r[field] for r in a]), np.array([r[field] for r in b])
+    se = math.sqrt(xa.var(ddof=1) / xa.size + xb.var(ddof=1) / xb.size) if min(xa.size, xb.size) > 1 else float("nan")
+    return float(xa.mean() - xb.mean()), se
+
+
+def table(records: list[dict]) -> str:
+    g = groups(records)
+    order = [(b, v) for b in BUDGETS for v in VARIANTS if (b, v) in g]
+    lines = ["| budget | variant | method | seeds | wall s | safe IOU | unsafe IOU | unsafe volume (grid) | "
+             "false safe | false unsafe | capture vs DP % |", "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for b, v in order:
+        rs = g[(b, v)]
+        col = lambda f: mean_std([r[f] for r in rs])
+        grid_vol = rs[0]["grid_unsafe_volume"]
+        lines.append(
+            f"| {b} | {v} | {rs[0]['method']} | {len(rs)} | {fmt(*col('wall_s'), 0)} | {fmt(*col('iou'), 4)} | "
+            f"{fmt(*col('iou_unsafe'), 3)} | {fmt(*col('learned_unsafe_volume'), 2, 100)}% ({100 * grid_vol:.2f}%) | "
+            f"{fmt(*col('false_safe'), 2, 100)}% | {fmt(*col('false_unsafe'), 2, 100)}% | "
+            f"{fmt(*col('capture_vs_dp'), 1)} |")
+    lines += ["", "Comparisons (difference of mean safe-set IOU, its standard error, and whether it exceeds two; "
+                  "capture rates likewise):", "",
+              "| budget | variant | against | seeds | Δ safe IOU | SE | > 2 SE | Δ capture vs DP (pp) | SE |",
+              "|---|---|---|---|---:|---:|---|---:|---:|"]
+    for b in BUDGETS:
+        for a, base in COMPARISONS:
+            if (b, a) in g and (b, base) in g:
+                d, se = comparison(g[(b, a)], g[(b, base)])
+                dc, sec = comparison(g[(b, a)], g[(b, base)], "capture_vs_dp")
+                verdict = "-" if math.isnan(se) else ("yes" if d > 2 * se else "no")
+                lines.append(f"| {b} | {a} | {base} | {len(g[(b, a)])} vs {len(g[(b, base)])} | {d:+.4f} | "
+                             f"{se:.4f} | {verdict} | {dc:+.1f} | {sec:.1f} |")
+    return "\n".join(lines)
+
+
+def figure(records: list[dict], path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    g = groups(records)
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.4))
+    colours = dict(zip(VARIANTS, plt.rcParams["axes.prop_cycle"].by_key()["color"] * 2))
+    markers = {"quick": "o", "medium": "s"}
+    for (b, v), rs in sorted(g.items()):
+        for ax, f in zip(axes, ("iou", "iou_unsafe", "capture_vs_dp")):
+            w = [r["wall_s"] / 60 for r in rs]
+            y = [r[f] for r in rs]
+            ax.scatter(w, y, color=colours[v], marker=markers.get(b, "x"), alpha=0.35, s=18)
+            ax.errorbar(np.mean(w), np.mean(y), yerr=np.std(y, ddof=1) if len(y) > 1 else None,
+                        color=colours[v], marker=markers.get(b, "x"), ms=7, capsize=3,
+                        label=f"{v} ({b}, {len(rs)} seeds)" if f == "iou" else None)
+    for ax, title in zip(axes, ("safe-set IOU vs grid", "unsafe-set IOU vs grid", "capture rate vs DP pursuer (%)")):
+        ax.set_xlabel("training wall time (min, 2 CPU cores)")
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, loc="lower right")
+    fig.suptitle("dubins6d: value quality per CPU-minute (means ± std over seeds; faint: single seeds)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def report(results: Path) -> None:
+    records = load_results(results)
+    if not records:
+        raise SystemExit(f"no records in {results}")
+    text = (f"# dubins6d frontier: {len(records)} runs\n\nRegenerate: `.venv/bin/python benchmarks/frontier.py "
+            f"--budgets ... --variants ... --seeds ...` (see benchmarks/README.md). Machine: "
+            f"{platform.machine()}, {os.cpu_count()} cores. Slice: cell-centred 121 x 121 x 72 at tau = 3 s; "
+            f"grid: 101 points, [-4, 4]^2. Means ± sample standard deviation over seeds.\n\n{table(records)}\n")
+    (results.parent / "table.md").write_text(text)
+    figure(records, results.parent / "frontier.png")
+    print(text)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--budgets", default="quick", help=f"comma-separated presets ({', '.join(BUDGETS)})")
+    ap.add_argument("--variants", default="vanilla,madr", help=f"comma-separated ({', '.join(VARIANTS)})")
+    ap.add_argument("--seeds", default="0,1,2")
+    ap.add_argument("--results", default=str(OUT / "results.json"))
+    ap.add_argument("--report", action="store_true", help="only rewrite table.md and frontier.png")
+    args = ap.parse_args()
+    results = Path(args.results)
+    if args.report:
+        return report(results)
+    budgets, variants = args.budgets.split(","), args.variants.split(",")
+    for name, allowed, given in (("--budgets", BUDGETS, budgets), ("--variants", VARIANTS, variants)):
+        bad = [x for x in given if x not in allowed]
+        if bad:
+            ap.error(f"{name}: unknown {', '.join(bad)} (allowed: {', '.join(allowed)})")
+    seeds = [int(s) for s in args.seeds.split(",")]
+    ensure_grid()
+    evaluator = None
+    for budget in budgets:
+        for seed in seeds:
+            for variant in variants:
+                records = load_results(results)
+                done = {key(r) for r in records}
+                if (SYSTEM, variant, budget, seed) in done:
+                    continue
+                run = train_run(variant, budget, seed)
+                evaluator = evaluator or Evaluator()
+                rec = evaluator.record(run, variant, budget, seed)
+                records = [r for r in load_results(results) if key(r) != key(rec)] + [rec]
+                save_results(results, records)
+                print(f"[{time.strftime('%H:%M:%S')}] {budget} {variant} seed {seed}: wall {rec['wall_s']:.0f} s, "
+                      f"IOU {rec['iou']:.4f}, unsafe IOU {rec['iou_unsafe']:.3f}, "
+                      f"capture vs DP {rec['capture_vs_dp']:.0f}%", flush=True)
+    report(results)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,38 @@
+# CPU-sized, 2.5x the quick budget (about 8 min vanilla, 13-15 min madr alone
+# on 2 cores): the quick network (3 x 128, omega0 10) and batch (4,096
+# points), 15,000 steps with the curriculum reaching T = 3 s at step 12,500,
+# lr 1e-4 cosine to 1e-5. The harness that compares budgets is
+# benchmarks/frontier.py.
+system: dubins6d
+objective: avoid
+method: vanilla
+model: {width: 128, depth: 3, omega0: 10.0, bc_scale: 1.0}
+train:
+  steps: 15000
+  batch_size: 4096
+  lr: 1.0e-4
+  lr_decay: cosine
+  lr_final_fraction: 0.1
+  curriculum_steps: 12500
+  pde_loss: l1
+  seed: 0
+  checkpoint_every: 1000
+  log_every: 100
+# MPC supervision (--method mpc / madr): the quick MPC (N = 50, K = 5,
+# H = 10 x 0.05 s) with 800 start states per dataset, refreshed every 0.2 s
+# of curriculum time from step 1,000 (15 datasets per perspective).
+mpc:
+  samples: 50
+  iterations: 5
+  horizon_steps: 10
+  dt: 0.05
+  integrator: rk4
+  mode: sbmpc
+  dataset_size: 800
+  chunk: 200
+  refresh_tau: 0.2
+  start_step: 1000
+  batch_size: 2048
+  loss: l1
+  weight: 1.0
+  balance: fixed
