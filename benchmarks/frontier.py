@@ -113,22 +113,33 @@ class Evaluator:
         self.x0, _ = initial_states(self.system, "near", 100, 0, self.grid)
         self.dp_pursuer = grid_player(self.system, self.grid, "pursuer")
 
+    def capture_vs_dp(self, evader) -> float:
+        """Capture rate (%) of ``evader`` against the DP pursuer from the 100 near states, 3 s, dt 0.05 s."""
+        from madr.simulate import simulate
+
+        res = simulate(self.system, evader, self.dp_pursuer, self.x0, self.system.horizon, 0.05, record=False)
+        return float(100.0 * np.isfinite(res.failure_time).mean())
+
+    def references(self) -> dict:
+        """The grid's own evaders on the same protocol: what ``capture_vs_dp`` is for an exact value."""
+        from madr.policies import grid_player
+
+        return {name: self.capture_vs_dp(grid_player(self.system, self.grid, "evader", walls=walls))
+                for name, walls in (("dp", False), ("dp-walls", True))}
+
     def record(self, run: Path, variant: str, budget: str, seed: int) -> dict:
         from madr.evaluate.brt import brt_metrics
         from madr.policies import value_player
-        from madr.simulate import simulate
         from madr.training import load_value
 
         tv = load_value(run)
         m = brt_metrics(tv, self.grid)
-        res = simulate(self.system, value_player(tv, "evader"), self.dp_pursuer, self.x0, self.system.horizon, 0.05,
-                       record=False)
         summary = json.loads((run / "summary.json").read_text())
         return {"system": SYSTEM, "method": tv.config.method, "variant": variant, "budget": budget, "seed": seed,
                 "wall_s": round(float(summary["wall_s"]), 1),
                 "mpc_generation_s": summary.get("mpc_generation_s", 0.0),
                 **{k: m[k] for k in METRICS},
-                "capture_vs_dp": float(100.0 * np.isfinite(res.failure_time).mean()),
+                "capture_vs_dp": self.capture_vs_dp(value_player(tv, "evader")),
                 "steps": tv.step, "resolution": m["resolution"], "tau": m["tau"]}
 
 
@@ -229,14 +240,28 @@ def figure(records: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
+def reference_rates(results: Path) -> dict:
+    """``reference.json`` beside the results (computed once): the DP evaders' capture rates."""
+    path = results.parent / "reference.json"
+    if not path.exists():
+        from madr.files import atomic_write_text
+
+        atomic_write_text(path, json.dumps(Evaluator().references(), indent=1) + "\n")
+    return json.loads(path.read_text())
+
+
 def report(results: Path) -> None:
     records = load_results(results)
     if not records:
         raise SystemExit(f"no records in {results}")
+    ref = reference_rates(results)
     text = (f"# dubins6d frontier: {len(records)} runs\n\nRegenerate: `.venv/bin/python benchmarks/frontier.py "
             f"--budgets ... --variants ... --seeds ...` (see benchmarks/README.md). Machine: "
             f"{platform.machine()}, {os.cpu_count()} cores. Slice: cell-centred 121 x 121 x 72 at tau = 3 s; "
-            f"grid: 101 points, [-4, 4]^2. Means ± sample standard deviation over seeds.\n\n{table(records)}\n")
+            f"grid: 101 points, [-4, 4]^2. Means ± sample standard deviation over seeds. "
+            f"Reference for the capture column, the grid's own evaders on the same states: DP (wall-free "
+            f"relative value) {ref['dp']:.0f}%, DP with walls (gradient of min(V_DP, wall distance)) "
+            f"{ref['dp-walls']:.0f}%.\n\n{table(records)}\n")
     (results.parent / "table.md").write_text(text)
     figure(records, results.parent / "frontier.png")
     print(text)
