@@ -522,7 +522,7 @@ def build_parser() -> argparse.ArgumentParser:
     t = sub.add_parser("train", help="train a value function")
     t.add_argument("system", help="a system name or an import path package.module:factory")
     t.add_argument("--method", default="vanilla", choices=METHODS)
-    t.add_argument("--preset", default="quick", help="a preset name (shipped: quick, paper; dubins6d also medium)")
+    t.add_argument("--preset", default="quick", help="a preset name (shipped: quick, paper; dubins6d also medium, focus)")
     t.add_argument("--preset-dir", action="append", metavar="DIR",
                    help="search DIR/<system>/<preset>.yaml and DIR/<preset>.yaml first (also $MADR_PRESET_PATH)")
     t.add_argument("--config", help="a YAML config file instead of a preset")

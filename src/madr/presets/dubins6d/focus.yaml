@@ -1,0 +1,41 @@
+# The best configuration measured by benchmarks/frontier.py (issue 11): the
+# medium budget with the work put near the learned zero level set. Use it
+# with --method madr (with --method vanilla it is the fair vanilla: the same
+# collocation, no MPC). Medium vs quick and the 3-seed table:
+# benchmarks/README.md, "Value quality per CPU-minute".
+system: dubins6d
+objective: avoid
+method: vanilla
+model: {width: 128, depth: 3, omega0: 10.0, bc_scale: 1.0}
+train:
+  steps: 15000
+  batch_size: 4096
+  lr: 1.0e-4
+  lr_decay: cosine
+  lr_final_fraction: 0.1
+  curriculum_steps: 12500
+  pde_loss: l1
+  seed: 0
+  checkpoint_every: 1000
+  log_every: 100
+  collocation: boundary        # PDE points: half uniform, half near |V_theta| small
+# MPC supervision (--method mpc / madr): the quick MPC (N = 50, K = 5,
+# H = 10 x 0.05 s) with 800 start states per dataset, refreshed every 0.2 s
+# of curriculum time from step 1,000 (15 datasets per perspective).
+mpc:
+  samples: 50
+  iterations: 5
+  horizon_steps: 10
+  dt: 0.05
+  integrator: rk4
+  mode: sbmpc
+  dataset_size: 800
+  chunk: 200
+  refresh_tau: 0.2
+  start_step: 1000
+  batch_size: 2048
+  loss: l1
+  weight: 1.0
+  balance: fixed
+  start_states: boundary       # MPC starts near the learned boundary (20% uniform)
+  label_loss: hinge            # control labels as upper bounds, disturbance labels as lower bounds
