@@ -90,10 +90,16 @@ FOUR_VS_ONE = """
 """
 
 
-def test_four_devices_match_one_device():
+# The focus options (madr.training.focus): the candidate pool (32 + 4 x 32 = 160) split over the devices.
+TINY_FOCUS = {**TINY, "train": {**TINY["train"], "collocation": "boundary"},
+              "mpc": {**TINY["mpc"], "start_states": "boundary", "label_loss": "hinge"}}
+
+
+@pytest.mark.parametrize("cfg", [TINY, TINY_FOCUS], ids=["paper", "focus"])
+def test_four_devices_match_one_device(cfg):
     """Same global batch: a few PDE and PDE + MPC steps on 4 devices give 1 device's losses and
     parameters to float32 rounding, and the MPC dataset (chunk 6: padded to 8 for the split) is the same."""
-    r = _python(FOUR_VS_ONE % repr(TINY), devices=4)
+    r = _python(FOUR_VS_ONE % repr(cfg), devices=4)
     assert "'data': 4" in r["sharding"] and "P()" in r["sharding"]  # replicated over the 4-device mesh
     np.testing.assert_allclose(r["losses"][1], r["losses"][0], rtol=1e-5, atol=1e-7)
     assert r["param_diff"] <= 1e-5 * r["param_scale"], r

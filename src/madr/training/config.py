@@ -25,7 +25,7 @@ from madr.systems.registry import SystemSpecError, check_system_params, is_impor
 
 METHODS = ("vanilla", "mpc", "madr", "isaacs")
 MPC_PERSPECTIVES = {"vanilla": (), "mpc": ("control",), "madr": ("control", "disturbance"), "isaacs": ()}
-PRESETS = ("quick", "medium", "paper")
+PRESETS = ("quick", "paper")
 COLLOCATIONS = ("uniform", "boundary")
 START_STATES = ("uniform", "boundary")
 LABEL_LOSSES = ("regression", "hinge")

@@ -63,8 +63,8 @@ def sample_batch(system: System, cfg: TrainConfig, step, mesh=None, value=None):
 
     ``train.collocation: uniform``: uniform states. ``boundary``: the same count picked from a
     larger uniform pool by ``madr.training.focus.near_boundary`` with ``value(xs, taus)``, the
-    current network. With a ``mesh`` the batch is split along it; the values do not depend on
-    the split (JAX's partitionable threefry).
+    current network. With a ``mesh`` the batch (and the candidate pool, where its size divides)
+    is split along it; the values do not depend on the split (JAX's partitionable threefry).
     """
     key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), step)
     kx, kt = jax.random.split(key)
@@ -74,8 +74,9 @@ def sample_batch(system: System, cfg: TrainConfig, step, mesh=None, value=None):
         taus = par.shard_batch(jax.random.uniform(kt, (cfg.batch_size,)), mesh) * tau_max
         return xs, taus, tau_max
     n = focus.pool_size(cfg.batch_size, cfg.collocation_pool, cfg.collocation_uniform_share)
-    xs = system.sample_states(kx, n)
-    taus = jax.random.uniform(kt, (n,)) * tau_max
+    split = (lambda a: par.shard_batch(a, mesh)) if n % par.size(mesh) == 0 else (lambda a: a)
+    xs = split(system.sample_states(kx, n))
+    taus = split(jax.random.uniform(kt, (n,))) * tau_max
     idx = focus.near_boundary(jax.random.fold_in(key, 2), value(xs, taus), cfg.batch_size, cfg.collocation_band,
                               cfg.collocation_uniform_share)
     return par.shard_batch(xs[idx], mesh), par.shard_batch(taus[idx], mesh), tau_max
@@ -188,9 +189,12 @@ class DeepReach(Method):
     def memory_estimate(cfg: RunConfig, system: System) -> int:
         """Peak bytes of a step plus state: XLA's temporaries for the HJI step measure 4.3 x
         batch x width x (depth + 1) float32 on CPU (3 x 512 and 3 x 256, several systems; we use 5 x),
+        the candidate pool's forward pass (``train.collocation: boundary``),
         parameters with Adam's moments and a gradient (4 copies), and the label buffers (MPC methods)."""
         m, t = cfg.model, cfg.train
         step = 5 * t.batch_size * m.width * (m.depth + 1) * 4
+        if t.collocation == "boundary":  # one forward pass over the candidate pool (two live layers)
+            step += 2 * focus.pool_size(t.batch_size, t.collocation_pool, t.collocation_uniform_share) * m.width * 4
         n_params = (system.encoding_dim + 2) * m.width + m.depth * (m.width + 1) * m.width + m.width + 1
         labels = 0
         if MPC_PERSPECTIVES[cfg.method]:
