@@ -240,21 +240,21 @@ def figure(records: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def reference_rates(results: Path) -> dict:
+def reference_rates(results: Path, evaluator: Evaluator | None = None) -> dict:
     """``reference.json`` beside the results (computed once): the DP evaders' capture rates."""
     path = results.parent / "reference.json"
     if not path.exists():
         from madr.files import atomic_write_text
 
-        atomic_write_text(path, json.dumps(Evaluator().references(), indent=1) + "\n")
+        atomic_write_text(path, json.dumps((evaluator or Evaluator()).references(), indent=1) + "\n")
     return json.loads(path.read_text())
 
 
-def report(results: Path) -> None:
+def report(results: Path, evaluator: Evaluator | None = None) -> None:
     records = load_results(results)
     if not records:
         raise SystemExit(f"no records in {results}")
-    ref = reference_rates(results)
+    ref = reference_rates(results, evaluator)
     text = (f"# dubins6d frontier: {len(records)} runs\n\nRegenerate: `.venv/bin/python benchmarks/frontier.py "
             f"--budgets ... --variants ... --seeds ...` (see benchmarks/README.md). Machine: "
             f"{platform.machine()}, {os.cpu_count()} cores. Slice: cell-centred 121 x 121 x 72 at tau = 3 s; "
@@ -301,7 +301,7 @@ def main() -> None:
                 print(f"[{time.strftime('%H:%M:%S')}] {budget} {variant} seed {seed}: wall {rec['wall_s']:.0f} s, "
                       f"IOU {rec['iou']:.4f}, unsafe IOU {rec['iou_unsafe']:.3f}, "
                       f"capture vs DP {rec['capture_vs_dp']:.0f}%", flush=True)
-    report(results)
+    report(results, evaluator)
 
 
 if __name__ == "__main__":

@@ -19,7 +19,6 @@ import time
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 import optax
 
 from madr.batching import map_chunks
@@ -38,12 +37,7 @@ def train_one(cfg, grid: GridSolution, mode: str, label_batch: int = 2048):
     pde = make_loss(model, cfg.objective, tc.pde_loss)
     values = jnp.asarray(grid.values)
     taus = jnp.asarray(grid.taus, jnp.float32)
-    hj_grid = grid._grid()
     red = system.reduction()
-    lo = np.array([a[0] for a in grid.axes])
-    hi = np.array([a[-1] for a in grid.axes])
-    per = np.zeros(len(grid.axes), bool)
-    per[list(grid.periodic)] = True
 
     def oracle(params, k, tau_max):
         key = jax.random.fold_in(jax.random.PRNGKey(tc.seed + 1), k)
@@ -51,9 +45,7 @@ def train_one(cfg, grid: GridSolution, mode: str, label_batch: int = 2048):
         xs = system.sample_states(kx, label_batch)
         n_ok = jnp.sum(taus <= tau_max + 1e-6)
         i = jax.random.randint(kt, (), 0, n_ok)
-        rel = jax.vmap(red.lift)(xs)
-        rel = jnp.where(per, rel, jnp.clip(rel, lo, hi))
-        target = jax.vmap(lambda r: hj_grid.interpolate(values[i], r))(rel)
+        target = grid.interpolate_values(values[i], jax.vmap(red.lift)(xs))
         v = model.batch_value(params, xs, jnp.full(label_batch, taus[i]))
         return jnp.mean(jnp.abs(v - target))
 

@@ -16,8 +16,10 @@ import jax
 import numpy as np
 
 
-def map_chunks(fn: Callable, xs, chunk: int = 32768, jit: bool = True) -> np.ndarray:
-    """``np.concatenate([fn(c) for c in chunks(xs)])`` with one compiled shape (padded last chunk)."""
+def map_chunks(fn: Callable, xs, chunk: int = 32768, jit: bool = True,
+               progress: Callable[[int], object] | None = None) -> np.ndarray:
+    """``np.concatenate([fn(c) for c in chunks(xs)])`` with one compiled shape (padded last chunk);
+    ``progress(rows)`` is called after each chunk with its number of real rows (e.g. a tqdm ``update``)."""
     f = jax.jit(fn) if jit else fn
     xs = np.asarray(xs)
     n = len(xs)
@@ -27,7 +29,12 @@ def map_chunks(fn: Callable, xs, chunk: int = 32768, jit: bool = True) -> np.nda
     pad = (-n) % chunk
     if pad:
         xs = np.concatenate([xs, np.repeat(xs[-1:], pad, axis=0)])
-    return np.concatenate([np.asarray(f(xs[i:i + chunk])) for i in range(0, len(xs), chunk)])[:n]
+    out = []
+    for i in range(0, len(xs), chunk):
+        out.append(np.asarray(f(xs[i:i + chunk])))
+        if progress is not None:
+            progress(min(chunk, n - i))
+    return np.concatenate(out)[:n]
 
 
 def rejection_sample(draw: Callable[[int], np.ndarray], accept: Callable[[np.ndarray], np.ndarray], n: int,

@@ -32,8 +32,6 @@ import jax.numpy as jnp
 from madr.sets import Ball, Box
 from madr.systems.base import System
 
-FILTERS = ("least-restrictive", "minimal-change")
-
 
 def project_box_halfspace(u0, a, b, box: Box):
     """argmin ||u - u0|| over ``box ∩ {a . u >= b}`` for one input (m,); ``argmax_box a . u`` if empty."""
@@ -139,15 +137,6 @@ def minimal_change(system: System, value: Callable, nominal: Callable, rate: flo
 
     return SafetyFilter(decide, "minimal-change",
                         f"minimal-change, dV/dt >= -{rate:g} (V - {threshold:g}) at tau = {tau:g}")
-
-
-def make_filter(kind: str, system: System, value: Callable, nominal: Callable, threshold: float = 0.0,
-                rate: float = 1.0, tau: float | None = None) -> SafetyFilter:
-    if kind == "least-restrictive":
-        return least_restrictive(system, value, nominal, threshold, tau)
-    if kind == "minimal-change":
-        return minimal_change(system, value, nominal, rate, threshold, tau)
-    raise ValueError(f"filter must be one of {', '.join(FILTERS)}; got {kind!r}")
 
 
 def value_of_run(trained) -> Callable:

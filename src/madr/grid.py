@@ -81,8 +81,12 @@ class GridSolution:
 
         States outside the grid's non-periodic range are clamped to its edge.
         """
+        return self.interpolate_values(jnp.asarray(self.values[tau_index]), states)
+
+    def interpolate_values(self, vals, states):
+        """``interpolate`` for one time slice ``vals`` of this grid's shape (traceable: ``vals`` may be chosen
+        inside ``jit``, e.g. ``jnp.asarray(values)[k]`` with a traced ``k``)."""
         grid = self._grid()
-        vals = jnp.asarray(self.values[tau_index])
         lo = np.array([a[0] for a in self.axes])
         hi = np.array([a[-1] for a in self.axes])
         per = np.zeros(len(self.axes), bool)

@@ -19,8 +19,8 @@ import numpy as np
 
 from madr import filters as F
 from madr import policies as P
+from madr.evaluate.players import run_pursuer
 from madr.simulate import simulate
-from madr.systems.provenance import fingerprint, game_difference
 from madr.tasks import Task
 
 CONTROLLERS = ("nominal", "least-restrictive", "minimal-change", "value")
@@ -31,8 +31,6 @@ def adversary_players(trained, names, mpc_samples: int = 50, mpc_iterations: int
     """Player II policies by name: ``value`` (the value's d* at the full horizon), ``mpc`` (online adversarial
     sampling-based MPC), ``zero``, or a run directory (its player II)."""
     from pathlib import Path
-
-    from madr.training import load_value
 
     out = {}
     mpc_dt = float(trained.config.mpc.dt if mpc_dt is None else mpc_dt)
@@ -45,11 +43,7 @@ def adversary_players(trained, names, mpc_samples: int = 50, mpc_iterations: int
         elif name == "zero":
             out[name] = P.constant_player(trained.system, "pursuer")
         elif Path(name).exists():
-            other = load_value(name)
-            diff = game_difference(fingerprint(trained.system), fingerprint(other.system), ("run", "adversary run"))
-            if diff:
-                raise ValueError(f"adversary run {name} plays another game: {diff}")
-            out[name] = P.value_player(other, "pursuer")
+            out[name] = run_pursuer(trained, name)[0]
         else:
             raise ValueError(f"adversary must be value, mpc, zero or a run directory; got {name!r}")
     return out

@@ -63,6 +63,19 @@ def make_player(name: str, side: str, system, grid=None, runs=(), eps: float = 0
     raise PlayerError(f"unknown player {name!r} (allowed: {', '.join(PLAYERS)})")
 
 
+def run_pursuer(trained, path, time_to_go="full", game_duration=None):
+    """``(policy, run)``: player II of the run at ``path`` (its value's ``d*``, or an ISAACS disturbance's
+    mean action), refused (``ValueError``) unless that run plays the same game as ``trained``."""
+    from madr.systems.provenance import fingerprint, game_difference
+    from madr.training import load_value
+
+    other = load_value(path)
+    diff = game_difference(fingerprint(trained.system), fingerprint(other.system), ("run", "adversary run"))
+    if diff:
+        raise ValueError(f"adversary run {path} plays another game: {diff}")
+    return P.value_player(other, "pursuer", time_to_go, game_duration), other
+
+
 def make_players(names, side: str, system, grid=None, runs=(), **kwargs) -> dict:
     """``{name: policy}`` for each name, in order."""
     return {name: make_player(name, side, system, grid, runs, **kwargs) for name in names}

@@ -35,10 +35,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from madr.batching import map_chunks
 from madr.evaluate import scenario as S
 from madr.integrate import integrate
 from madr.systems.base import System
-from madr.systems.provenance import fingerprint, game_difference
 
 ADVERSARIES = ("value", "mpc")
 
@@ -62,22 +62,6 @@ def rollout_min_l(system: System, control: Callable, adversary: Callable, durati
         return low
 
     return run
-
-
-def _chunked(fn, xs: np.ndarray, chunk: int, bar=None) -> np.ndarray:
-    """``fn`` on fixed-size chunks (the last padded, so it compiles once)."""
-    n = len(xs)
-    chunk = max(1, min(chunk, n))
-    out = []
-    for i in range(0, n, chunk):
-        part = xs[i:i + chunk]
-        pad = chunk - len(part)
-        if pad:
-            part = np.concatenate([part, np.repeat(part[-1:], pad, 0)])
-        out.append(np.asarray(fn(jnp.asarray(part)))[:chunk - pad])
-        if bar is not None:
-            bar.update(chunk - pad)
-    return np.concatenate(out)
 
 
 def sample_level_set(system: System, value_batch: Callable, delta: float, n: int, key, batch: int = 50_000,
@@ -146,13 +130,14 @@ def certify(system: System, value_batch: Callable, control: Callable, adversary:
     t0 = time.perf_counter()
     key = jax.random.PRNGKey(seed)
     value_batch = jax.jit(value_batch)
+    chunk = max(1, chunk)
     box = np.asarray(system.sample_states(jax.random.fold_in(key, 10_001), volume_samples))
-    v_box = np.concatenate([np.asarray(value_batch(box[i:i + 50_000])) for i in range(0, len(box), 50_000)])
+    v_box = map_chunks(value_batch, box, 50_000, jit=False)
     run = rollout_min_l(system, control, adversary, tau, dt)
     bar = tqdm(total=n_cal + n, disable=not progress, desc="verify rollouts", unit="state", smoothing=0.1)
 
     x_cal, v_cal = sample_level_set(system, value_batch, 0.0, n_cal, jax.random.fold_in(key, 1))
-    bad_cal = _chunked(run, x_cal, chunk, bar) <= 0
+    bad_cal = map_chunks(run, x_cal, chunk, jit=False, progress=bar.update) <= 0
     pool_v, pool_bad = v_cal, bad_cal
     delta = choose_level(pool_v, pool_bad, 0.0, n, k_allowed)
     if progress:
@@ -163,7 +148,7 @@ def certify(system: System, value_batch: Callable, control: Callable, adversary:
             bar.total += n
             bar.refresh()
         xs, vs = sample_level_set(system, value_batch, delta, n, jax.random.fold_in(key, 100 + a))
-        bad = _chunked(run, xs, chunk, bar) <= 0
+        bad = map_chunks(run, xs, chunk, jit=False, progress=bar.update) <= 0
         k = int(bad.sum())
         eps_hat = S.scenario_epsilon(n, k, beta_test)
         records.append({"delta": delta, "k": k, "n": n, "epsilon_hat": eps_hat})
@@ -206,6 +191,7 @@ def closed_loop(trained, adversary: str, tau: float, dt: float, mpc_samples: int
     from pathlib import Path
 
     from madr import policies as P
+    from madr.evaluate.players import run_pursuer
 
     u = P.value_player(trained, "evader", "remaining", tau)
     if adversary == "value":
@@ -216,14 +202,8 @@ def closed_loop(trained, adversary: str, tau: float, dt: float, mpc_samples: int
         return u, d, (f"mpc: online adversarial sampling-based MPC (N={mpc_samples}, K={mpc_iterations}, "
                       f"H={mpc_horizon_steps} x {mpc_dt:g} s), re-planned every {dt:g} s")
     if Path(adversary).exists():
-        from madr.training import load_value
-
-        other = load_value(adversary)
-        diff = game_difference(fingerprint(trained.system), fingerprint(other.system), ("run", "adversary run"))
-        if diff:
-            raise ValueError(f"adversary run {adversary} plays another game: {diff}")
-        return u, P.value_player(other, "pursuer", "remaining", tau), \
-            f"run {adversary}: its player II ({other.config.method})"
+        d, other = run_pursuer(trained, adversary, "remaining", tau)
+        return u, d, f"run {adversary}: its player II ({other.config.method})"
     raise ValueError(f"adversary must be value, mpc or a run directory; got {adversary!r}")
 
 
