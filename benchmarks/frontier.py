@@ -21,6 +21,7 @@ import json
 import math
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import time
@@ -91,7 +92,12 @@ def train_run(variant: str, budget: str, seed: int) -> Path:
     for item in resolve_overrides(overrides, budget):
         cmd += ["--set", item]
     if (run / "config.yaml").exists():
-        cmd.append("--resume")
+        from madr.training.checkpoint import list_checkpoints
+
+        if list_checkpoints(run):
+            cmd.append("--resume")
+        else:  # stopped before its first checkpoint: nothing to resume, and madr refuses a fresh run there
+            shutil.rmtree(run)
     run.parent.mkdir(parents=True, exist_ok=True)
     print(f"[{time.strftime('%H:%M:%S')}] train {budget} {variant} seed {seed}", flush=True)
     with open(run.parent / f"{variant}_seed{seed}.log", "a") as log:
