@@ -12,11 +12,76 @@ run (the intersection), and each controller meets every run's disturbance
 ISAACS: its best actor's mean action). RK4 at dt for the horizon T; a
 rollout is safe if min_t l > 0. Prints safe rates (%), overall and on the
 high-speed subset (|v| >= 3 m/s, moving towards the pillar).
+`cross_play` is the same table as a function (`benchmarks/quad_seeds.py`).
 """
 from __future__ import annotations
 
 import argparse
 import time
+
+
+def common_safe_states(runs: dict, n: int, seed: int):
+    """Up to ``n`` uniform box states with V(x, T) > 0 under every run; also the share of the box that is."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    system = next(iter(runs.values())).system
+    found, total, drawn = [], 0, 0
+    for r in range(200):
+        xs = system.sample_states(jax.random.fold_in(jax.random.PRNGKey(seed), r), 50_000)
+        drawn += 50_000
+        ok = np.ones(len(xs), bool)
+        for tv in runs.values():
+            ok &= np.asarray(tv.value(xs, jnp.full(len(xs), system.horizon))) > 0
+        found.append(np.asarray(xs)[ok])
+        total += ok.sum()
+        if total >= n:
+            break
+    return np.concatenate(found)[:n], total / drawn
+
+
+def high_speed(x0):
+    """|v| >= 3 m/s and moving towards the pillar (the vertical axis through the origin)."""
+    import numpy as np
+
+    v = x0[:, 7:10]
+    return (np.linalg.norm(v, axis=1) >= 3.0) & (-(x0[:, 0] * v[:, 0] + x0[:, 1] * v[:, 1]) > 0)
+
+
+def cross_play(runs: dict, n: int = 20_000, dt: float = 0.005, seed: int = 0) -> dict:
+    """Safe rates (%) of every run's controller against every run's disturbance.
+
+    ``runs``: name -> loaded run (``load_value``), all of one game. Returns ``{"n", "n_fast",
+    "box_share", "seconds", "rates": {controller: {disturbance: [overall %, high-speed %]}}}``.
+    """
+    from madr import policies as P
+    from madr.simulate import simulate
+
+    system = next(iter(runs.values())).system
+    T = system.horizon
+    x0, share = common_safe_states(runs, n, seed)
+    fast = high_speed(x0)
+    ctrl = {k: P.value_player(tv, "evader", "remaining", T) for k, tv in runs.items()}
+    dstb = {k: P.value_player(tv, "pursuer", "remaining", T) for k, tv in runs.items()}
+    rates: dict = {}
+    t0 = time.perf_counter()
+    for cu, pu in ctrl.items():
+        for cd, pd in dstb.items():
+            res = simulate(system, pu, pd, x0, T, dt, record=False)
+            safe = res.ls.min(axis=0) > 0
+            rates.setdefault(cu, {})[cd] = [float(100 * safe.mean()), float(100 * safe[fast].mean())]
+    return {"n": int(len(x0)), "n_fast": int(fast.sum()), "box_share": float(share),
+            "seconds": time.perf_counter() - t0, "rates": rates}
+
+
+def markdown(rates: dict) -> str:
+    names = list(rates)
+    lines = ["| controller \\ disturbance | " + " | ".join(names) + " | worst |", "|---|" + "---:|" * (len(names) + 1)]
+    for cu in names:
+        cells = [f"{rates[cu][cd][0]:.2f} ({rates[cu][cd][1]:.2f})" for cd in names]
+        lines.append(f"| {cu} | " + " | ".join(cells) + f" | {min(rates[cu][cd][0] for cd in names):.2f} |")
+    return "\n".join(lines)
 
 
 def main() -> None:
@@ -28,11 +93,7 @@ def main() -> None:
     args = ap.parse_args()
 
     import jax
-    import jax.numpy as jnp
-    import numpy as np
 
-    from madr import policies as P
-    from madr.simulate import simulate
     from madr.training import load_value
 
     runs = {}
@@ -40,43 +101,13 @@ def main() -> None:
         name, path = item.split("=", 1)
         runs[name] = load_value(path)
     system = next(iter(runs.values())).system
-    T = system.horizon
-    # states every run calls safe
-    found, total, drawn = [], 0, 0
-    for r in range(200):
-        xs = system.sample_states(jax.random.fold_in(jax.random.PRNGKey(args.seed), r), 50_000)
-        drawn += 50_000
-        ok = np.ones(len(xs), bool)
-        for tv in runs.values():
-            ok &= np.asarray(tv.value(xs, jnp.full(len(xs), T))) > 0
-        found.append(np.asarray(xs)[ok])
-        total += ok.sum()
-        if total >= args.n:
-            break
-    x0 = np.concatenate(found)[: args.n]
-    v = x0[:, 7:10]
-    fast = (np.linalg.norm(v, axis=1) >= 3.0) & (-(x0[:, 0] * v[:, 0] + x0[:, 1] * v[:, 1]) > 0)
-    print(f"{system.name}: {len(x0):,} states with V > 0 under all of {', '.join(runs)} "
-          f"({100 * total / drawn:.1f}% of the box); high-speed subset n = {fast.sum():,}; "
-          f"RK4 dt {args.dt} s for {T:g} s; backend {jax.default_backend()}")
-    ctrl = {k: P.value_player(tv, "evader", "remaining", T) for k, tv in runs.items()}
-    dstb = {k: P.value_player(tv, "pursuer", "remaining", T) for k, tv in runs.items()}
-    rows = {}
-    t0 = time.perf_counter()
-    for cu, pu in ctrl.items():
-        for cd, pd in dstb.items():
-            res = simulate(system, pu, pd, x0, T, args.dt, record=False)
-            safe = res.ls.min(axis=0) > 0
-            rows.setdefault(cu, {})[cd] = (100 * safe.mean(), 100 * safe[fast].mean())
-    names = list(runs)
+    out = cross_play(runs, args.n, args.dt, args.seed)
+    print(f"{system.name}: {out['n']:,} states with V > 0 under all of {', '.join(runs)} "
+          f"({100 * out['box_share']:.1f}% of the box); high-speed subset n = {out['n_fast']:,}; "
+          f"RK4 dt {args.dt} s for {system.horizon:g} s; backend {jax.default_backend()}")
     print(f"\nsafe rate (%), rows controller, columns disturbance; in brackets the high-speed subset "
-          f"({time.perf_counter() - t0:.0f} s)\n")
-    print("| controller \\ disturbance | " + " | ".join(names) + " | worst |")
-    print("|---|" + "---:|" * (len(names) + 1))
-    for cu in names:
-        cells = [f"{rows[cu][cd][0]:.2f} ({rows[cu][cd][1]:.2f})" for cd in names]
-        worst = min(rows[cu][cd][0] for cd in names)
-        print(f"| {cu} | " + " | ".join(cells) + f" | {worst:.2f} |")
+          f"({out['seconds']:.0f} s)\n")
+    print(markdown(out["rates"]))
 
 
 if __name__ == "__main__":

@@ -43,11 +43,19 @@ def test_verify_bad_arguments_are_one_line(tiny_run, capsys, argv, msg):
 
 def test_evaluate_filter_table_and_figure(tiny_run, capsys):
     code = main(["evaluate", "filter", str(tiny_run), "--n", "3", "--adversary", "value,zero", "--duration", "0.5",
-                 "--json", "--no-progress", "--out", str(tiny_run / "f")])
+                 "--lookahead", "dt", "--json", "--no-progress", "--out", str(tiny_run / "f")])
     assert code == 0
     out = json.loads(capsys.readouterr().out)
     rows = out["table"]["value"]
     assert set(rows) == {"nominal", "least-restrictive", "minimal-change", "value"}
     assert 0 <= rows["minimal-change"]["intervention_share"] <= 1 and "intervention_share" not in rows["nominal"]
     assert out["meta"]["strongest_adversary"] in ("value", "zero")
+    assert out["meta"]["lookahead"] == pytest.approx(out["meta"]["dt"]) and "ahead" in out["meta"]["filters"][
+        "least-restrictive"]
     assert (tiny_run / "f" / "filter_games.png").stat().st_size > 0
+
+
+def test_evaluate_filter_bad_lookahead(tiny_run, capsys):
+    code = main(["evaluate", "filter", str(tiny_run), "--lookahead", "soon", "--no-progress"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "--lookahead must be 'dt' or seconds >= 0" in err

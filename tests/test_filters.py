@@ -95,6 +95,30 @@ def test_filters_play_in_simulate_and_keep_the_game_safe(kind):
     assert np.all(np.isinf(res.failure_time))
 
 
+def test_lookahead_checks_the_next_sampled_step():
+    """Held for h = 0.1 s, nominal (-1 towards the set) plus d* (-0.5) moves 0.15: at x = 0.62 (V = 0.12) the
+    plain switch keeps nominal, the lookahead sees V(0.47) = -0.03 and intervenes; at x = 0.8 both keep it."""
+    system, value, nominal = _stronger_control()
+    xs = jnp.array([[0.62], [0.8], [-0.62]])
+    _, hit_plain = least_restrictive(system, value, nominal, threshold=0.0).decide(xs, 0.0)
+    u, hit = least_restrictive(system, value, nominal, threshold=0.0, lookahead=0.1).decide(xs, 0.0)
+    assert np.array_equal(np.asarray(hit_plain), [False, False, False])
+    assert np.array_equal(np.asarray(hit), [True, False, True])
+    assert np.allclose(np.asarray(u)[:, 0], [1.0, -1.0, -1.0])  # u* away from the set, nominal, u* away
+
+
+def test_lookahead_closes_the_zero_order_hold_gap():
+    """At dt = 0.1 s the plain switch at threshold 0 lets one held step cross into the failure set (0.55 ->
+    0.40); checking the held step first keeps every game safe, against the worst-case disturbance."""
+    system, value, nominal = _stronger_control()
+    worst_d = lambda xs, t: -jnp.sign(xs) * system.d_max
+    x0 = jnp.array([[1.0], [-1.0], [1.3]])
+    plain = simulate(system, least_restrictive(system, value, nominal), worst_d, x0, 2.0, 0.1)
+    assert np.all(np.isfinite(plain.failure_time))
+    ahead = simulate(system, least_restrictive(system, value, nominal, lookahead=0.1), worst_d, x0, 2.0, 0.1)
+    assert np.all(np.isinf(ahead.failure_time))
+
+
 def test_minimal_change_on_a_ball_input_set():
     """Point2D (Ball inputs) with the exact value: the filtered input meets the rate constraint."""
     system = Point2D(u_max=1.0, d_max=0.5)
@@ -114,3 +138,5 @@ def test_bad_filter_arguments():
     system, value, nominal = _stronger_control()
     with pytest.raises(ValueError, match="rate must be > 0"):
         minimal_change(system, value, nominal, rate=0.0)
+    with pytest.raises(ValueError, match="lookahead must be >= 0"):
+        least_restrictive(system, value, nominal, lookahead=-0.1)

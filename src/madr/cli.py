@@ -477,18 +477,26 @@ def cmd_evaluate_filter(args) -> int:
         raise C.ConfigError(f"--rate must be > 0 (1/s), got {args.rate}")
     if args.dt is not None and args.dt <= 0:
         raise C.ConfigError(f"--dt must be > 0 seconds, got {args.dt}")
+    try:
+        lookahead = None if args.lookahead == "dt" else float(args.lookahead)
+    except ValueError:
+        lookahead = -1.0
+    if lookahead is not None and not lookahead >= 0:
+        raise C.ConfigError(f"--lookahead must be 'dt' or seconds >= 0, got {args.lookahead}")
     trained = load_value(args.run)
     if not hasattr(trained, "model"):
         raise C.ConfigError(f"a safety filter needs a learned value; {args.run} is a {trained.config.method} run")
     try:
         task = task_for(trained.system)
+        if lookahead is None:
+            lookahead = float(task.dt if args.dt is None else args.dt)
         advs = Fe.adversary_players(trained, args.adversary.split(","), args.mpc_samples, args.mpc_iterations,
                                     args.mpc_horizon, args.mpc_dt, args.seed)
     except ValueError as exc:
         raise C.ConfigError(str(exc)) from None
     result, games = Fe.evaluate_filters(trained, task, advs, n=args.n, seed=args.seed, threshold=args.threshold,
                                         rate=args.rate, duration=args.duration, dt=args.dt,
-                                        progress=not args.no_progress)
+                                        progress=not args.no_progress, lookahead=lookahead)
     out = Path(args.out) if args.out else Path(args.run) / "filter"
     out.mkdir(parents=True, exist_ok=True)
     strongest = result["meta"]["strongest_adversary"]
@@ -582,6 +590,8 @@ def build_parser() -> argparse.ArgumentParser:
     ef.add_argument("--seed", type=int, default=0)
     ef.add_argument("--threshold", type=float, default=0.0, help="filters act where V <= threshold")
     ef.add_argument("--rate", type=float, default=1.0, help="minimal-change filter: dV/dt >= -rate (V - threshold)")
+    ef.add_argument("--lookahead", default="0", help="least-restrictive filter: also require V > threshold after "
+                    "holding the nominal input this long against d* (seconds, or 'dt' for the game's step; default 0)")
     ef.add_argument("--duration", type=float, help="seconds (default: the task's)")
     ef.add_argument("--dt", type=float, help="seconds (default: the task's)")
     _mpc_arguments(ef)

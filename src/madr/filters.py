@@ -9,7 +9,12 @@ time-to-go (default: the horizon T), i.e. they are stationary, like the
 paper's policies.
 
 * ``least_restrictive``: the nominal input where ``V(x, tau) > threshold``,
-  the value's optimal input ``u* = argmax_u grad V . g u`` otherwise.
+  the value's optimal input ``u* = argmax_u grad V . g u`` otherwise. With
+  ``lookahead = h > 0`` seconds the nominal input must also keep
+  ``V > threshold`` at the state reached by holding it for ``h`` against the
+  value's worst-case disturbance ``d*(x)`` (one RK4 step): the check a
+  zero-order-hold loop of period h needs, since the plain switch acts only
+  after a step has already crossed the level.
 * ``minimal_change``: the input closest to the nominal one (Euclidean) such
   that the value cannot fall faster than ``rate (V - threshold)`` whatever the
   disturbance does:
@@ -29,6 +34,7 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 
+from madr.integrate import integrate
 from madr.sets import Ball, Box
 from madr.systems.base import System
 
@@ -100,19 +106,28 @@ class SafetyFilter:
 
 
 def least_restrictive(system: System, value: Callable, nominal: Callable, threshold: float = 0.0,
-                      tau: float | None = None) -> SafetyFilter:
-    """Nominal input where ``V(x, tau) > threshold``, the value's optimal input u* elsewhere."""
+                      tau: float | None = None, lookahead: float = 0.0) -> SafetyFilter:
+    """Nominal input where ``V(x, tau) > threshold`` (and, if ``lookahead`` > 0 s, where V stays above it after
+    holding the nominal input that long against ``d*(x)``), the value's optimal input u* elsewhere."""
+    if not lookahead >= 0:
+        raise ValueError(f"lookahead must be >= 0 (seconds), got {lookahead}")
     tau = float(system.horizon if tau is None else tau)
-    vg = jax.vmap(jax.value_and_grad(value), in_axes=(0, None))
+    vg = jax.value_and_grad(value)
+
+    def one(x, u_nom):
+        tt = jnp.asarray(tau, x.dtype)
+        v, p = vg(x, tt)
+        keep = v > threshold
+        if lookahead > 0:
+            ahead = integrate(system, x, u_nom, system.optimal_disturbance(x, p), lookahead)
+            keep = keep & (value(ahead, tt) > threshold)
+        return jnp.where(keep, u_nom, system.optimal_control(x, p)), ~keep
 
     def decide(xs, t):
-        v, p = vg(xs, jnp.asarray(tau, xs.dtype))
-        u_star = jax.vmap(system.optimal_control)(xs, p)
-        u_nom = _clip_nominal(system, nominal(xs, t))
-        keep = v > threshold
-        return jnp.where(keep[:, None], u_nom, u_star), ~keep
+        return jax.vmap(one)(xs, _clip_nominal(system, nominal(xs, t)))
 
-    return SafetyFilter(decide, "least-restrictive", f"least-restrictive, V(x, {tau:g}) > {threshold:g}")
+    ahead = f", {lookahead:g} s ahead" if lookahead > 0 else ""
+    return SafetyFilter(decide, "least-restrictive", f"least-restrictive, V(x, {tau:g}) > {threshold:g}{ahead}")
 
 
 def minimal_change(system: System, value: Callable, nominal: Callable, rate: float = 1.0, threshold: float = 0.0,

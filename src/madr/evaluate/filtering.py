@@ -49,11 +49,11 @@ def adversary_players(trained, names, mpc_samples: int = 50, mpc_iterations: int
     return out
 
 
-def controllers(trained, task: Task, threshold: float = 0.0, rate: float = 1.0) -> dict:
+def controllers(trained, task: Task, threshold: float = 0.0, rate: float = 1.0, lookahead: float = 0.0) -> dict:
     value = F.value_of_run(trained)
     s = trained.system
     return {"nominal": task.nominal,
-            "least-restrictive": F.least_restrictive(s, value, task.nominal, threshold),
+            "least-restrictive": F.least_restrictive(s, value, task.nominal, threshold, lookahead=lookahead),
             "minimal-change": F.minimal_change(s, value, task.nominal, rate, threshold),
             "value": P.value_player(trained, "evader")}
 
@@ -67,14 +67,15 @@ def intervention_flags(flt: F.SafetyFilter, xs: np.ndarray, dt: float) -> np.nda
 
 def evaluate_filters(trained, task: Task, adversaries: dict, n: int = 100, seed: int = 0, threshold: float = 0.0,
                      rate: float = 1.0, duration: float | None = None, dt: float | None = None,
-                     progress: bool = True) -> tuple[dict, dict]:
-    """Table (nested dicts keyed adversary -> controller -> metric) and the recorded games."""
+                     progress: bool = True, lookahead: float = 0.0) -> tuple[dict, dict]:
+    """Table (nested dicts keyed adversary -> controller -> metric) and the recorded games. ``lookahead``
+    (s): the least-restrictive filter's check of the held step (pass the game's dt for a sampled loop)."""
     from tqdm.auto import tqdm
 
     duration = float(task.duration if duration is None else duration)
     dt = float(task.dt if dt is None else dt)
     x0 = task.start_states(n, seed)
-    ctrls = controllers(trained, task, threshold, rate)
+    ctrls = controllers(trained, task, threshold, rate, lookahead)
     pairs = [(a, c) for a in adversaries for c in ctrls]
     table, games = {a: {} for a in adversaries}, {}
     bar = tqdm(pairs, disable=not progress, desc="filter games", unit="pair")
@@ -99,6 +100,7 @@ def evaluate_filters(trained, task: Task, adversaries: dict, n: int = 100, seed:
     strongest = min(adversaries, key=lambda a: (table[a]["value"]["safety_rate"],
                                                 np.mean([r["safety_rate"] for r in table[a].values()])))
     meta = {"n": n, "seed": seed, "duration": duration, "dt": dt, "threshold": threshold, "rate": rate,
+            "lookahead": lookahead,
             "task": task.name, "task_description": task.description, "strongest_adversary": strongest,
             "filters": {c: ctrls[c].description for c in ctrls if isinstance(ctrls[c], F.SafetyFilter)}}
     return {"meta": meta, "table": table}, games

@@ -1,0 +1,152 @@
+"""13D quadrotor cross-play over seeds: the best Dubins configuration against vanilla with the same collocation.
+
+    .venv/bin/python benchmarks/quad_seeds.py --seeds 0,1,2 [--variants vanilla-band,madr-focus] [--n 20000]
+    .venv/bin/python benchmarks/quad_seeds.py --report
+
+For each seed, each variant (a method and config overrides, the names of ``benchmarks/frontier.py``) is
+trained on the ``quick`` preset into ``runs/quad_seeds/<variant>_seed<seed>`` (reused when finished,
+resumed when interrupted), and one ISAACS run (``runs/quad_seeds/isaacs_seed0``, quick preset) is the
+shared third player. Then ``quad_cross.cross_play``: every controller against every disturbance from
+``--n`` uniform box states all of that seed's runs call safe, RK4 at dt 0.005 s for T = 1 s. One record
+per seed in ``benchmarks/quad_seeds/results.json`` (an interrupted sweep continues); ``table.md``: mean ±
+sample standard deviation over seeds of every cell, of each controller's worst case, and the difference
+of the worst cases with its standard error.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from frontier import VARIANTS, fmt, load_results, madr_cmd, mean_std, save_results  # noqa: E402
+from quad_cross import cross_play  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+OUT = REPO / "benchmarks" / "quad_seeds"
+RUNS = REPO / "runs" / "quad_seeds"
+SYSTEM = "quadrotor13d"
+OPPONENT = "isaacs"
+
+
+def train(name: str, method: str, overrides: list[str], seed: int) -> tuple[Path, float]:
+    """Train (or reuse, or resume) one quick run; returns its directory and training wall time (s)."""
+    run = RUNS / f"{name}_seed{seed}"
+    if not (run / "summary.json").exists():
+        cmd = madr_cmd("train", SYSTEM, "--method", method, "--preset", "quick", "--seed", str(seed),
+                       "--out", str(run), "--no-progress")
+        for item in overrides:
+            cmd += ["--set", item]
+        if (run / "config.yaml").exists():
+            from madr.training.checkpoint import list_checkpoints
+
+            if list_checkpoints(run):
+                cmd.append("--resume")
+            else:
+                shutil.rmtree(run)
+        RUNS.mkdir(parents=True, exist_ok=True)
+        print(f"[{time.strftime('%H:%M:%S')}] train {SYSTEM} {name} seed {seed}", flush=True)
+        with open(RUNS / f"{name}_seed{seed}.log", "a") as log:
+            subprocess.run(cmd, check=True, stdout=log, stderr=subprocess.STDOUT)
+    return run, float(json.loads((run / "summary.json").read_text())["wall_s"])
+
+
+def record(seed: int, variants: list[str], n: int) -> dict:
+    from madr.training import load_value
+
+    runs, walls = {}, {}
+    for v in variants:
+        method, overrides = VARIANTS[v]
+        path, walls[v] = train(v, method, overrides, seed)
+        runs[v] = load_value(path)
+    path, walls[OPPONENT] = train(OPPONENT, "isaacs", [], 0)
+    runs[OPPONENT] = load_value(path)
+    out = cross_play(runs, n=n, dt=0.005, seed=seed)
+    return {"system": SYSTEM, "seed": seed, "variants": variants, "opponent": f"{OPPONENT}_seed0",
+            "train_wall_s": walls, **out}
+
+
+def table(records: list[dict]) -> str:
+    names = records[0]["variants"] + [OPPONENT]
+    recs = [r for r in records if r["variants"] + [OPPONENT] == names]
+    cell = lambda cu, cd, i: mean_std([r["rates"][cu][cd][i] for r in recs])
+    worst = {cu: [min(r["rates"][cu][cd][0] for cd in names) for r in recs] for cu in names}
+    worst_fast = {cu: [min(r["rates"][cu][cd][1] for cd in names) for r in recs] for cu in names}
+    lines = [f"Seeds {', '.join(str(r['seed']) for r in recs)}; per seed {recs[0]['n']:,} states all runs call safe "
+             f"(box share {fmt(*mean_std([100 * r['box_share'] for r in recs]), 1)}%; high-speed subset "
+             f"{fmt(*mean_std([r['n_fast'] for r in recs]), 0)}). Safe rate (%), rows controller, columns "
+             f"disturbance, mean ± std over seeds; in brackets the high-speed subset. The {OPPONENT} run is seed 0 "
+             f"in every column and row.", "",
+             "| controller \\ disturbance | " + " | ".join(names) + " | worst | worst (high-speed) | train wall s |",
+             "|---|" + "---:|" * (len(names) + 3)]
+    for cu in names:
+        cells = [f"{fmt(*cell(cu, cd, 0), 2)} ({fmt(*cell(cu, cd, 1), 2)})" for cd in names]
+        lines.append(f"| {cu} | " + " | ".join(cells) + f" | {fmt(*mean_std(worst[cu]), 2)} | "
+                     f"{fmt(*mean_std(worst_fast[cu]), 2)} | {fmt(*mean_std([r['train_wall_s'][cu] for r in recs]), 0)} |")
+    lines += ["", "Differences of each controller's worst case (overall and high-speed), with the standard error "
+                  "sqrt(s_a^2/n_a + s_b^2/n_b):", "",
+              "| controller | against | Δ worst (pp) | SE | Δ worst high-speed (pp) | SE |", "|---|---|---:|---:|---:|---:|"]
+    for a in names[1:]:
+        b = names[0]
+        for label, w in (("all", worst), ("fast", worst_fast)):
+            xa, xb = np.array(w[a]), np.array(w[b])
+            se = math.sqrt(xa.var(ddof=1) / xa.size + xb.var(ddof=1) / xb.size) if len(xa) > 1 else float("nan")
+            if label == "all":
+                row = f"| {a} | {b} | {xa.mean() - xb.mean():+.2f} | {se:.2f} |"
+            else:
+                row += f" {xa.mean() - xb.mean():+.2f} | {se:.2f} |"
+        lines.append(row)
+    return "\n".join(lines)
+
+
+def report(results: Path) -> None:
+    records = load_results(results)
+    if not records:
+        raise SystemExit(f"no records in {results}")
+    text = (f"# quadrotor13d cross-play over seeds\n\nRegenerate: `.venv/bin/python benchmarks/quad_seeds.py "
+            f"--seeds {','.join(str(r['seed']) for r in records)} --variants {','.join(records[0]['variants'])}`. "
+            f"Machine: {platform.machine()}, {os.cpu_count()} cores. Quick presets; RK4 dt 0.005 s for 1 s.\n\n"
+            f"{table(records)}\n")
+    (results.parent / "table.md").write_text(text)
+    print(text)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", default="0,1,2")
+    ap.add_argument("--variants", default="vanilla-band,madr-focus",
+                    help=f"comma-separated, the first is the baseline ({', '.join(VARIANTS)})")
+    ap.add_argument("--n", type=int, default=20_000)
+    ap.add_argument("--results", default=str(OUT / "results.json"))
+    ap.add_argument("--report", action="store_true")
+    args = ap.parse_args()
+    results = Path(args.results)
+    if args.report:
+        return report(results)
+    variants = args.variants.split(",")
+    bad = [v for v in variants if v not in VARIANTS]
+    if bad:
+        ap.error(f"--variants: unknown {', '.join(bad)} (allowed: {', '.join(VARIANTS)})")
+    for seed in (int(s) for s in args.seeds.split(",")):
+        if any(r["seed"] == seed and r["variants"] == variants for r in load_results(results)):
+            continue
+        rec = record(seed, variants, args.n)
+        save_results(results, [r for r in load_results(results)
+                               if not (r["seed"] == seed and r["variants"] == variants)] + [rec])
+        worst = {k: min(v[0] for v in row.values()) for k, row in rec["rates"].items()}
+        print(f"[{time.strftime('%H:%M:%S')}] seed {seed}: worst-case safe rate "
+              + ", ".join(f"{k} {w:.2f}%" for k, w in worst.items()), flush=True)
+    report(results)
+
+
+if __name__ == "__main__":
+    main()
