@@ -82,27 +82,34 @@ def ensure_grid() -> None:
         subprocess.run(madr_cmd("grid", SYSTEM, "--grid", "101", "--out", str(GRID), "--no-progress"), check=True)
 
 
-def train_run(variant: str, budget: str, seed: int) -> Path:
-    method, overrides = VARIANTS[variant]
-    run = REPO / "runs" / "frontier" / budget / f"{variant}_seed{seed}"
+def train_once(run: Path, system: str, method: str, preset: str, seed: int, overrides: list[str]) -> Path:
+    """``madr train`` into ``run`` unless it finished there; an interrupted run is resumed from its last
+    checkpoint, one stopped before its first checkpoint started again (madr refuses a fresh run in it).
+    The log goes to ``<run>.log`` beside it."""
     if (run / "summary.json").exists():
         return run
-    cmd = madr_cmd("train", SYSTEM, "--method", method, "--preset", budget, "--seed", str(seed), "--out", str(run),
+    cmd = madr_cmd("train", system, "--method", method, "--preset", preset, "--seed", str(seed), "--out", str(run),
                    "--no-progress")
-    for item in resolve_overrides(overrides, budget):
+    for item in overrides:
         cmd += ["--set", item]
     if (run / "config.yaml").exists():
         from madr.training.checkpoint import list_checkpoints
 
         if list_checkpoints(run):
             cmd.append("--resume")
-        else:  # stopped before its first checkpoint: nothing to resume, and madr refuses a fresh run there
+        else:
             shutil.rmtree(run)
     run.parent.mkdir(parents=True, exist_ok=True)
-    print(f"[{time.strftime('%H:%M:%S')}] train {budget} {variant} seed {seed}", flush=True)
-    with open(run.parent / f"{variant}_seed{seed}.log", "a") as log:
+    print(f"[{time.strftime('%H:%M:%S')}] train {system} {preset} {run.name}", flush=True)
+    with open(run.parent / f"{run.name}.log", "a") as log:
         subprocess.run(cmd, check=True, stdout=log, stderr=subprocess.STDOUT)
     return run
+
+
+def train_run(variant: str, budget: str, seed: int) -> Path:
+    method, overrides = VARIANTS[variant]
+    run = REPO / "runs" / "frontier" / budget / f"{variant}_seed{seed}"
+    return train_once(run, SYSTEM, method, budget, seed, resolve_overrides(overrides, budget))
 
 
 class Evaluator:

@@ -19,8 +19,6 @@ import json
 import math
 import os
 import platform
-import shutil
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -28,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from frontier import VARIANTS, fmt, load_results, madr_cmd, mean_std, save_results  # noqa: E402
+from frontier import VARIANTS, fmt, load_results, mean_std, save_results, train_once  # noqa: E402
 from quad_cross import cross_play  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -40,23 +38,7 @@ OPPONENT = "isaacs"
 
 def train(name: str, method: str, overrides: list[str], seed: int) -> tuple[Path, float]:
     """Train (or reuse, or resume) one quick run; returns its directory and training wall time (s)."""
-    run = RUNS / f"{name}_seed{seed}"
-    if not (run / "summary.json").exists():
-        cmd = madr_cmd("train", SYSTEM, "--method", method, "--preset", "quick", "--seed", str(seed),
-                       "--out", str(run), "--no-progress")
-        for item in overrides:
-            cmd += ["--set", item]
-        if (run / "config.yaml").exists():
-            from madr.training.checkpoint import list_checkpoints
-
-            if list_checkpoints(run):
-                cmd.append("--resume")
-            else:
-                shutil.rmtree(run)
-        RUNS.mkdir(parents=True, exist_ok=True)
-        print(f"[{time.strftime('%H:%M:%S')}] train {SYSTEM} {name} seed {seed}", flush=True)
-        with open(RUNS / f"{name}_seed{seed}.log", "a") as log:
-            subprocess.run(cmd, check=True, stdout=log, stderr=subprocess.STDOUT)
+    run = train_once(RUNS / f"{name}_seed{seed}", SYSTEM, method, "quick", seed, overrides)
     return run, float(json.loads((run / "summary.json").read_text())["wall_s"])
 
 
