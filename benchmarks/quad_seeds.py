@@ -57,9 +57,9 @@ def record(seed: int, variants: list[str], n: int) -> dict:
             "train_wall_s": walls, **out}
 
 
-def table(records: list[dict]) -> str:
-    names = records[0]["variants"] + [OPPONENT]
-    recs = [r for r in records if r["variants"] + [OPPONENT] == names]
+def table(recs: list[dict]) -> str:
+    """Mean ± std over the records (seeds) of one player set."""
+    names = recs[0]["variants"] + [OPPONENT]
     cell = lambda cu, cd, i: mean_std([r["rates"][cu][cd][i] for r in recs])
     worst = {cu: [min(r["rates"][cu][cd][0] for cd in names) for r in recs] for cu in names}
     worst_fast = {cu: [min(r["rates"][cu][cd][1] for cd in names) for r in recs] for cu in names}
@@ -94,10 +94,15 @@ def report(results: Path) -> None:
     records = load_results(results)
     if not records:
         raise SystemExit(f"no records in {results}")
-    text = (f"# quadrotor13d cross-play over seeds\n\nRegenerate: `.venv/bin/python benchmarks/quad_seeds.py "
-            f"--seeds {','.join(str(r['seed']) for r in records)} --variants {','.join(records[0]['variants'])}`. "
-            f"Machine: {platform.machine()}, {os.cpu_count()} cores. Quick presets; RK4 dt 0.005 s for 1 s.\n\n"
-            f"{table(records)}\n")
+    sets: dict = {}
+    for r in records:
+        sets.setdefault(tuple(r["variants"]), []).append(r)
+    text = (f"# quadrotor13d cross-play over seeds\n\nMachine: {platform.machine()}, {os.cpu_count()} cores. "
+            f"Quick presets; RK4 dt 0.005 s for 1 s.\n")
+    for variants, recs in sets.items():
+        text += (f"\n## {', '.join(variants)} and {OPPONENT}\n\nRegenerate: `.venv/bin/python benchmarks/quad_seeds.py "
+                 f"--seeds {','.join(str(r['seed']) for r in recs)} --variants {','.join(variants)}`.\n\n"
+                 f"{table(recs)}\n")
     (results.parent / "table.md").write_text(text)
     print(text)
 
