@@ -189,11 +189,16 @@ def groups(records: list[dict]) -> dict:
     return out
 
 
-def comparison(a: list[dict], b: list[dict], field: str = "iou") -> tuple[float, float]:
-    """Difference of means (a - b) and its standard error sqrt(s_a^2 / n_a + s_b^2 / n_b)."""
-    xa, xb = np.array([r[field] for r in a]), np.array([r[field] for r in b])
+def difference(xa, xb) -> tuple[float, float]:
+    """Difference of means (a - b) and its standard error sqrt(s_a^2 / n_a + s_b^2 / n_b) (nan below 2 each)."""
+    xa, xb = np.asarray(xa, float), np.asarray(xb, float)
     se = math.sqrt(xa.var(ddof=1) / xa.size + xb.var(ddof=1) / xb.size) if min(xa.size, xb.size) > 1 else float("nan")
     return float(xa.mean() - xb.mean()), se
+
+
+def comparison(a: list[dict], b: list[dict], field: str = "iou") -> tuple[float, float]:
+    """``difference`` of ``field`` between two groups of records."""
+    return difference([r[field] for r in a], [r[field] for r in b])
 
 
 def table(records: list[dict]) -> str:

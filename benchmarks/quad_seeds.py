@@ -16,17 +16,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import platform
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from frontier import VARIANTS, fmt, load_results, mean_std, save_results, train_once  # noqa: E402
+from frontier import VARIANTS, difference, fmt, load_results, mean_std, save_results, train_once  # noqa: E402
 from quad_cross import cross_play  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -77,16 +74,10 @@ def table(recs: list[dict]) -> str:
     lines += ["", "Differences of each controller's worst case (overall and high-speed), with the standard error "
                   "sqrt(s_a^2/n_a + s_b^2/n_b):", "",
               "| controller | against | Δ worst (pp) | SE | Δ worst high-speed (pp) | SE |", "|---|---|---:|---:|---:|---:|"]
+    b = names[0]
     for a in names[1:]:
-        b = names[0]
-        for label, w in (("all", worst), ("fast", worst_fast)):
-            xa, xb = np.array(w[a]), np.array(w[b])
-            se = math.sqrt(xa.var(ddof=1) / xa.size + xb.var(ddof=1) / xb.size) if len(xa) > 1 else float("nan")
-            if label == "all":
-                row = f"| {a} | {b} | {xa.mean() - xb.mean():+.2f} | {se:.2f} |"
-            else:
-                row += f" {xa.mean() - xb.mean():+.2f} | {se:.2f} |"
-        lines.append(row)
+        (d, se), (df, sef) = difference(worst[a], worst[b]), difference(worst_fast[a], worst_fast[b])
+        lines.append(f"| {a} | {b} | {d:+.2f} | {se:.2f} | {df:+.2f} | {sef:.2f} |")
     return "\n".join(lines)
 
 
