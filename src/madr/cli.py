@@ -478,11 +478,11 @@ def cmd_evaluate_filter(args) -> int:
     if args.dt is not None and args.dt <= 0:
         raise C.ConfigError(f"--dt must be > 0 seconds, got {args.dt}")
     try:
-        lookahead = None if args.lookahead == "dt" else float(args.lookahead)
+        lookahead = None if args.lookahead == "dt" else float(args.lookahead)  # None: the game's dt, below
+        if lookahead is not None and not lookahead >= 0:
+            raise ValueError
     except ValueError:
-        lookahead = -1.0
-    if lookahead is not None and not lookahead >= 0:
-        raise C.ConfigError(f"--lookahead must be 'dt' or seconds >= 0, got {args.lookahead}")
+        raise C.ConfigError(f"--lookahead must be 'dt' or seconds >= 0, got {args.lookahead}") from None
     trained = load_value(args.run)
     if not hasattr(trained, "model"):
         raise C.ConfigError(f"a safety filter needs a learned value; {args.run} is a {trained.config.method} run")
