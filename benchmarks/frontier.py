@@ -47,11 +47,15 @@ VARIANTS = {
     "madr-focus": ("madr", FOCUS_TRAIN + FOCUS_MPC),
     # MPC budget split at equal MPC work (starts x samples x iterations): twice the starts, half the samples.
     "madr-focus-split": ("madr", FOCUS_TRAIN + FOCUS_MPC + ["mpc.dataset_size=2x", "mpc.samples=0.5x"]),
+    # l(x) as one more network input (model.boundary_feature), for the walls' kinks in (V - l) / tau.
+    "vanilla-band-lfeat": ("vanilla", FOCUS_TRAIN + ["model.boundary_feature=true"]),
+    "madr-focus-lfeat": ("madr", FOCUS_TRAIN + FOCUS_MPC + ["model.boundary_feature=true"]),
 }
 # (better, baseline): the claims the table tests, each against the vanilla with the same collocation.
 COMPARISONS = [("madr-focus", "vanilla-band"), ("madr", "vanilla"), ("vanilla-band", "vanilla"),
                ("madr-starts", "madr"), ("madr-hinge", "madr"), ("madr-band", "madr"), ("madr-focus", "madr"),
-               ("madr-focus-split", "madr-focus")]
+               ("madr-focus-split", "madr-focus"), ("vanilla-band-lfeat", "vanilla-band"),
+               ("madr-focus-lfeat", "madr-focus"), ("madr-focus-lfeat", "vanilla-band-lfeat")]
 BUDGETS = ("quick", "medium")
 METRICS = ("iou", "iou_unsafe", "learned_unsafe_volume", "grid_unsafe_volume", "false_safe", "false_unsafe")
 

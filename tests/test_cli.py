@@ -29,6 +29,8 @@ def test_systems_lists_dimensions_and_horizons(capsys):
 @pytest.mark.parametrize("data,field", [
     ({"model": {"widht": 64}}, "unknown field 'model.widht' (allowed: width, depth"),
     ({"model": {"width": -5}}, "model.width must be an integer >= 1, got -5"),
+    ({"model": {"boundary_feature": 1}}, "model.boundary_feature must be true or false, got 1"),
+    ({"mpc": {"trajectory_labels": "yes"}}, "mpc.trajectory_labels must be true or false, got 'yes'"),
     ({"system": "dubins7d"}, "system must be one of"),
     ({"train": {"lr": "fast"}}, "train.lr must be a positive number"),
     ({"train": {"lr_decay": "step"}}, "train.lr_decay must be one of none, cosine, linear"),

@@ -72,6 +72,34 @@ def test_value_and_grads_match_finite_differences():
             np.testing.assert_allclose(dx[:, i], fd, rtol=1e-5, atol=1e-6)
 
 
+def test_boundary_feature_reads_l_and_keeps_the_boundary_condition_and_derivatives():
+    """model.boundary_feature: l(x) is the network's last input, V(x, 0) = l(x) still holds exactly, and the
+    derivatives (through the l input too) match finite differences."""
+    system = make_system("dubins6d")
+    with enable_x64():
+        model = ValueModel.build(system, width=32, depth=2, sine_impl="builtin", boundary_feature=True)
+        params = jax.tree_util.tree_map(lambda a: a.astype(jnp.float64), model.init(jax.random.PRNGKey(3)))
+        assert params[0][0].shape == (1 + system.encoding_dim + 1, 32)
+        xs = system.sample_states(jax.random.PRNGKey(4), 8, jnp.float64)
+        z = jax.vmap(model.network_input)(xs, jnp.full(8, 1.0))
+        np.testing.assert_allclose(z[:, -1], system.batch_boundary(xs), rtol=1e-12)
+        np.testing.assert_allclose(model.batch_value(params, xs, jnp.zeros(8)), system.batch_boundary(xs), atol=1e-12)
+        plain = ValueModel.build(system, width=32, depth=2, sine_impl="builtin")
+        assert plain.network.in_dim == model.network.in_dim - 1
+        taus = jnp.linspace(0.1, 2.9, 8)
+        _, dtau, dx = model.value_and_grads(params, xs, taus)
+        h = 1e-6
+        fd_tau = (model.batch_value(params, xs, taus + h) - model.batch_value(params, xs, taus - h)) / (2 * h)
+        np.testing.assert_allclose(dtau, fd_tau, rtol=1e-5, atol=1e-6)
+        for i in range(system.state_dim):
+            e = jnp.zeros(system.state_dim).at[i].set(h)
+            fd = (model.batch_value(params, xs + e, taus) - model.batch_value(params, xs - e, taus)) / (2 * h)
+            np.testing.assert_allclose(dx[:, i], fd, rtol=1e-5, atol=1e-6)
+        # The network reads the l input: moving it alone moves the output.
+        z0 = model.network_input(xs[0], 1.0)
+        assert abs(float(model.network.apply(params, z0.at[-1].add(0.1)) - model.network.apply(params, z0))) > 1e-4
+
+
 def _analytic_case(u_max, d_max):
     """Integrator1D values in closed form, away from x = 0 (|x| > rate * tau)."""
     s = Integrator1D(u_max=u_max, d_max=d_max, radius=0.5)

@@ -87,6 +87,11 @@ def _devices(name, v):
         return f"{name} must be 'all' or an integer >= 1, got {v!r}"
 
 
+def _boolean(name, v):
+    if not isinstance(v, bool):  # 1 == True, so _one_of((True, False)) would let 1 and 0.0 through
+        return f"{name} must be true or false, got {v!r}"
+
+
 def _one_of(options):
     def check(name, v):
         if v not in options:
@@ -103,6 +108,8 @@ class ModelConfig:
     omega0: float = field(default=30.0, metadata={"check": _positive_float})
     bc_scale: float = field(default=1.0, metadata={"check": _positive_float})
     sine: str = field(default="auto", metadata={"check": _one_of(SINE_IMPLS)})
+    # Feed l(x) to the network as one more input (madr.value.model); false is DeepReach's input.
+    boundary_feature: bool = field(default=False, metadata={"check": _boolean})
 
 
 @dataclass
@@ -150,7 +157,7 @@ class MPCConfig:
     temperature: float = field(default=0.1, metadata={"check": _positive_float})
     std_decay: float = field(default=0.7, metadata={"check": _decay})
     opponent_time: str = field(default="curriculum", metadata={"check": _one_of(("curriculum", "remaining"))})
-    trajectory_labels: bool = field(default=True, metadata={"check": _one_of((True, False))})
+    trajectory_labels: bool = field(default=True, metadata={"check": _boolean})
     dataset_size: int = field(default=20_000, metadata={"check": _int_at_least(1)})
     chunk: int = field(default=500, metadata={"check": _int_at_least(1)})
     refresh_tau: float = field(default=0.2, metadata={"check": _positive_float})

@@ -2,6 +2,11 @@
 
 ``V(x, tau) = l(x) + bc_scale * tau * NN(tau / T, encode(x))``, with
 ``tau = T - t`` the time-to-go in seconds, so ``V(x, 0) = l(x)`` exactly.
+With ``boundary_feature`` the network also reads ``l(x)`` itself,
+``NN(tau / T, encode(x), l(x))``: a failure set that is a minimum of several
+parts (a capture disc and arena walls) puts the kinks of ``l`` into
+``(V - l) / tau``, and a smooth network of a kinked input represents them
+where one of ``x`` alone has to build them from sines.
 ``value_and_grads`` returns ``V``, ``dV/dtau`` and ``grad_x V`` from one
 forward and one backward pass.
 """
@@ -21,18 +26,27 @@ class ValueModel:
     system: System
     network: SineNetwork
     bc_scale: float = 1.0
+    boundary_feature: bool = False
 
     @classmethod
     def build(cls, system: System, width: int = 512, depth: int = 3, omega0: float = 30.0,
-              bc_scale: float = 1.0, sine_impl: str = "auto") -> "ValueModel":
-        net = SineNetwork(1 + system.encoding_dim, width, depth, omega0, sine_impl)
-        return cls(system, net, bc_scale)
+              bc_scale: float = 1.0, sine_impl: str = "auto", boundary_feature: bool = False) -> "ValueModel":
+        net = SineNetwork(cls.input_dim(system, boundary_feature), width, depth, omega0, sine_impl)
+        return cls(system, net, bc_scale, boundary_feature)
+
+    @staticmethod
+    def input_dim(system: System, boundary_feature: bool = False) -> int:
+        """Network inputs: tau / T, ``encode(x)`` and, with ``boundary_feature``, ``l(x)``."""
+        return 1 + system.encoding_dim + int(boundary_feature)
 
     def init(self, key):
         return self.network.init(key)
 
     def network_input(self, x, tau):
-        return jnp.concatenate([jnp.reshape(tau / self.system.horizon, (1,)).astype(x.dtype), self.system.encode(x)])
+        parts = [jnp.reshape(tau / self.system.horizon, (1,)).astype(x.dtype), self.system.encode(x)]
+        if self.boundary_feature:
+            parts.append(jnp.reshape(self.system.boundary(x), (1,)).astype(x.dtype))
+        return jnp.concatenate(parts)
 
     def value(self, params, x, tau):
         """V at one state ``x`` (n,) and time-to-go ``tau`` (scalar)."""
