@@ -49,6 +49,8 @@ def test_evaluate_filter_table_and_figure(tiny_run, capsys):
     rows = out["table"]["value"]
     assert set(rows) == {"nominal", "least-restrictive", "minimal-change", "value"}
     assert 0 <= rows["minimal-change"]["intervention_share"] <= 1 and "intervention_share" not in rows["nominal"]
+    for r in rows.values():
+        assert 0 <= r["failed_outside"] <= min(r["left_domain"], 1 - r["safety_rate"] + 1e-9)
     assert out["meta"]["strongest_adversary"] in ("value", "zero")
     assert out["meta"]["lookahead"] == pytest.approx(out["meta"]["dt"]) and "ahead" in out["meta"]["filters"][
         "least-restrictive"]

@@ -7,7 +7,7 @@ import pytest
 from madr.filters import least_restrictive, minimal_change, project_halfspace
 from madr.sets import Ball, Box
 from madr.simulate import simulate
-from madr.systems import Integrator1D, Point2D
+from madr.systems import Integrator1D, Point2D, make_system
 
 
 def _brute(u0, a, b, s, key, m=200_000):
@@ -140,3 +140,22 @@ def test_bad_filter_arguments():
         minimal_change(system, value, nominal, rate=0.0)
     with pytest.raises(ValueError, match="lookahead must be >= 0"):
         least_restrictive(system, value, nominal, lookahead=-0.1)
+
+
+def test_in_domain_and_domain_exits_before_the_end():
+    """A run counts as having left the domain only if it left the sampling box at or before its failure step;
+    periodic angles never leave it."""
+    from madr.evaluate.filtering import left_domain
+
+    s = make_system("dubins6d")
+    centre = np.asarray(s.sampling_box.center, np.float32)
+    spun, away = centre.copy(), centre.copy()
+    spun[2] = 10.0                               # evader heading, an angle dim
+    away[3] = s.sampling_box.hi[3] + 0.1         # pursuer beyond the box in x
+    np.testing.assert_array_equal(np.asarray(s.in_domain(np.stack([centre, spun, away]))), [True, True, False])
+    xs = np.repeat(centre[None, None], 5, axis=0).repeat(3, axis=1)    # (steps + 1 = 5, B = 3, 6)
+    xs[3:, 0] = away                             # run 0 leaves at step 3, never fails
+    xs[3:, 1] = away                             # run 1 leaves at step 3 but failed at step 2 (t = 0.2 s)
+    xs[4, 2] = away                              # run 2 leaves at step 4 and fails there
+    left = left_domain(s, xs, np.array([np.inf, 0.2, 0.4]), dt=0.1)
+    np.testing.assert_array_equal(left, [True, False, True])

@@ -5,8 +5,11 @@ task's duration (RK4, zero-order hold at the task's ``dt``). Per pair:
 ``safety_rate`` = share of runs with ``l > 0`` at every step; ``task_success``
 = share that reached the goal and stayed safe for the whole game;
 ``intervention_share`` = mean over runs of the share of steps (until the end
-or the first failure) at which the filter changed the nominal input. The
-*strongest* adversary is the one giving the unfiltered value controller its
+or the first failure) at which the filter changed the nominal input;
+``left_domain`` = share of runs whose state left the value's domain (the
+sampling box, ``System.in_domain``) before their end, where a learned value
+is extrapolation; ``failed_outside`` = share of runs that failed after
+leaving it. The *strongest* adversary is the one giving the unfiltered value controller its
 lowest safety rate (ties: lowest mean over all controllers).
 """
 from __future__ import annotations
@@ -58,6 +61,17 @@ def controllers(trained, task: Task, threshold: float = 0.0, rate: float = 1.0, 
             "value": P.value_player(trained, "evader")}
 
 
+def left_domain(system, xs: np.ndarray, failure_time: np.ndarray, dt: float) -> np.ndarray:
+    """(B,) bool: whether each recorded run ``xs`` (steps + 1, B, n) left ``system``'s domain (the sampling box)
+    at or before its last step: the failure step ``round(failure_time / dt)``, or the end if it never failed."""
+    steps = xs.shape[0] - 1
+    failed = np.isfinite(failure_time)
+    last = np.where(failed, np.minimum(np.round(np.where(failed, failure_time, 0.0) / dt), steps), steps).astype(int)
+    outside = ~np.asarray(system.in_domain(xs))
+    first_out = np.where(outside.any(0), outside.argmax(0), steps + 1)
+    return first_out <= last
+
+
 def intervention_flags(flt: F.SafetyFilter, xs: np.ndarray, dt: float) -> np.ndarray:
     """(steps, B) bool: where ``flt`` changed the nominal input along recorded states ``xs`` (steps + 1, B, n)."""
     steps = xs.shape[0] - 1
@@ -85,8 +99,10 @@ def evaluate_filters(trained, task: Task, adversaries: dict, n: int = 100, seed:
         res = simulate(trained.system, ctrls[c], adversaries[a], x0, duration, dt, record=True)
         safe = np.isinf(res.failure_time)
         reached = task.reached(res.xs).any(axis=0)
+        left = left_domain(trained.system, res.xs, res.failure_time, dt)
         row = {"safety_rate": float(safe.mean()), "task_success": float((safe & reached).mean()),
-               "reached_goal": float(reached.mean()), "wall_s": time.perf_counter() - t0}
+               "reached_goal": float(reached.mean()), "left_domain": float(left.mean()),
+               "failed_outside": float((left & ~safe).mean()), "wall_s": time.perf_counter() - t0}
         flags = None
         if isinstance(ctrls[c], F.SafetyFilter):
             flags = intervention_flags(ctrls[c], res.xs, dt)
@@ -107,11 +123,12 @@ def evaluate_filters(trained, task: Task, adversaries: dict, n: int = 100, seed:
 
 
 def table_markdown(result: dict) -> str:
-    lines = ["| adversary | controller | safety rate | task success | reached goal | intervention share |",
-             "|---|---|---:|---:|---:|---:|"]
+    lines = ["| adversary | controller | safety rate | task success | reached goal | intervention share | "
+             "left domain | failed outside |", "|---|---|---:|---:|---:|---:|---:|---:|"]
     for a, rows in result["table"].items():
         for c, r in rows.items():
             share = f"{100 * r['intervention_share']:.1f}%" if "intervention_share" in r else "-"
             lines.append(f"| {a} | {c} | {100 * r['safety_rate']:.1f}% | {100 * r['task_success']:.1f}% | "
-                         f"{100 * r['reached_goal']:.1f}% | {share} |")
+                         f"{100 * r['reached_goal']:.1f}% | {share} | {100 * r['left_domain']:.1f}% | "
+                         f"{100 * r['failed_outside']:.1f}% |")
     return "\n".join(lines)

@@ -170,6 +170,14 @@ class System:
             return x
         return jnp.where(self._angle_mask, wrap_angle(x), x)
 
+    def in_domain(self, xs, atol: float = 1e-6):
+        """Whether states (..., n) lie in the sampling box, the domain a learned value was trained on (an angle
+        dim, periodic, is always inside). Outside it a network's value and gradient are extrapolation."""
+        lo = np.where(self._angle_mask, -np.inf, self.sampling_box.lo) - atol
+        hi = np.where(self._angle_mask, np.inf, self.sampling_box.hi) + atol
+        xs = jnp.asarray(xs)
+        return jnp.all((xs >= jnp.asarray(lo, xs.dtype)) & (xs <= jnp.asarray(hi, xs.dtype)), axis=-1)
+
     # ----- network input ------------------------------------------------------
     @property
     def encoding_dim(self) -> int:
