@@ -157,5 +157,7 @@ def test_in_domain_and_domain_exits_before_the_end():
     xs[3:, 0] = away                             # run 0 leaves at step 3, never fails
     xs[3:, 1] = away                             # run 1 leaves at step 3 but failed at step 2 (t = 0.2 s)
     xs[4, 2] = away                              # run 2 leaves at step 4 and fails there
-    left = left_domain(s, xs, np.array([np.inf, 0.2, 0.4]), dt=0.1)
+    left, exit_t = left_domain(s, xs, np.array([np.inf, 0.2, 0.4]), dt=0.1)
     np.testing.assert_array_equal(left, [True, False, True])
+    np.testing.assert_allclose(exit_t, [0.3, 0.3, 0.4])
+    assert left_domain(s, xs[:3], np.full(3, np.inf), dt=0.1)[1].tolist() == [np.inf] * 3

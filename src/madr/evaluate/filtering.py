@@ -61,15 +61,16 @@ def controllers(trained, task: Task, threshold: float = 0.0, rate: float = 1.0, 
             "value": P.value_player(trained, "evader")}
 
 
-def left_domain(system, xs: np.ndarray, failure_time: np.ndarray, dt: float) -> np.ndarray:
-    """(B,) bool: whether each recorded run ``xs`` (steps + 1, B, n) left ``system``'s domain (the sampling box)
-    at or before its last step: the failure step ``round(failure_time / dt)``, or the end if it never failed."""
+def left_domain(system, xs: np.ndarray, failure_time: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Whether each recorded run ``xs`` (steps + 1, B, n) left ``system``'s domain (the sampling box) at or
+    before its last step (the failure step ``round(failure_time / dt)``, or the end if it never failed), (B,)
+    bool, and when it first did, (B,) seconds (inf if never)."""
     steps = xs.shape[0] - 1
     failed = np.isfinite(failure_time)
     last = np.where(failed, np.minimum(np.round(np.where(failed, failure_time, 0.0) / dt), steps), steps).astype(int)
     outside = ~np.asarray(system.in_domain(xs))
     first_out = np.where(outside.any(0), outside.argmax(0), steps + 1)
-    return first_out <= last
+    return first_out <= last, np.where(first_out <= steps, first_out * dt, np.inf)
 
 
 def intervention_flags(flt: F.SafetyFilter, xs: np.ndarray, dt: float) -> np.ndarray:
@@ -99,10 +100,11 @@ def evaluate_filters(trained, task: Task, adversaries: dict, n: int = 100, seed:
         res = simulate(trained.system, ctrls[c], adversaries[a], x0, duration, dt, record=True)
         safe = np.isinf(res.failure_time)
         reached = task.reached(res.xs).any(axis=0)
-        left = left_domain(trained.system, res.xs, res.failure_time, dt)
+        left, exit_t = left_domain(trained.system, res.xs, res.failure_time, dt)
         row = {"safety_rate": float(safe.mean()), "task_success": float((safe & reached).mean()),
                "reached_goal": float(reached.mean()), "left_domain": float(left.mean()),
-               "failed_outside": float((left & ~safe).mean()), "wall_s": time.perf_counter() - t0}
+               "failed_outside": float((left & ~safe).mean()),
+               "median_exit_s": float(np.median(exit_t[left])) if left.any() else None, "wall_s": time.perf_counter() - t0}
         flags = None
         if isinstance(ctrls[c], F.SafetyFilter):
             flags = intervention_flags(ctrls[c], res.xs, dt)
