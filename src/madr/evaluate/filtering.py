@@ -104,7 +104,8 @@ def evaluate_filters(trained, task: Task, adversaries: dict, n: int = 100, seed:
         row = {"safety_rate": float(safe.mean()), "task_success": float((safe & reached).mean()),
                "reached_goal": float(reached.mean()), "left_domain": float(left.mean()),
                "failed_outside": float((left & ~safe).mean()),
-               "median_exit_s": float(np.median(exit_t[left])) if left.any() else None, "wall_s": time.perf_counter() - t0}
+               "median_exit_s": float(np.median(exit_t[left])) if left.any() else None,
+               "wall_s": time.perf_counter() - t0}
         flags = None
         if isinstance(ctrls[c], F.SafetyFilter):
             flags = intervention_flags(ctrls[c], res.xs, dt)

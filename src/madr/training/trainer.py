@@ -36,8 +36,8 @@ def build_model(cfg: RunConfig, system: System | None = None) -> tuple[System, V
     """The system (``cfg.system`` unless given) and the value network ``cfg.model`` describes."""
     system = make_system(cfg.system, **cfg.system_params) if system is None else system
     m = cfg.model
-    model = ValueModel.build(system, width=m.width, depth=m.depth, omega0=m.omega0, bc_scale=m.bc_scale, sine_impl=m.sine,
-                            boundary_feature=m.boundary_feature)
+    model = ValueModel.build(system, width=m.width, depth=m.depth, omega0=m.omega0, bc_scale=m.bc_scale,
+                             sine_impl=m.sine, boundary_feature=m.boundary_feature)
     return system, model
 
 
@@ -196,7 +196,8 @@ class DeepReach(Method):
         step = 5 * t.batch_size * m.width * (m.depth + 1) * 4
         if t.collocation == "boundary":  # one forward pass over the candidate pool (two live layers)
             step += 2 * focus.pool_size(t.batch_size, t.collocation_pool, t.collocation_uniform_share) * m.width * 4
-        n_params = (ValueModel.input_dim(system, m.boundary_feature) + 1) * m.width + m.depth * (m.width + 1) * m.width + m.width + 1
+        n_in = ValueModel.input_dim(system, m.boundary_feature)
+        n_params = (n_in + 1) * m.width + m.depth * (m.width + 1) * m.width + m.width + 1
         labels = 0
         if MPC_PERSPECTIVES[cfg.method]:
             per = cfg.mpc.horizon_steps + 1 if cfg.mpc.trajectory_labels else 1
