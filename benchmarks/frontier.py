@@ -50,12 +50,15 @@ VARIANTS = {
     # l(x) as one more network input (model.boundary_feature), for the walls' kinks in (V - l) / tau.
     "vanilla-band-lfeat": ("vanilla", FOCUS_TRAIN + ["model.boundary_feature=true"]),
     "madr-focus-lfeat": ("madr", FOCUS_TRAIN + FOCUS_MPC + ["model.boundary_feature=true"]),
+    # The same with the paper's regression of the labels instead of the hinge.
+    "madr-near-lfeat": ("madr", FOCUS_TRAIN + ["mpc.start_states=boundary", "model.boundary_feature=true"]),
 }
 # (better, baseline): the claims the table tests, each against the vanilla with the same collocation.
 COMPARISONS = [("madr-focus", "vanilla-band"), ("madr", "vanilla"), ("vanilla-band", "vanilla"),
                ("madr-starts", "madr"), ("madr-hinge", "madr"), ("madr-band", "madr"), ("madr-focus", "madr"),
                ("madr-focus-split", "madr-focus"), ("vanilla-band-lfeat", "vanilla-band"),
-               ("madr-focus-lfeat", "madr-focus"), ("madr-focus-lfeat", "vanilla-band-lfeat")]
+               ("madr-focus-lfeat", "madr-focus"), ("madr-focus-lfeat", "vanilla-band-lfeat"),
+               ("madr-near-lfeat", "vanilla-band-lfeat"), ("madr-near-lfeat", "madr-focus-lfeat")]
 BUDGETS = ("quick", "medium")
 METRICS = ("iou", "iou_unsafe", "learned_unsafe_volume", "grid_unsafe_volume", "false_safe", "false_unsafe")
 
