@@ -1,12 +1,13 @@
-# The best configuration measured by benchmarks/frontier.py (issue 11): the
-# medium budget with the work put near the learned zero level set. Use it
-# with --method madr (with --method vanilla it is the fair vanilla: the same
-# collocation, no MPC). Medium vs quick and the 3-seed table:
+# The best configuration measured by benchmarks/frontier.py (issue 11,
+# variant madr-focus-lfeat): the medium budget with the work put near the
+# learned zero level set and l(x) as a network input. Use it with --method
+# madr (with --method vanilla it is the fair vanilla: the same collocation
+# and input, no MPC, and on Dubins it is as good). The 3-seed table:
 # benchmarks/README.md, "Value quality per CPU-minute".
 system: dubins6d
 objective: avoid
 method: vanilla
-model: {width: 128, depth: 3, omega0: 10.0, bc_scale: 1.0}
+model: {width: 128, depth: 3, omega0: 10.0, bc_scale: 1.0, boundary_feature: true}   # l(x) as an input
 train:
   steps: 15000
   batch_size: 4096
