@@ -54,6 +54,18 @@ def test_exact_boundary_condition(name):
     assert not np.allclose(v1, v0)
 
 
+def _assert_grads_match_central_differences(model, params, xs, taus, h=1e-6):
+    """``value_and_grads``' dV/dtau and grad_x V against central differences of ``batch_value`` (float64)."""
+    _, dtau, dx = model.value_and_grads(params, xs, taus)
+    fd_tau = (model.batch_value(params, xs, taus + h) - model.batch_value(params, xs, taus - h)) / (2 * h)
+    np.testing.assert_allclose(dtau, fd_tau, rtol=1e-5, atol=1e-6)
+    n = xs.shape[1]
+    for i in range(n):
+        e = jnp.zeros(n).at[i].set(h)
+        fd = (model.batch_value(params, xs + e, taus) - model.batch_value(params, xs - e, taus)) / (2 * h)
+        np.testing.assert_allclose(dx[:, i], fd, rtol=1e-5, atol=1e-6)
+
+
 def test_value_and_grads_match_finite_differences():
     system = make_system("dubins6d")
     with enable_x64():
@@ -61,15 +73,9 @@ def test_value_and_grads_match_finite_differences():
         params = jax.tree_util.tree_map(lambda a: a.astype(jnp.float64), model.init(jax.random.PRNGKey(3)))
         xs = system.sample_states(jax.random.PRNGKey(4), 8, jnp.float64)
         taus = jnp.linspace(0.1, 2.9, 8)
-        v, dtau, dx = model.value_and_grads(params, xs, taus)
+        v, _, _ = model.value_and_grads(params, xs, taus)
         np.testing.assert_allclose(v, model.batch_value(params, xs, taus), rtol=1e-12)
-        h = 1e-6
-        fd_tau = (model.batch_value(params, xs, taus + h) - model.batch_value(params, xs, taus - h)) / (2 * h)
-        np.testing.assert_allclose(dtau, fd_tau, rtol=1e-5, atol=1e-6)
-        for i in range(system.state_dim):
-            e = jnp.zeros(system.state_dim).at[i].set(h)
-            fd = (model.batch_value(params, xs + e, taus) - model.batch_value(params, xs - e, taus)) / (2 * h)
-            np.testing.assert_allclose(dx[:, i], fd, rtol=1e-5, atol=1e-6)
+        _assert_grads_match_central_differences(model, params, xs, taus)
 
 
 def test_boundary_feature_reads_l_and_keeps_the_boundary_condition_and_derivatives():
@@ -87,14 +93,7 @@ def test_boundary_feature_reads_l_and_keeps_the_boundary_condition_and_derivativ
         plain = ValueModel.build(system, width=32, depth=2, sine_impl="builtin")
         assert plain.network.in_dim == model.network.in_dim - 1
         taus = jnp.linspace(0.1, 2.9, 8)
-        _, dtau, dx = model.value_and_grads(params, xs, taus)
-        h = 1e-6
-        fd_tau = (model.batch_value(params, xs, taus + h) - model.batch_value(params, xs, taus - h)) / (2 * h)
-        np.testing.assert_allclose(dtau, fd_tau, rtol=1e-5, atol=1e-6)
-        for i in range(system.state_dim):
-            e = jnp.zeros(system.state_dim).at[i].set(h)
-            fd = (model.batch_value(params, xs + e, taus) - model.batch_value(params, xs - e, taus)) / (2 * h)
-            np.testing.assert_allclose(dx[:, i], fd, rtol=1e-5, atol=1e-6)
+        _assert_grads_match_central_differences(model, params, xs, taus)
         # The network reads the l input: moving it alone moves the output.
         z0 = model.network_input(xs[0], 1.0)
         assert abs(float(model.network.apply(params, z0.at[-1].add(0.1)) - model.network.apply(params, z0))) > 1e-4
