@@ -61,16 +61,20 @@ def controllers(trained, task: Task, threshold: float = 0.0, rate: float = 1.0, 
             "value": P.value_player(trained, "evader")}
 
 
+def last_steps(failure_time: np.ndarray, dt: float, steps: int) -> np.ndarray:
+    """(B,) int: each run's last step, the failure step ``round(failure_time / dt)`` or ``steps`` if it never
+    failed (``simulate`` plays ``steps = round(duration / dt)``)."""
+    failed = np.isfinite(failure_time)
+    return np.where(failed, np.minimum(np.round(np.where(failed, failure_time, 0.0) / dt), steps), steps).astype(int)
+
+
 def left_domain(system, xs: np.ndarray, failure_time: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Whether each recorded run ``xs`` (steps + 1, B, n) left ``system``'s domain (the sampling box) at or
-    before its last step (the failure step ``round(failure_time / dt)``, or the end if it never failed), (B,)
-    bool, and when it first did, (B,) seconds (inf if never)."""
+    before its ``last_steps`` step, (B,) bool, and when it first did, (B,) seconds (inf if never)."""
     steps = xs.shape[0] - 1
-    failed = np.isfinite(failure_time)
-    last = np.where(failed, np.minimum(np.round(np.where(failed, failure_time, 0.0) / dt), steps), steps).astype(int)
     outside = ~np.asarray(system.in_domain(xs))
     first_out = np.where(outside.any(0), outside.argmax(0), steps + 1)
-    return first_out <= last, np.where(first_out <= steps, first_out * dt, np.inf)
+    return first_out <= last_steps(failure_time, dt, steps), np.where(first_out <= steps, first_out * dt, np.inf)
 
 
 def intervention_flags(flt: F.SafetyFilter, xs: np.ndarray, dt: float) -> np.ndarray:
@@ -110,8 +114,7 @@ def evaluate_filters(trained, task: Task, adversaries: dict, n: int = 100, seed:
         if isinstance(ctrls[c], F.SafetyFilter):
             flags = intervention_flags(ctrls[c], res.xs, dt)
             steps = flags.shape[0]
-            fail_t = np.where(safe, duration, res.failure_time)
-            end = np.minimum(np.round(fail_t / dt).astype(int), steps)
+            end = last_steps(res.failure_time, dt, steps)
             live = np.arange(steps)[:, None] < np.maximum(end, 1)[None]
             row["intervention_share"] = float(np.mean((flags & live).sum(0) / live.sum(0)))
         table[a][c] = row

@@ -173,10 +173,9 @@ class System:
     def in_domain(self, xs, atol: float = 1e-6):
         """Whether states (..., n) lie in the sampling box, the domain a learned value was trained on (an angle
         dim, periodic, is always inside). Outside it a network's value and gradient are extrapolation."""
-        lo = np.where(self._angle_mask, -np.inf, self.sampling_box.lo) - atol
-        hi = np.where(self._angle_mask, np.inf, self.sampling_box.hi) + atol
         xs = jnp.asarray(xs)
-        return jnp.all((xs >= jnp.asarray(lo, xs.dtype)) & (xs <= jnp.asarray(hi, xs.dtype)), axis=-1)
+        centre = jnp.asarray(self.sampling_box.center, xs.dtype)
+        return self.sampling_box.contains(jnp.where(self._angle_mask, centre, xs), atol)
 
     # ----- network input ------------------------------------------------------
     @property
