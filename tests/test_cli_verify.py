@@ -43,7 +43,7 @@ def test_verify_bad_arguments_are_one_line(tiny_run, capsys, argv, msg):
 
 def test_evaluate_filter_table_and_figure(tiny_run, capsys):
     code = main(["evaluate", "filter", str(tiny_run), "--n", "3", "--adversary", "value,zero", "--duration", "0.5",
-                 "--lookahead", "dt", "--json", "--no-progress", "--out", str(tiny_run / "f")])
+                 "--lookahead", "dt", "--trust", "box", "--json", "--no-progress", "--out", str(tiny_run / "f")])
     assert code == 0
     out = json.loads(capsys.readouterr().out)
     rows = out["table"]["value"]
@@ -54,10 +54,14 @@ def test_evaluate_filter_table_and_figure(tiny_run, capsys):
     assert out["meta"]["strongest_adversary"] in ("value", "zero")
     assert out["meta"]["lookahead"] == pytest.approx(out["meta"]["dt"]) and "ahead" in out["meta"]["filters"][
         "least-restrictive"]
+    assert out["meta"]["trust"] == "box"
+    assert all("outside the value's domain" in d for d in out["meta"]["filters"].values())
     assert (tiny_run / "f" / "filter_games.png").stat().st_size > 0
 
 
-def test_evaluate_filter_bad_lookahead(tiny_run, capsys):
-    code = main(["evaluate", "filter", str(tiny_run), "--lookahead", "soon", "--no-progress"])
+@pytest.mark.parametrize("argv,msg", [(["--lookahead", "soon"], "--lookahead must be 'dt' or seconds >= 0"),
+                                      (["--trust", "anywhere"], "--trust")])
+def test_evaluate_filter_bad_arguments(tiny_run, capsys, argv, msg):
+    code = main(["evaluate", "filter", str(tiny_run), *argv, "--no-progress"])
     err = capsys.readouterr().err.strip()
-    assert code == 2 and len(err.splitlines()) == 1 and "--lookahead must be 'dt' or seconds >= 0" in err
+    assert code == 2 and len(err.splitlines()) == 1 and msg in err

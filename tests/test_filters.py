@@ -161,3 +161,21 @@ def test_in_domain_and_domain_exits_before_the_end():
     np.testing.assert_array_equal(left, [True, False, True])
     np.testing.assert_allclose(exit_t, [0.3, 0.3, 0.4])
     assert left_domain(s, xs[:3], np.full(3, np.inf), dt=0.1)[1].tolist() == [np.inf] * 3
+
+
+@pytest.mark.parametrize("kind", ["least-restrictive", "minimal-change"])
+def test_filters_play_u_star_outside_the_domain_they_trust(kind):
+    """With ``domain`` a filter keeps the nominal input only where the value is trusted: at x = 1.0 (inside the
+    box, V = 0.5, nominal kept) it does, at the same V mirrored outside a box of half-width 0.8 it plays u*."""
+    system, value, nominal = _stronger_control()
+    inside = lambda x: jnp.abs(x[0]) <= 0.8
+    make = (lambda d: least_restrictive(system, value, nominal, threshold=0.1, domain=d)) \
+        if kind == "least-restrictive" else (lambda d: minimal_change(system, value, nominal, rate=8.0, domain=d))
+    xs = jnp.array([[0.75], [1.0], [-1.0]])
+    _, hit_all = make(None).decide(xs, 0.0)
+    u, hit = make(inside).decide(xs, 0.0)
+    assert not np.asarray(hit_all).any()            # V = 0.25, 0.5, 0.5: every filter keeps the nominal input
+    assert np.array_equal(np.asarray(hit), [False, True, True])
+    assert np.allclose(np.asarray(u)[:, 0], [-1.0, 1.0, -1.0])  # nominal, then u* away from the failure set
+    assert "outside the value's domain" in make(inside).description
+    assert "outside" not in make(None).description

@@ -53,6 +53,26 @@ def test_b3_is_the_third_column_of_the_rotation_matrix():
         np.testing.assert_allclose(np.asarray(rv), R @ v, atol=1e-5)
 
 
+def test_quadrotor_flight_envelope_is_the_min_of_its_parts():
+    """With speed and altitude limits, l is the smallest of clearance, speed margin and altitude margin (brute
+    force over sampled states), the reference l where both margins are slack, and every safe state is in the
+    sampling box; limits outside the box are refused."""
+    plain, env = Quadrotor13D(), Quadrotor13D(speed_limit=4.0, altitude_limit=2.0)
+    x = np.asarray(env.sample_states(jax.random.PRNGKey(3), 4096))
+    clear = np.asarray(plain.batch_boundary(jnp.asarray(x)))
+    want = np.minimum(clear, np.minimum(4.0 - np.linalg.norm(x[:, 7:10], axis=1), 2.0 - np.abs(x[:, 2])))
+    got = np.asarray(env.batch_boundary(jnp.asarray(x)))
+    np.testing.assert_allclose(got, want, atol=1e-5)
+    assert (got < clear - 1e-3).any() and (got == clear).any()
+    safe = x[got > 0]
+    assert len(safe) and np.all(np.linalg.norm(safe[:, 7:10], axis=1) < 4.0) and np.all(np.abs(safe[:, 2]) < 2.0)
+    assert Quadrotor13D(speed_limit=5.0).speed_limit == 5.0 and plain.speed_limit is None
+    with pytest.raises(ValueError, match=r"speed_limit must be in \(0, 5\] m/s"):
+        Quadrotor13D(speed_limit=6.0)
+    with pytest.raises(ValueError, match=r"altitude_limit must be in \(0, 3\] m"):
+        Quadrotor13D(altitude_limit=0.0)
+
+
 def test_quadrotor_clearance_and_encoding():
     s = Quadrotor13D()
     level = np.zeros(13)

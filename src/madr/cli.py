@@ -483,6 +483,8 @@ def cmd_evaluate_filter(args) -> int:
             raise ValueError
     except ValueError:
         raise C.ConfigError(f"--lookahead must be 'dt' or seconds >= 0, got {args.lookahead}") from None
+    if args.trust not in Fe.TRUST:
+        raise C.ConfigError(f"--trust must be one of {', '.join(Fe.TRUST)}, got {args.trust!r}")
     trained = load_value(args.run)
     if not hasattr(trained, "model"):
         raise C.ConfigError(f"a safety filter needs a learned value; {args.run} is a {trained.config.method} run")
@@ -496,7 +498,7 @@ def cmd_evaluate_filter(args) -> int:
         raise C.ConfigError(str(exc)) from None
     result, games = Fe.evaluate_filters(trained, task, advs, n=args.n, seed=args.seed, threshold=args.threshold,
                                         rate=args.rate, duration=args.duration, dt=args.dt,
-                                        progress=not args.no_progress, lookahead=lookahead)
+                                        progress=not args.no_progress, lookahead=lookahead, trust=args.trust)
     out = Path(args.out) if args.out else Path(args.run) / "filter"
     out.mkdir(parents=True, exist_ok=True)
     strongest = result["meta"]["strongest_adversary"]
@@ -592,6 +594,9 @@ def build_parser() -> argparse.ArgumentParser:
     ef.add_argument("--rate", type=float, default=1.0, help="minimal-change filter: dV/dt >= -rate (V - threshold)")
     ef.add_argument("--lookahead", default="0", help="least-restrictive filter: also require V > threshold after "
                     "holding the nominal input this long against d* (seconds, or 'dt' for the game's step; default 0)")
+    ef.add_argument("--trust", default="everywhere",
+                    help="where the filters believe the value: everywhere (default), or only inside the sampling "
+                    "box it was trained on (outside it they play the value's u*)")
     ef.add_argument("--duration", type=float, help="seconds (default: the task's)")
     ef.add_argument("--dt", type=float, help="seconds (default: the task's)")
     _mpc_arguments(ef)

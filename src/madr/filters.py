@@ -26,6 +26,12 @@ paper's policies.
   constraint, found exactly on the piecewise-linear path; for a ``Ball`` it
   is closed form (halfspace, ball, or the circle where both are active).
   Where no input meets the constraint the filter plays ``argmax_u a . u``.
+
+Both take ``domain(x) -> bool`` (for example ``system.in_domain``, the box
+the value was trained on): where it is false the value's ``V > threshold``
+is extrapolation, not evidence, so the filter does not hand control to the
+nominal policy there and plays the value's optimal input (``u*``, which is
+``argmax_u a . u`` as well). ``None`` trusts the value everywhere.
 """
 from __future__ import annotations
 
@@ -105,10 +111,20 @@ class SafetyFilter:
         return self.decide(xs, t)[0]
 
 
+def _trusted(domain: Callable | None, x):
+    return jnp.asarray(True) if domain is None else jnp.asarray(domain(x))
+
+
+def _domain_note(domain) -> str:
+    return "" if domain is None else "; u* outside the value's domain"
+
+
 def least_restrictive(system: System, value: Callable, nominal: Callable, threshold: float = 0.0,
-                      tau: float | None = None, lookahead: float = 0.0) -> SafetyFilter:
+                      tau: float | None = None, lookahead: float = 0.0,
+                      domain: Callable | None = None) -> SafetyFilter:
     """Nominal input where ``V(x, tau) > threshold`` (and, if ``lookahead`` > 0 s, where V stays above it after
-    holding the nominal input that long against ``d*(x)``), the value's optimal input u* elsewhere."""
+    holding the nominal input that long against ``d*(x)``) and ``domain(x)`` holds, the value's optimal input u*
+    elsewhere."""
     if not lookahead >= 0:
         raise ValueError(f"lookahead must be >= 0 (seconds), got {lookahead}")
     tau = float(system.horizon if tau is None else tau)
@@ -117,7 +133,7 @@ def least_restrictive(system: System, value: Callable, nominal: Callable, thresh
     def one(x, u_nom):
         tt = jnp.asarray(tau, x.dtype)
         v, p = vg(x, tt)
-        keep = v > threshold
+        keep = (v > threshold) & _trusted(domain, x)
         if lookahead > 0:
             ahead = integrate(system, x, u_nom, system.optimal_disturbance(x, p), lookahead)
             keep = keep & (value(ahead, tt) > threshold)
@@ -127,12 +143,14 @@ def least_restrictive(system: System, value: Callable, nominal: Callable, thresh
         return jax.vmap(one)(xs, _clip_nominal(system, nominal(xs, t)))
 
     ahead = f", {lookahead:g} s ahead" if lookahead > 0 else ""
-    return SafetyFilter(decide, "least-restrictive", f"least-restrictive, V(x, {tau:g}) > {threshold:g}{ahead}")
+    return SafetyFilter(decide, "least-restrictive",
+                        f"least-restrictive, V(x, {tau:g}) > {threshold:g}{ahead}{_domain_note(domain)}")
 
 
 def minimal_change(system: System, value: Callable, nominal: Callable, rate: float = 1.0, threshold: float = 0.0,
-                   tau: float | None = None, tol: float = 1e-6) -> SafetyFilter:
-    """The input nearest the nominal one with ``dV/dt >= -rate (V - threshold)`` against every disturbance."""
+                   tau: float | None = None, tol: float = 1e-6, domain: Callable | None = None) -> SafetyFilter:
+    """The input nearest the nominal one with ``dV/dt >= -rate (V - threshold)`` against every disturbance, where
+    ``domain(x)`` holds; the value's optimal input u* elsewhere."""
     if not rate > 0:
         raise ValueError(f"rate must be > 0 (1/s), got {rate}")
     tau = float(system.horizon if tau is None else tau)
@@ -142,7 +160,8 @@ def minimal_change(system: System, value: Callable, nominal: Callable, rate: flo
         v, p = vg(x, jnp.asarray(tau, x.dtype))
         a = system.g(x).T @ p
         b = -rate * (v - threshold) - p @ system.f(x) + system.disturbance_set.support(-(system.w(x).T @ p))
-        u = project_halfspace(u_nom, a, b, system.control_set)
+        u = jnp.where(_trusted(domain, x), project_halfspace(u_nom, a, b, system.control_set),
+                      system.optimal_control(x, p))
         scale = jnp.maximum(1.0, jnp.linalg.norm(u_nom))
         return u, jnp.linalg.norm(u - u_nom) > tol * scale
 
@@ -151,7 +170,8 @@ def minimal_change(system: System, value: Callable, nominal: Callable, rate: flo
         return jax.vmap(one)(xs, u_nom)
 
     return SafetyFilter(decide, "minimal-change",
-                        f"minimal-change, dV/dt >= -{rate:g} (V - {threshold:g}) at tau = {tau:g}")
+                        f"minimal-change, dV/dt >= -{rate:g} (V - {threshold:g}) at tau = {tau:g}"
+                        f"{_domain_note(domain)}")
 
 
 def value_of_run(trained) -> Callable:

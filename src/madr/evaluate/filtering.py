@@ -27,6 +27,7 @@ from madr.simulate import simulate
 from madr.tasks import Task
 
 CONTROLLERS = ("nominal", "least-restrictive", "minimal-change", "value")
+TRUST = ("everywhere", "box")
 
 
 def adversary_players(trained, names, mpc_samples: int = 50, mpc_iterations: int = 5, mpc_horizon_steps: int = 10,
@@ -52,12 +53,19 @@ def adversary_players(trained, names, mpc_samples: int = 50, mpc_iterations: int
     return out
 
 
-def controllers(trained, task: Task, threshold: float = 0.0, rate: float = 1.0, lookahead: float = 0.0) -> dict:
+def controllers(trained, task: Task, threshold: float = 0.0, rate: float = 1.0, lookahead: float = 0.0,
+                trust: str = "everywhere") -> dict:
+    """The four players I. ``trust``: ``everywhere``, or ``box``, where the filters play u* wherever the state
+    is outside the value's domain (``System.in_domain``)."""
+    if trust not in TRUST:
+        raise ValueError(f"trust must be one of {', '.join(TRUST)}; got {trust!r}")
     value = F.value_of_run(trained)
     s = trained.system
+    domain = s.in_domain if trust == "box" else None
     return {"nominal": task.nominal,
-            "least-restrictive": F.least_restrictive(s, value, task.nominal, threshold, lookahead=lookahead),
-            "minimal-change": F.minimal_change(s, value, task.nominal, rate, threshold),
+            "least-restrictive": F.least_restrictive(s, value, task.nominal, threshold, lookahead=lookahead,
+                                                     domain=domain),
+            "minimal-change": F.minimal_change(s, value, task.nominal, rate, threshold, domain=domain),
             "value": P.value_player(trained, "evader")}
 
 
@@ -86,15 +94,16 @@ def intervention_flags(flt: F.SafetyFilter, xs: np.ndarray, dt: float) -> np.nda
 
 def evaluate_filters(trained, task: Task, adversaries: dict, n: int = 100, seed: int = 0, threshold: float = 0.0,
                      rate: float = 1.0, duration: float | None = None, dt: float | None = None,
-                     progress: bool = True, lookahead: float = 0.0) -> tuple[dict, dict]:
+                     progress: bool = True, lookahead: float = 0.0, trust: str = "everywhere") -> tuple[dict, dict]:
     """Table (nested dicts keyed adversary -> controller -> metric) and the recorded games. ``lookahead``
-    (s): the least-restrictive filter's check of the held step (pass the game's dt for a sampled loop)."""
+    (s): the least-restrictive filter's check of the held step (pass the game's dt for a sampled loop);
+    ``trust``: where the filters believe the value (``controllers``)."""
     from tqdm.auto import tqdm
 
     duration = float(task.duration if duration is None else duration)
     dt = float(task.dt if dt is None else dt)
     x0 = task.start_states(n, seed)
-    ctrls = controllers(trained, task, threshold, rate, lookahead)
+    ctrls = controllers(trained, task, threshold, rate, lookahead, trust)
     pairs = [(a, c) for a in adversaries for c in ctrls]
     table, games = {a: {} for a in adversaries}, {}
     bar = tqdm(pairs, disable=not progress, desc="filter games", unit="pair")
@@ -122,7 +131,7 @@ def evaluate_filters(trained, task: Task, adversaries: dict, n: int = 100, seed:
     strongest = min(adversaries, key=lambda a: (table[a]["value"]["safety_rate"],
                                                 np.mean([r["safety_rate"] for r in table[a].values()])))
     meta = {"n": n, "seed": seed, "duration": duration, "dt": dt, "threshold": threshold, "rate": rate,
-            "lookahead": lookahead,
+            "lookahead": lookahead, "trust": trust,
             "task": task.name, "task_description": task.description, "strongest_adversary": strongest,
             "filters": {c: ctrls[c].description for c in ctrls if isinstance(ctrls[c], F.SafetyFilter)}}
     return {"meta": meta, "table": table}, games

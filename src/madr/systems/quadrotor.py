@@ -11,6 +11,14 @@ normal b3) and the vertical pillar of radius ``pillar_radius`` at the origin,
 ``|rho| - R - r sqrt(1 - (b3 . rho_hat)^2)`` with ``rho = (p_x, p_y)``: the
 disk's support in the direction of the pillar, a lower bound on the true
 clearance, exact as ``r / |rho| -> 0``. ``|rho|`` is smoothed at the axis.
+
+Optional flight envelope (off by default, so the reference game is
+unchanged): with ``speed_limit`` (m/s) and/or ``altitude_limit`` (m),
+``l = min(clearance, speed_limit - |v|, altitude_limit - |p_z|)``, so flying
+faster than the limit or leaving the altitude band is failure too. Both
+limits keep the safe set inside the sampling box (``|v| <= 5`` m/s,
+``|p_z| <= 3`` m), the domain a value is trained on; the reference game's
+unbounded z and v let a value's bang-bang control leave it.
 """
 from __future__ import annotations
 
@@ -51,7 +59,14 @@ class Quadrotor13D(System):
 
     def __init__(self, mass: float = 1.0, thrust_coeff: float = 1.0, gravity: float = 9.8, arm_length: float = 0.17,
                  pillar_radius: float = 0.5, thrust_min: float = -20.0, thrust_max: float = 20.0,
-                 rate_max=(8.0, 8.0, 4.0), wind_force: float = 1.0, wind_torque: float = 1.0, horizon: float = 1.0):
+                 rate_max=(8.0, 8.0, 4.0), wind_force: float = 1.0, wind_torque: float = 1.0, horizon: float = 1.0,
+                 speed_limit: float | None = None, altitude_limit: float | None = None):
+        if speed_limit is not None and not 0 < speed_limit <= 5:
+            raise ValueError(f"speed_limit must be in (0, 5] m/s (inside the sampling box), got {speed_limit}")
+        if altitude_limit is not None and not 0 < altitude_limit <= 3:
+            raise ValueError(f"altitude_limit must be in (0, 3] m (inside the sampling box), got {altitude_limit}")
+        self.speed_limit = None if speed_limit is None else float(speed_limit)
+        self.altitude_limit = None if altitude_limit is None else float(altitude_limit)
         if not mass > 0:
             raise ValueError(f"mass must be > 0 kg, got {mass}")
         if not thrust_max > thrust_min:
@@ -98,7 +113,12 @@ class Quadrotor13D(System):
         direction = jnp.stack([x[0] / rho, x[1] / rho, jnp.zeros_like(rho)])
         tilt = b3(q) @ direction
         reach = self.arm_length * jnp.sqrt(jnp.clip(1.0 - tilt**2, 0.0, 1.0) + 1e-12)
-        return rho - self.pillar_radius - reach
+        l = rho - self.pillar_radius - reach
+        if self.speed_limit is not None:
+            l = jnp.minimum(l, self.speed_limit - jnp.sqrt(jnp.sum(x[7:10] ** 2) + 1e-12))
+        if self.altitude_limit is not None:
+            l = jnp.minimum(l, self.altitude_limit - jnp.abs(x[2]))
+        return l
 
     def project(self, x):
         q = x[Q] / jnp.sqrt(jnp.sum(x[Q] ** 2) + 1e-12)
