@@ -20,8 +20,10 @@ def tiny_run(tmp_path_factory):
 
 def test_verify_writes_certificate_and_figure(tiny_run, capsys):
     code = main(["verify", str(tiny_run), "--epsilon", "0.05", "--beta", "0.01", "--n", "300", "--calibration", "200",
-                 "--tau", "0.5", "--dt", "0.1", "--json", "--no-progress", "--out", str(tiny_run / "v")])
-    out = json.loads(capsys.readouterr().out)
+                 "--tau", "0.5", "--dt", "0.1", "--json", "--out", str(tiny_run / "v")])
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)  # with progress on, stdout is still only the JSON: progress goes to stderr
+    assert "calibration:" in captured.err
     assert code == (0 if out["certified"] else 1)
     assert out["n"] == 300 and 0 <= out["k"] <= 300 and out["delta"] >= 0
     assert out["certified_volume"] <= out["uncorrected_volume"]

@@ -28,6 +28,7 @@ choice of ``delta``):
 """
 from __future__ import annotations
 
+import sys
 import time
 from typing import Callable
 
@@ -141,7 +142,8 @@ def certify(system: System, value_batch: Callable, control: Callable, adversary:
     pool_v, pool_bad = v_cal, bad_cal
     delta = choose_level(pool_v, pool_bad, 0.0, n, k_allowed)
     if progress:
-        bar.write(f"calibration: {int(bad_cal.sum())} of {n_cal} states from V >= 0 fail; first level {delta:.4g}")
+        bar.write(f"calibration: {int(bad_cal.sum())} of {n_cal} states from V >= 0 fail; first level {delta:.4g}",
+                  file=sys.stderr)  # progress, like the bar: stdout stays the result (``--json``)
     records, certified = [], False
     for a in range(attempts):
         if a:
@@ -154,7 +156,7 @@ def certify(system: System, value_batch: Callable, control: Callable, adversary:
         records.append({"delta": delta, "k": k, "n": n, "epsilon_hat": eps_hat})
         if progress:
             bar.write(f"attempt {a + 1}: delta {delta:.4g}, k {k} of {n}, epsilon_hat {eps_hat:.3g} "
-                      f"({'certified' if eps_hat <= epsilon else 'not yet'})")
+                      f"({'certified' if eps_hat <= epsilon else 'not yet'})", file=sys.stderr)
         if eps_hat <= epsilon:
             certified = True
             break
