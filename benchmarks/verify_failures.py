@@ -30,24 +30,16 @@ import numpy as np
 
 from madr.evaluate.verify import closed_loop, sample_level_set
 from madr.grid import GridSolution, lifted_value
-from madr.integrate import integrate
+from madr.policies import lookahead_policy
 from madr.simulate import simulate
 from madr.training import load_value
 
 
 def lookahead_evader(trained, hold: float, duration: float):
-    """Player I: argmax over u in {lo, 0-ish mid, hi} of min over d in {lo, mid, hi} of V(x(h), tau - t - h)."""
+    """``policies.lookahead_policy`` for player I at the remaining time-to-go after the hold."""
     s, model, params = trained.system, trained.model, trained.params
-    U = jnp.linspace(s.control_set.lo, s.control_set.hi, 3)
-    D = jnp.linspace(s.disturbance_set.lo, s.disturbance_set.hi, 3)
-
-    def one(x, t):
-        tau = jnp.clip(duration - t - hold, 0.0, s.horizon)
-        nxt = lambda u, d: model.value(params, integrate(s, x, u, d, hold), tau)
-        worst = jax.vmap(lambda u: jnp.min(jax.vmap(lambda d: nxt(u, d))(D)))(U)
-        return U[jnp.argmax(worst)]
-
-    return lambda xs, t: jax.vmap(lambda x: one(x, t))(xs)
+    value = lambda x, t: model.value(params, x, jnp.clip(duration - t - hold, 0.0, s.horizon))
+    return lookahead_policy(s, value, "evader", hold)
 
 
 def failure_kinds(system, xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

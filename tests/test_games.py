@@ -71,6 +71,36 @@ def test_grid_players_agree_with_the_grid_value(relative_grid):
     assert np.isfinite(r_passive.failure_time).mean() > np.isfinite(r_safe.failure_time).mean()
 
 
+def test_input_lattice_and_lookahead_minimax_against_brute_force():
+    """The lattice holds a box's corners and centre; the lookahead evader maximises, over the lattice, the
+    worst next value over the other side's lattice (brute force with the closed-form 1D step x + (u + d) h),
+    and the pursuer minimises the best; both push the right way on V = |x| - r."""
+    from madr.sets import Box
+    from madr.systems import Integrator1D
+
+    lat = np.asarray(P.input_lattice(Box([-1.0, 0.0], [1.0, 2.0]), 3))
+    assert lat.shape == (9, 2) and {tuple(r) for r in lat} >= {(-1.0, 0.0), (1.0, 2.0), (0.0, 1.0)}
+    with pytest.raises(ValueError, match="exceed 729; use fewer levels"):
+        P.input_lattice(Box([-1.0] * 7, [1.0] * 7), 3)
+    s = Integrator1D(u_max=1.0, d_max=0.5, radius=0.5)
+    h = 0.1
+    value = lambda x, t: jnp.abs(x[0]) - s.radius + 0.3 * jnp.sin(3.0 * x[0])  # not monotone: the choice matters
+    xs = np.linspace(-2.0, 2.0, 41, dtype=np.float32)[:, None]
+    u = np.asarray(P.lookahead_policy(s, value, "evader", h)(jnp.asarray(xs), 0.0))[:, 0]
+    d = np.asarray(P.lookahead_policy(s, value, "pursuer", h)(jnp.asarray(xs), 0.0))[:, 0]
+    cu, cd = np.array([-1.0, 0.0, 1.0]), np.array([-0.5, 0.0, 0.5])
+    v = lambda x: np.abs(x) - s.radius + 0.3 * np.sin(3.0 * x)
+    nxt = v(xs[:, :, None] + (cu[None, :, None] + cd[None, None, :]) * h)  # (B, U, D)
+    np.testing.assert_allclose(nxt.min(2)[np.arange(41), np.searchsorted(cu, u)], nxt.min(2).max(1), atol=1e-5)
+    np.testing.assert_allclose(nxt.max(1)[np.arange(41), np.searchsorted(cd, d)], nxt.max(1).min(1), atol=1e-5)
+    plain = lambda x, t: jnp.abs(x[0]) - s.radius
+    far = jnp.array([[1.5], [-1.5]])
+    np.testing.assert_allclose(P.lookahead_policy(s, plain, "evader", h)(far, 0.0)[:, 0], [1.0, -1.0])
+    np.testing.assert_allclose(P.lookahead_policy(s, plain, "pursuer", h)(far, 0.0)[:, 0], [-0.5, 0.5])
+    with pytest.raises(ValueError, match="hold must be > 0"):
+        P.lookahead_policy(s, plain, "evader", 0.0)
+
+
 @pytest.fixture(scope="module")
 def tiny_runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("runs")

@@ -66,6 +66,56 @@ def value_player(trained, side: str, time_to_go: str | float = "full", game_dura
     return gradient_policy(trained.system, value_gradient(trained, time_to_go, game_duration), side)
 
 
+def input_lattice(input_set, levels: int = 3, max_points: int = 729):
+    """(P, m) candidate inputs: ``levels`` evenly spaced values per dimension of a ``Box`` (its corners and,
+    for odd ``levels``, its centre), all combinations."""
+    import itertools
+
+    import numpy as np
+
+    from madr.sets import Box
+
+    if not isinstance(input_set, Box):
+        raise ValueError(f"a lookahead player needs Box input sets, got {type(input_set).__name__}")
+    if levels < 2:
+        raise ValueError(f"levels must be >= 2, got {levels}")
+    if levels ** input_set.dim > max_points:
+        raise ValueError(f"{levels}^{input_set.dim} = {levels ** input_set.dim} candidate inputs exceed "
+                         f"{max_points}; use fewer levels")
+    axes = [np.linspace(lo, hi, levels) for lo, hi in zip(input_set.lo, input_set.hi)]
+    return jnp.asarray(np.array(list(itertools.product(*axes)), np.float32))
+
+
+def lookahead_policy(system: System, value: Callable, side: str, hold: float, levels: int = 3) -> Callable:
+    """One-step minimax on the value itself rather than the sign of its gradient: hold each candidate input
+    (``input_lattice``) for ``hold`` seconds (one RK4 step) against each candidate of the other side and play
+    the one whose worst next value is best: ``argmax_u min_d V(x(hold))`` for the evader, ``argmin_d max_u``
+    for the pursuer. ``value(x, t)``: the value of one state ``hold`` seconds after a decision at game time
+    ``t`` (a fixed time-to-go, or one that falls with t). Unlike the bang-bang gradient policy it
+    does not chatter where the gradient's component along the input is near zero."""
+    from madr.integrate import integrate
+
+    _check_side(side)
+    if not hold > 0:
+        raise ValueError(f"hold must be > 0 seconds, got {hold}")
+    U, D = input_lattice(system.control_set, levels), input_lattice(system.disturbance_set, levels)
+
+    def one(x, t):
+        nxt = jax.vmap(lambda u: jax.vmap(lambda d: value(integrate(system, x, u, d, hold), t))(D))(U)  # (U, D)
+        if side == "evader":
+            return U[jnp.argmax(jnp.min(nxt, axis=1))]
+        return D[jnp.argmin(jnp.max(nxt, axis=0))]
+
+    return lambda xs, t: jax.vmap(one, in_axes=(0, None))(xs, t)
+
+
+def value_lookahead_player(trained, side: str, hold: float = 0.2, levels: int = 3):
+    """``lookahead_policy`` on a learned value at the full horizon (stationary, like ``value_player``)."""
+    tau = float(trained.system.horizon)
+    return lookahead_policy(trained.system, lambda x, t: trained.model.value(trained.params, x, tau), side, hold,
+                            levels)
+
+
 def grid_player(system: System, grid: GridSolution, side: str, tau_index: int = -1, walls: bool = False):
     """Gradient of the (lifted) multilinear grid value at a stored time-to-go (default: the last).
 
