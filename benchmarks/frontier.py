@@ -10,7 +10,9 @@ sweep continues where it stopped. A budget is a preset (``quick``, ``medium``); 
 and config overrides (``VARIANTS``). Per record: the BRT metrics on the paper's slice (cell-centred
 121 x 121 x 72 lattice, tau = T = 3 s) against the 101-point grid (built if missing), and
 ``capture_vs_dp``: the capture rate (%) of the run's evader (its value's gradient at tau = T) against
-the DP pursuer from the 100 "near" initial states (0 < V_DP < 0.1, seed 0), 3 s, RK4 at dt 0.05 s.
+the DP pursuer from the 100 "near" initial states (0 < V_DP < 0.1, seed 0), 3 s, RK4 at dt 0.05 s;
+``capture_vs_dp_lookahead``: the same for the value's one-step minimax lookahead evader
+(``policies.value_lookahead_player``, hold 0.2 s), added to older records on the next run or ``--report``.
 Writes ``table.md`` (mean +- sample standard deviation per row, and the comparisons) and
 ``frontier.png`` (safe-set and unsafe-set IOU against training wall time).
 """
@@ -60,6 +62,7 @@ COMPARISONS = [("madr-focus", "vanilla-band"), ("madr", "vanilla"), ("vanilla-ba
                ("madr-focus-lfeat", "madr-focus"), ("madr-focus-lfeat", "vanilla-band-lfeat"),
                ("madr-near-lfeat", "vanilla-band-lfeat"), ("madr-near-lfeat", "madr-focus-lfeat")]
 BUDGETS = ("quick", "medium")
+LOOKAHEAD_HOLD = 0.2  # s, the lookahead evader's hold
 METRICS = ("iou", "iou_unsafe", "learned_unsafe_volume", "grid_unsafe_volume", "false_safe", "false_unsafe")
 
 
@@ -144,8 +147,27 @@ class Evaluator:
         """The grid's own evaders on the same protocol: what ``capture_vs_dp`` is for an exact value."""
         from madr.policies import grid_player
 
-        return {name: self.capture_vs_dp(grid_player(self.system, self.grid, "evader", walls=walls))
-                for name, walls in (("dp", False), ("dp-walls", True))}
+        out = {name: self.capture_vs_dp(grid_player(self.system, self.grid, "evader", walls=walls))
+               for name, walls in (("dp", False), ("dp-walls", True))}
+        from madr.policies import lookahead_policy
+
+        out["dp-walls-lookahead"] = self.capture_vs_dp(lookahead_policy(
+            self.system, lambda x, t: self.grid_walls_value(x), "evader", LOOKAHEAD_HOLD))
+        return out
+
+    def grid_walls_value(self, x):
+        """min(V_DP, the evader's wall distance) of one state at tau = T, the DP value with walls."""
+        from madr.grid import lifted_value
+
+        import jax.numpy as jnp
+
+        v = lifted_value(self.grid, x[None], -1, self.system)[0]
+        return jnp.minimum(v, self.system.arena_distance(self.system.split(x)[0]))
+
+    def lookahead_capture(self, tv) -> float:
+        from madr.policies import value_lookahead_player
+
+        return self.capture_vs_dp(value_lookahead_player(tv, "evader", LOOKAHEAD_HOLD))
 
     def record(self, run: Path, variant: str, budget: str, seed: int) -> dict:
         from madr.evaluate.brt import brt_metrics
@@ -160,6 +182,7 @@ class Evaluator:
                 "mpc_generation_s": summary.get("mpc_generation_s", 0.0),
                 **{k: m[k] for k in METRICS},
                 "capture_vs_dp": self.capture_vs_dp(value_player(tv, "evader")),
+                "capture_vs_dp_lookahead": self.lookahead_capture(tv),
                 "steps": tv.step, "resolution": m["resolution"], "tau": m["tau"]}
 
 
@@ -212,7 +235,8 @@ def table(records: list[dict]) -> str:
     g = groups(records)
     order = [(b, v) for b in BUDGETS for v in VARIANTS if (b, v) in g]
     lines = ["| budget | variant | method | seeds | wall s | safe IOU | unsafe IOU | unsafe volume (grid) | "
-             "false safe | false unsafe | capture vs DP % |", "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "false safe | false unsafe | capture vs DP % | capture, lookahead evader % |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for b, v in order:
         rs = g[(b, v)]
         col = lambda f: mean_std([r[f] for r in rs])
@@ -221,19 +245,21 @@ def table(records: list[dict]) -> str:
             f"| {b} | {v} | {rs[0]['method']} | {len(rs)} | {fmt(*col('wall_s'), 0)} | {fmt(*col('iou'), 4)} | "
             f"{fmt(*col('iou_unsafe'), 3)} | {fmt(*col('learned_unsafe_volume'), 2, 100)}% ({100 * grid_vol:.2f}%) | "
             f"{fmt(*col('false_safe'), 2, 100)}% | {fmt(*col('false_unsafe'), 2, 100)}% | "
-            f"{fmt(*col('capture_vs_dp'), 1)} |")
+            f"{fmt(*col('capture_vs_dp'), 1)} | {fmt(*col('capture_vs_dp_lookahead'), 1)} |")
     lines += ["", "Comparisons (difference of mean safe-set IOU, its standard error, and whether it exceeds two; "
                   "capture rates likewise):", "",
-              "| budget | variant | against | seeds | Δ safe IOU | SE | > 2 SE | Δ capture vs DP (pp) | SE |",
-              "|---|---|---|---|---:|---:|---|---:|---:|"]
+              "| budget | variant | against | seeds | Δ safe IOU | SE | > 2 SE | Δ capture vs DP (pp) | SE | "
+              "Δ capture, lookahead (pp) | SE |",
+              "|---|---|---|---|---:|---:|---|---:|---:|---:|---:|"]
     for b in BUDGETS:
         for a, base in COMPARISONS:
             if (b, a) in g and (b, base) in g:
                 d, se = comparison(g[(b, a)], g[(b, base)])
                 dc, sec = comparison(g[(b, a)], g[(b, base)], "capture_vs_dp")
+                dl, sel = comparison(g[(b, a)], g[(b, base)], "capture_vs_dp_lookahead")
                 verdict = "-" if math.isnan(se) else ("yes" if d > 2 * se else "no")
                 lines.append(f"| {b} | {a} | {base} | {len(g[(b, a)])} vs {len(g[(b, base)])} | {d:+.4f} | "
-                             f"{se:.4f} | {verdict} | {dc:+.1f} | {sec:.1f} |")
+                             f"{se:.4f} | {verdict} | {dc:+.1f} | {sec:.1f} | {dl:+.1f} | {sel:.1f} |")
     return "\n".join(lines)
 
 
@@ -268,14 +294,31 @@ def figure(records: list[dict], path: Path) -> None:
 def reference_rates(results: Path, evaluator: Evaluator | None = None) -> dict:
     """``reference.json`` beside the results (computed once): the DP evaders' capture rates."""
     path = results.parent / "reference.json"
-    if not path.exists():
+    if not path.exists() or "dp-walls-lookahead" not in json.loads(path.read_text()):
         from madr.files import atomic_write_text
 
         atomic_write_text(path, json.dumps((evaluator or Evaluator()).references(), indent=1) + "\n")
     return json.loads(path.read_text())
 
 
+def backfill(results: Path, evaluator: Evaluator | None = None) -> Evaluator | None:
+    """Add ``capture_vs_dp_lookahead`` to records made before it existed (their runs must still be on disk)."""
+    from madr.training import load_value
+
+    for r in load_results(results):
+        if "capture_vs_dp_lookahead" in r:
+            continue
+        evaluator = evaluator or Evaluator()
+        run = REPO / "runs" / "frontier" / r["budget"] / f"{r['variant']}_seed{r['seed']}"
+        r = {**r, "capture_vs_dp_lookahead": evaluator.lookahead_capture(load_value(run))}
+        save_results(results, [x for x in load_results(results) if key(x) != key(r)] + [r])
+        print(f"[{time.strftime('%H:%M:%S')}] lookahead capture {r['budget']} {r['variant']} seed {r['seed']}: "
+              f"{r['capture_vs_dp_lookahead']:.0f}% (gradient evader {r['capture_vs_dp']:.0f}%)", flush=True)
+    return evaluator
+
+
 def report(results: Path, evaluator: Evaluator | None = None) -> None:
+    evaluator = backfill(results, evaluator)
     records = load_results(results)
     if not records:
         raise SystemExit(f"no records in {results}")
@@ -286,7 +329,8 @@ def report(results: Path, evaluator: Evaluator | None = None) -> None:
             f"grid: 101 points, [-4, 4]^2. Means ± sample standard deviation over seeds. "
             f"Reference for the capture column, the grid's own evaders on the same states: DP (wall-free "
             f"relative value) {ref['dp']:.0f}%, DP with walls (gradient of min(V_DP, wall distance)) "
-            f"{ref['dp-walls']:.0f}%.\n\n{table(records)}\n")
+            f"{ref['dp-walls']:.0f}%, and the lookahead evader (hold {LOOKAHEAD_HOLD:g} s) on the DP value with walls "
+            f"{ref['dp-walls-lookahead']:.0f}%.\n\n{table(records)}\n")
     (results.parent / "table.md").write_text(text)
     figure(records, results.parent / "frontier.png")
     print(text)
