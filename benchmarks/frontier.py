@@ -145,24 +145,14 @@ class Evaluator:
 
     def references(self) -> dict:
         """The grid's own evaders on the same protocol: what ``capture_vs_dp`` is for an exact value."""
-        from madr.policies import grid_player
+        from madr.policies import grid_player, grid_value, lookahead_policy
 
         out = {name: self.capture_vs_dp(grid_player(self.system, self.grid, "evader", walls=walls))
                for name, walls in (("dp", False), ("dp-walls", True))}
-        from madr.policies import lookahead_policy
-
+        walls = grid_value(self.system, self.grid, walls=True)
         out["dp-walls-lookahead"] = self.capture_vs_dp(lookahead_policy(
-            self.system, lambda x, t: self.grid_walls_value(x), "evader", LOOKAHEAD_HOLD))
+            self.system, lambda x, t: walls(x), "evader", LOOKAHEAD_HOLD))
         return out
-
-    def grid_walls_value(self, x):
-        """min(V_DP, the evader's wall distance) of one state at tau = T, the DP value with walls."""
-        from madr.grid import lifted_value
-
-        import jax.numpy as jnp
-
-        v = lifted_value(self.grid, x[None], -1, self.system)[0]
-        return jnp.minimum(v, self.system.arena_distance(self.system.split(x)[0]))
 
     def lookahead_capture(self, tv) -> float:
         from madr.policies import value_lookahead_player

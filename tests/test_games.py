@@ -158,6 +158,22 @@ def test_matchup_command_writes_tables_and_figures(tiny_runs, relative_grid, tmp
     assert code == 0
     long = json.loads(capsys.readouterr().out)
     assert set(long["capture_rate"]) == {"madr", "dp-walls"}
+    # Lookahead players of a run and of the grid; the grid one is lookahead_policy on grid_value.
+    code = main(["matchup", "dubins6d", "--evaders", "vanilla-lookahead,dp-walls-lookahead", "--pursuers",
+                 "dp-lookahead", "--grid", str(g), "--runs", *runs, "--n", "4", "--duration", "0.5",
+                 "--out", str(tmp_path / "look"), "--json", "--no-progress"])
+    assert code == 0
+    assert set(json.loads(capsys.readouterr().out)["capture_rate"]) == {"vanilla-lookahead", "dp-walls-lookahead"}
+    from madr.evaluate.players import LOOKAHEAD_HOLD, make_player
+
+    s6 = make_system("dubins6d")
+    xs = jnp.asarray(s6.sample_states(jax.random.PRNGKey(2), 16))
+    walls = P.grid_value(s6, relative_grid, walls=True)
+    np.testing.assert_array_equal(
+        make_player("dp-walls-lookahead", "evader", s6, relative_grid)(xs, 0.0),
+        P.lookahead_policy(s6, lambda x, t: walls(x), "evader", LOOKAHEAD_HOLD)(xs, 0.0))
+    assert main(["matchup", "dubins6d", "--evaders", "dp-lookahead", "--runs", *runs]) == 2
+    assert "player dp-lookahead needs --grid" in capsys.readouterr().err
     png = tmp_path / "games.png"
     assert main(["plot", "game", "dubins6d", "--evaders", "madr", "--pursuers", "dp,madr-follow", "--grid", str(g),
                  "--runs", *runs, "--n", "2", "--duration", "1.0", "--out", str(png), "--no-progress"]) == 0

@@ -116,12 +116,10 @@ def value_lookahead_player(trained, side: str, hold: float = 0.2, levels: int = 
                             levels)
 
 
-def grid_player(system: System, grid: GridSolution, side: str, tau_index: int = -1, walls: bool = False):
-    """Gradient of the (lifted) multilinear grid value at a stored time-to-go (default: the last).
-
-    ``walls=True`` (games with an arena) plays ``min(V_grid, evader's wall distance)`` instead: the
-    wall-free relative solution does not know the arena, so its evader may drive out of it.
-    """
+def grid_value(system: System, grid: GridSolution, tau_index: int = -1, walls: bool = False) -> Callable:
+    """``value(x)`` of one state: the (lifted) multilinear grid value at a stored time-to-go (default: the
+    last). ``walls=True`` (games with an arena): ``min(V_grid, evader's wall distance)``, since the wall-free
+    relative solution does not know the arena."""
     if walls and getattr(system, "arena", None) is None:
         raise ValueError(f"walls=True needs a game with an arena; {system.name} has none")
 
@@ -131,7 +129,12 @@ def grid_player(system: System, grid: GridSolution, side: str, tau_index: int = 
             v = jnp.minimum(v, system.arena_distance(system.split(x)[0]))
         return v
 
-    grad_one = jax.grad(value)
+    return value
+
+
+def grid_player(system: System, grid: GridSolution, side: str, tau_index: int = -1, walls: bool = False):
+    """Gradient of ``grid_value`` (walls: its evader would otherwise drive out of the arena)."""
+    grad_one = jax.grad(grid_value(system, grid, tau_index, walls))
     return gradient_policy(system, lambda xs, t: jax.vmap(grad_one)(xs), side)
 
 

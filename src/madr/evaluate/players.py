@@ -5,14 +5,19 @@
 ``madr``, ``mpc``, ``vanilla``, ``isaacs`` (a run of that method in
 ``runs``), ``madr-follow`` (pursuer; a madr avoid run and a follow run),
 ``online-mpc`` (re-plans every step with a learned avoid value), ``zero``
-and ``random``. Runs are found by their checkpoint's method and objective.
+and ``random``; ``<name>-lookahead`` for ``dp``, ``dp-walls``, ``madr``, ``mpc`` and
+``vanilla`` plays that value by one-step minimax lookahead
+(``policies.lookahead_policy``, hold ``LOOKAHEAD_HOLD`` s) instead of its gradient. Runs are found by their checkpoint's method and objective.
 Problems are ``PlayerError`` with a one-line message.
 """
 from __future__ import annotations
 
 from madr import policies as P
 
-PLAYERS = ("dp", "dp-walls", "madr", "mpc", "vanilla", "isaacs", "madr-follow", "online-mpc", "zero", "random")
+LOOKAHEAD_BASES = ("dp", "dp-walls", "madr", "mpc", "vanilla")
+PLAYERS = ("dp", "dp-walls", "madr", "mpc", "vanilla", "isaacs", "madr-follow", "online-mpc", "zero", "random",
+           *(f"{b}-lookahead" for b in LOOKAHEAD_BASES))
+LOOKAHEAD_HOLD = 0.2  # seconds each candidate input is held
 
 
 class PlayerError(ValueError):
@@ -31,6 +36,8 @@ def find_run(runs, method: str, objective: str = "avoid"):
 def make_player(name: str, side: str, system, grid=None, runs=(), eps: float = 0.02, dt: float = 0.05,
                 seed: int = 0, log=None):
     """One policy ``(xs, t) -> inputs`` for ``side`` ("evader" = control u, "pursuer" = disturbance d)."""
+    if name.endswith("-lookahead") and name.removesuffix("-lookahead") in LOOKAHEAD_BASES:
+        return _lookahead_player(name.removesuffix("-lookahead"), side, system, grid, runs)
     if name in ("dp", "dp-walls"):
         if grid is None:
             raise PlayerError(f"player {name} needs --grid")
@@ -61,6 +68,23 @@ def make_player(name: str, side: str, system, grid=None, runs=(), eps: float = 0
     if name == "random":
         return P.random_player(system, side, seed, dt)
     raise PlayerError(f"unknown player {name!r} (allowed: {', '.join(PLAYERS)})")
+
+
+def _lookahead_player(base: str, side: str, system, grid, runs):
+    try:
+        if base in ("dp", "dp-walls"):
+            if grid is None:
+                raise PlayerError(f"player {base}-lookahead needs --grid")
+            value = P.grid_value(system, grid, walls=base == "dp-walls")
+            return P.lookahead_policy(system, lambda x, t: value(x), side, LOOKAHEAD_HOLD)
+        tv = find_run(runs, base)
+        if not hasattr(tv, "model"):
+            raise PlayerError(f"player {base}-lookahead needs a learned value")
+        return P.value_lookahead_player(tv, side, LOOKAHEAD_HOLD)
+    except PlayerError:
+        raise
+    except ValueError as exc:
+        raise PlayerError(f"player {base}-lookahead: {exc}") from None
 
 
 def run_pursuer(trained, path, time_to_go="full", game_duration=None):
