@@ -29,6 +29,17 @@ def test_verify_writes_certificate_and_figure(tiny_run, capsys):
     assert out["certified_volume"] <= out["uncorrected_volume"]
     assert "closed loop" in out["guarantee"] and "value's own worst-case" in out["adversary"]
     assert (tiny_run / "v" / "certified_volume.png").stat().st_size > 0
+    assert out["policy"].startswith("value's optimal control") and out["policy"] in out["guarantee"]
+
+
+def test_verify_with_the_lookahead_policy(tiny_run, capsys):
+    """The lookahead controller certifies the same way, and the guarantee names it."""
+    code = main(["verify", str(tiny_run), "--epsilon", "0.05", "--beta", "0.01", "--n", "300", "--calibration", "100",
+                 "--tau", "0.3", "--dt", "0.1", "--policy", "lookahead", "--json", "--no-progress",
+                 "--out", str(tiny_run / "vl")])
+    out = json.loads(capsys.readouterr().out)
+    assert code == (0 if out["certified"] else 1)
+    assert "lookahead (hold 0.2 s" in out["policy"] and "lookahead" in out["guarantee"]
 
 
 @pytest.mark.parametrize("argv,msg", [
@@ -36,6 +47,7 @@ def test_verify_writes_certificate_and_figure(tiny_run, capsys):
     (["--beta", "0"], "--beta must be in (0, 1)"),
     (["--n", "1000"], "need --n >= 24113"),
     (["--n", "30000", "--adversary", "nowhere"], "--adversary: adversary must be value, mpc or a run directory"),
+    (["--n", "30000", "--policy", "greedy"], "--policy must be one of gradient, lookahead"),
 ])
 def test_verify_bad_arguments_are_one_line(tiny_run, capsys, argv, msg):
     code = main(["verify", str(tiny_run), *argv, "--no-progress"])

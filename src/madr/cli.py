@@ -372,8 +372,8 @@ def _guarantee_text(m: dict) -> str:
     return (f"guarantee: with confidence 1 - {m['beta']:g} (over the {m['n']:,} certifying samples), a state drawn "
             f"uniformly from the certified set {{x in the sampling box : V(x, {m['tau']:g}) >= {m['delta']:.4g}}} "
             f"fails (l <= 0 at a step of {m['dt']:g} s within {m['tau']:g} s) with probability at most "
-            f"{m['epsilon_hat']:.3g}, in the closed loop 'value's optimal control (remaining time-to-go, "
-            f"zero-order hold, RK4) vs {m['adversary']}'. Not covered: other adversaries, other start "
+            f"{m['epsilon_hat']:.3g}, in the closed loop '{m['policy']} (zero-order hold, RK4) vs "
+            f"{m['adversary']}'. Not covered: other adversaries, other start "
             f"distributions, states outside the sampling box, times between steps.")
 
 
@@ -400,6 +400,8 @@ def cmd_verify(args) -> int:
                             f"beta={args.beta:g} ({args.attempts} attempts): need --n >= {need}")
     if args.dt <= 0:
         raise C.ConfigError(f"--dt must be > 0 seconds, got {args.dt}")
+    if args.policy not in Vf.POLICIES:
+        raise C.ConfigError(f"--policy must be one of {', '.join(Vf.POLICIES)}, got {args.policy!r}")
     trained = load_value(args.run)
     if not hasattr(trained, "model"):
         raise C.ConfigError(f"madr verify needs a learned value; {args.run} is a {trained.config.method} run")
@@ -409,8 +411,12 @@ def cmd_verify(args) -> int:
         raise C.ConfigError(f"--tau must be in (0, {system.horizon:g}] seconds, got {tau}")
     mpc_dt = float(trained.config.mpc.dt if args.mpc_dt is None else args.mpc_dt)
     try:
+        _, policy_text = Vf.value_control(trained, tau, args.policy)
+    except ValueError as exc:
+        raise C.ConfigError(f"--policy {args.policy}: {exc}") from None
+    try:
         u, d, described = Vf.closed_loop(trained, args.adversary, tau, args.dt, args.mpc_samples, args.mpc_iterations,
-                                         args.mpc_horizon, mpc_dt, args.seed)
+                                         args.mpc_horizon, mpc_dt, args.seed, args.policy)
     except ValueError as exc:
         raise C.ConfigError(f"--adversary: {exc}") from None
     chunk = args.chunk or (1000 if args.adversary == "mpc" else 10_000)
@@ -422,6 +428,7 @@ def cmd_verify(args) -> int:
     except ValueError as exc:
         raise C.ConfigError(str(exc)) from None
     m["adversary"] = described
+    m["policy"] = policy_text
     m["run"] = str(args.run)
     if args.grid:
         from madr.grid import GridSolution
@@ -612,6 +619,8 @@ def build_parser() -> argparse.ArgumentParser:
     vf.add_argument("--n", type=int, default=100_000, help="certifying samples N")
     vf.add_argument("--calibration", type=int, help="calibration samples that choose delta (default: N)")
     vf.add_argument("--adversary", default="value", help="value | mpc | RUN_DIR (another run's player II)")
+    vf.add_argument("--policy", default="gradient", help="player I: gradient (the value's u*, default) or "
+                    "lookahead (one-step minimax on the value, 0.2 s hold; Box inputs)")
     vf.add_argument("--tau", type=float, help="time-to-go and rollout length, seconds (default: the horizon)")
     vf.add_argument("--dt", type=float, default=0.05, help="rollout step, seconds")
     vf.add_argument("--attempts", type=int, default=3, help="certification attempts (beta is split over them)")

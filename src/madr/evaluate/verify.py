@@ -3,7 +3,8 @@
 What is certified: the set ``S_delta = {x in sampling box : V(x, tau) >= delta}``
 (``tau`` = time-to-go, default the horizon T). The claim is about the
 **closed loop** "player I plays the value's optimal control ``u*(x, tau - t)``
-(zero-order hold over ``dt``, RK4), player II plays the named adversary", run
+(or, with ``policy="lookahead"``, its one-step minimax lookahead; zero-order
+hold over ``dt``, RK4), player II plays the named adversary", run
 for ``tau`` seconds, and about **states drawn uniformly from S_delta**: with
 confidence ``1 - beta`` (over the draw of the samples), the probability that
 such a state reaches ``l <= 0`` at one of the steps ``t = 0, dt, ..., tau`` is
@@ -181,9 +182,28 @@ def certify(system: System, value_batch: Callable, control: Callable, adversary:
 
 
 # ----- building the closed loop from a run ---------------------------------------------------------------------
+POLICIES = ("gradient", "lookahead")
+
+
+def value_control(trained, tau: float, policy: str = "gradient", hold: float = 0.2):
+    """(player I, description) for a game of ``tau`` seconds: ``gradient`` = the value's optimal control
+    ``u*(x, tau - t)``; ``lookahead`` = ``policies.lookahead_policy`` on ``V(., tau - t - hold)``."""
+    from madr import policies as P
+
+    if policy == "gradient":
+        return P.value_player(trained, "evader", "remaining", tau), "value's optimal control (remaining time-to-go)"
+    if policy == "lookahead":
+        s, model, params = trained.system, trained.model, trained.params
+        value = lambda x, t: model.value(params, x, jnp.clip(tau - t - hold, 0.0, s.horizon))
+        return (P.lookahead_policy(s, value, "evader", hold),
+                f"value's one-step minimax lookahead (hold {hold:g} s, remaining time-to-go)")
+    raise ValueError(f"policy must be one of {', '.join(POLICIES)}; got {policy!r}")
+
+
 def closed_loop(trained, adversary: str, tau: float, dt: float, mpc_samples: int = 50, mpc_iterations: int = 5,
-                mpc_horizon_steps: int = 10, mpc_dt: float = 0.05, seed: int = 0):
-    """(control, adversary policy, description) for ``trained``'s optimal control against ``adversary``.
+                mpc_horizon_steps: int = 10, mpc_dt: float = 0.05, seed: int = 0, policy: str = "gradient"):
+    """(control, adversary policy, description) for ``trained``'s control (``value_control``) against
+    ``adversary``.
 
     ``adversary``: ``value`` (the value's worst-case disturbance at the remaining time-to-go), ``mpc`` (the
     online adversarial sampling-based MPC of ``madr.mpc`` as player II, re-planning every step, the value as
@@ -195,7 +215,7 @@ def closed_loop(trained, adversary: str, tau: float, dt: float, mpc_samples: int
     from madr import policies as P
     from madr.evaluate.players import run_pursuer
 
-    u = P.value_player(trained, "evader", "remaining", tau)
+    u, _ = value_control(trained, tau, policy)
     if adversary == "value":
         return u, P.value_player(trained, "pursuer", "remaining", tau), "value: the value's own worst-case d*"
     if adversary == "mpc":
