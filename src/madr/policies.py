@@ -7,13 +7,16 @@ disturbance d (minimises V).
 """
 from __future__ import annotations
 
+import itertools
 from typing import Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from madr.grid import GridSolution, lifted_value
 from madr.mpc import MPC
+from madr.sets import Box
 from madr.systems.base import System
 
 SIDES = ("evader", "pursuer")
@@ -69,12 +72,6 @@ def value_player(trained, side: str, time_to_go: str | float = "full", game_dura
 def input_lattice(input_set, levels: int = 3, max_points: int = 729):
     """(P, m) candidate inputs: ``levels`` evenly spaced values per dimension of a ``Box`` (its corners and,
     for odd ``levels``, its centre), all combinations."""
-    import itertools
-
-    import numpy as np
-
-    from madr.sets import Box
-
     if not isinstance(input_set, Box):
         raise ValueError(f"a lookahead player needs Box input sets, got {type(input_set).__name__}")
     if levels < 2:

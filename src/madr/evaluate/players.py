@@ -5,9 +5,10 @@
 ``madr``, ``mpc``, ``vanilla``, ``isaacs`` (a run of that method in
 ``runs``), ``madr-follow`` (pursuer; a madr avoid run and a follow run),
 ``online-mpc`` (re-plans every step with a learned avoid value), ``zero``
-and ``random``; ``<name>-lookahead`` for ``dp``, ``dp-walls``, ``madr``, ``mpc`` and
-``vanilla`` plays that value by one-step minimax lookahead
-(``policies.lookahead_policy``, hold ``LOOKAHEAD_HOLD`` s) instead of its gradient. Runs are found by their checkpoint's method and objective.
+and ``random``; ``<name>-lookahead`` for ``dp``, ``dp-walls``, ``madr``,
+``mpc`` and ``vanilla`` plays that value by one-step minimax lookahead
+(``policies.lookahead_policy``, hold ``LOOKAHEAD_HOLD`` s) instead of its
+gradient. Runs are found by their checkpoint's method and objective.
 Problems are ``PlayerError`` with a one-line message.
 """
 from __future__ import annotations
