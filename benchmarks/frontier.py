@@ -62,7 +62,6 @@ COMPARISONS = [("madr-focus", "vanilla-band"), ("madr", "vanilla"), ("vanilla-ba
                ("madr-focus-lfeat", "madr-focus"), ("madr-focus-lfeat", "vanilla-band-lfeat"),
                ("madr-near-lfeat", "vanilla-band-lfeat"), ("madr-near-lfeat", "madr-focus-lfeat")]
 BUDGETS = ("quick", "medium")
-LOOKAHEAD_HOLD = 0.2  # s, the lookahead evader's hold
 METRICS = ("iou", "iou_unsafe", "learned_unsafe_volume", "grid_unsafe_volume", "false_safe", "false_unsafe")
 
 
@@ -145,19 +144,18 @@ class Evaluator:
 
     def references(self) -> dict:
         """The grid's own evaders on the same protocol: what ``capture_vs_dp`` is for an exact value."""
-        from madr.policies import grid_player, grid_value, lookahead_policy
+        from madr.policies import grid_lookahead_player, grid_player
 
         out = {name: self.capture_vs_dp(grid_player(self.system, self.grid, "evader", walls=walls))
                for name, walls in (("dp", False), ("dp-walls", True))}
-        walls = grid_value(self.system, self.grid, walls=True)
-        out["dp-walls-lookahead"] = self.capture_vs_dp(lookahead_policy(
-            self.system, lambda x, t: walls(x), "evader", LOOKAHEAD_HOLD))
+        out["dp-walls-lookahead"] = self.capture_vs_dp(grid_lookahead_player(self.system, self.grid, "evader",
+                                                                             walls=True))
         return out
 
     def lookahead_capture(self, tv) -> float:
         from madr.policies import value_lookahead_player
 
-        return self.capture_vs_dp(value_lookahead_player(tv, "evader", LOOKAHEAD_HOLD))
+        return self.capture_vs_dp(value_lookahead_player(tv, "evader"))
 
     def record(self, run: Path, variant: str, budget: str, seed: int) -> dict:
         from madr.evaluate.brt import brt_metrics
@@ -308,6 +306,8 @@ def backfill(results: Path, evaluator: Evaluator | None = None) -> Evaluator | N
 
 
 def report(results: Path, evaluator: Evaluator | None = None) -> None:
+    from madr.policies import LOOKAHEAD_HOLD
+
     evaluator = backfill(results, evaluator)
     records = load_results(results)
     if not records:

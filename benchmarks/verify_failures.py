@@ -28,18 +28,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from madr.evaluate.verify import closed_loop, sample_level_set
+from madr.evaluate.verify import closed_loop, sample_level_set, value_control
 from madr.grid import GridSolution, lifted_value
-from madr.policies import lookahead_policy
+from madr.policies import LOOKAHEAD_HOLD
 from madr.simulate import simulate
 from madr.training import load_value
-
-
-def lookahead_evader(trained, hold: float, duration: float):
-    """``policies.lookahead_policy`` for player I at the remaining time-to-go after the hold."""
-    s, model, params = trained.system, trained.model, trained.params
-    value = lambda x, t: model.value(params, x, jnp.clip(duration - t - hold, 0.0, s.horizon))
-    return lookahead_policy(s, value, "evader", hold)
 
 
 def failure_kinds(system, xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -56,7 +49,7 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=20_000)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--dt", type=float, default=0.05)
-    ap.add_argument("--hold", type=float, default=0.2, help="the lookahead evader's hold (s)")
+    ap.add_argument("--hold", type=float, default=LOOKAHEAD_HOLD, help="the lookahead evader's hold (s)")
     ap.add_argument("--out", default="benchmarks/verify/failures_dubins.json")
     args = ap.parse_args()
 
@@ -74,7 +67,7 @@ def main() -> None:
     v_grid = np.asarray(lifted_value(grid, jnp.asarray(xs), -1, s))
     wall0 = np.asarray(jax.vmap(lambda x: s.arena_distance(s.split(x)[0]))(jnp.asarray(xs)))
     interior = wall0 >= s.evader_speed * T
-    look = simulate(s, lookahead_evader(tr, args.hold, T), d, jnp.asarray(xs), T, args.dt)
+    look = simulate(s, value_control(tr, T, "lookahead", args.hold)[0], d, jnp.asarray(xs), T, args.dt)
     look_fail = np.isfinite(look.failure_time)
 
     share = lambda m: float(m.mean())

@@ -20,6 +20,7 @@ from madr.sets import Box
 from madr.systems.base import System
 
 SIDES = ("evader", "pursuer")
+LOOKAHEAD_HOLD = 0.2  # seconds the lookahead players hold each candidate input (their default)
 
 
 def _check_side(side: str):
@@ -106,7 +107,7 @@ def lookahead_policy(system: System, value: Callable, side: str, hold: float, le
     return lambda xs, t: jax.vmap(one, in_axes=(0, None))(xs, t)
 
 
-def value_lookahead_player(trained, side: str, hold: float = 0.2, levels: int = 3):
+def value_lookahead_player(trained, side: str, hold: float = LOOKAHEAD_HOLD, levels: int = 3):
     """``lookahead_policy`` on a learned value at the full horizon (stationary, like ``value_player``)."""
     tau = float(trained.system.horizon)
     return lookahead_policy(trained.system, lambda x, t: trained.model.value(trained.params, x, tau), side, hold,
@@ -127,6 +128,13 @@ def grid_value(system: System, grid: GridSolution, tau_index: int = -1, walls: b
         return v
 
     return value
+
+
+def grid_lookahead_player(system: System, grid: GridSolution, side: str, hold: float = LOOKAHEAD_HOLD,
+                          tau_index: int = -1, walls: bool = False, levels: int = 3):
+    """``lookahead_policy`` on ``grid_value`` (a stored time-to-go, stationary)."""
+    value = grid_value(system, grid, tau_index, walls)
+    return lookahead_policy(system, lambda x, t: value(x), side, hold, levels)
 
 
 def grid_player(system: System, grid: GridSolution, side: str, tau_index: int = -1, walls: bool = False):

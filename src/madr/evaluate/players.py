@@ -14,11 +14,11 @@ Problems are ``PlayerError`` with a one-line message.
 from __future__ import annotations
 
 from madr import policies as P
+from madr.policies import LOOKAHEAD_HOLD
 
 LOOKAHEAD_BASES = ("dp", "dp-walls", "madr", "mpc", "vanilla")
 PLAYERS = ("dp", "dp-walls", "madr", "mpc", "vanilla", "isaacs", "madr-follow", "online-mpc", "zero", "random",
            *(f"{b}-lookahead" for b in LOOKAHEAD_BASES))
-LOOKAHEAD_HOLD = 0.2  # seconds each candidate input is held
 
 
 class PlayerError(ValueError):
@@ -76,8 +76,7 @@ def _lookahead_player(base: str, side: str, system, grid, runs):
         if base in ("dp", "dp-walls"):
             if grid is None:
                 raise PlayerError(f"player {base}-lookahead needs --grid")
-            value = P.grid_value(system, grid, walls=base == "dp-walls")
-            return P.lookahead_policy(system, lambda x, t: value(x), side, LOOKAHEAD_HOLD)
+            return P.grid_lookahead_player(system, grid, side, LOOKAHEAD_HOLD, walls=base == "dp-walls")
         tv = find_run(runs, base)
         if not hasattr(tv, "model"):
             raise PlayerError(f"player {base}-lookahead needs a learned value")

@@ -40,6 +40,7 @@ import numpy as np
 from madr.batching import map_chunks
 from madr.evaluate import scenario as S
 from madr.integrate import integrate
+from madr.policies import LOOKAHEAD_HOLD
 from madr.systems.base import System
 
 ADVERSARIES = ("value", "mpc")
@@ -185,7 +186,7 @@ def certify(system: System, value_batch: Callable, control: Callable, adversary:
 POLICIES = ("gradient", "lookahead")
 
 
-def value_control(trained, tau: float, policy: str = "gradient", hold: float = 0.2):
+def value_control(trained, tau: float, policy: str = "gradient", hold: float = LOOKAHEAD_HOLD):
     """(player I, description) for a game of ``tau`` seconds: ``gradient`` = the value's optimal control
     ``u*(x, tau - t)``; ``lookahead`` = ``policies.lookahead_policy`` on ``V(., tau - t - hold)``."""
     from madr import policies as P
