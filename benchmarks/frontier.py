@@ -54,13 +54,19 @@ VARIANTS = {
     "madr-focus-lfeat": ("madr", FOCUS_TRAIN + FOCUS_MPC + ["model.boundary_feature=true"]),
     # The same with the paper's regression of the labels instead of the hinge.
     "madr-near-lfeat": ("madr", FOCUS_TRAIN + ["mpc.start_states=boundary", "model.boundary_feature=true"]),
+    # PDE times-to-go up to 1.25 T, so that tau = T is inside the trained interval (train.time_margin).
+    "vanilla-band-lfeat-margin": ("vanilla", FOCUS_TRAIN + ["model.boundary_feature=true", "train.time_margin=0.25"]),
+    "madr-focus-lfeat-margin": ("madr", FOCUS_TRAIN + FOCUS_MPC + ["model.boundary_feature=true",
+                                                                 "train.time_margin=0.25"]),
 }
 # (better, baseline): the claims the table tests, each against the vanilla with the same collocation.
 COMPARISONS = [("madr-focus", "vanilla-band"), ("madr", "vanilla"), ("vanilla-band", "vanilla"),
                ("madr-starts", "madr"), ("madr-hinge", "madr"), ("madr-band", "madr"), ("madr-focus", "madr"),
                ("madr-focus-split", "madr-focus"), ("vanilla-band-lfeat", "vanilla-band"),
                ("madr-focus-lfeat", "madr-focus"), ("madr-focus-lfeat", "vanilla-band-lfeat"),
-               ("madr-near-lfeat", "vanilla-band-lfeat"), ("madr-near-lfeat", "madr-focus-lfeat")]
+               ("madr-near-lfeat", "vanilla-band-lfeat"), ("madr-near-lfeat", "madr-focus-lfeat"),
+               ("madr-focus-lfeat-margin", "madr-focus-lfeat"), ("vanilla-band-lfeat-margin", "vanilla-band-lfeat"),
+               ("madr-focus-lfeat-margin", "vanilla-band-lfeat-margin")]
 BUDGETS = ("quick", "medium")
 METRICS = ("iou", "iou_unsafe", "learned_unsafe_volume", "grid_unsafe_volume", "false_safe", "false_unsafe")
 

@@ -83,6 +83,26 @@ def test_boundary_mpc_starts_have_small_learned_values():
     assert MPCSupervisor(uniform_cfg, model).starts(params, jax.random.PRNGKey(3), 0.5) is None
 
 
+def test_time_margin_draws_times_to_go_past_the_horizon():
+    """tau ~ U(0, (1 + m) T min(1, k / curriculum_steps)): after the curriculum, a share m / (1 + m) of the
+    PDE times lies beyond T (the horizon itself is unchanged); halfway, tau_max = (1 + m) T / 2."""
+    m = 0.25
+    cfg = config_from_dict({"system": "dubins6d", "train": {"batch_size": 20000, "curriculum_steps": 10,
+                                                            "time_margin": m}})
+    system, _ = build_model(cfg)
+    T = system.horizon
+    _, taus, tau_max = sample_batch(system, cfg.train, jnp.asarray(10))
+    taus = np.asarray(taus)
+    assert float(tau_max) == pytest.approx((1 + m) * T) and system.horizon == T
+    assert taus.min() >= 0 and taus.max() <= (1 + m) * T and taus.max() > T + 0.2 * m * T
+    assert abs(np.mean(taus > T) - m / (1 + m)) < 0.015
+    _, half, half_max = sample_batch(system, cfg.train, jnp.asarray(5))
+    assert float(half_max) == pytest.approx((1 + m) * T / 2) and float(jnp.max(half)) <= (1 + m) * T / 2
+    plain = config_from_dict({"system": "dubins6d", "train": {"batch_size": 20000, "curriculum_steps": 10}})
+    _, taus0, max0 = sample_batch(system, plain.train, jnp.asarray(10))
+    assert float(max0) == pytest.approx(T) and float(jnp.max(taus0)) <= T
+
+
 @pytest.mark.parametrize("field,value,allowed", [
     ("train.collocation", "band", "uniform, boundary"),
     ("train.collocation_band", 0, "positive"),
@@ -90,6 +110,7 @@ def test_boundary_mpc_starts_have_small_learned_values():
     ("mpc.start_states", "near", "uniform, boundary"),
     ("mpc.start_pool", 0, ">= 1"),
     ("mpc.label_loss", "l1", "regression, hinge"),
+    ("train.time_margin", -0.1, "[0, 1]"),
 ])
 def test_focus_fields_are_validated(field, value, allowed):
     section, name = field.split(".")

@@ -114,7 +114,7 @@ class ModelConfig:
 
 @dataclass
 class TrainConfig:
-    """Optimisation and curriculum; ``curriculum_steps`` is when tau_max reaches the horizon."""
+    """Optimisation and curriculum; ``curriculum_steps`` is when tau_max reaches ``(1 + time_margin) T``."""
 
     steps: int = field(default=150_000, metadata={"check": _int_at_least(1)})
     batch_size: int = field(default=65_536, metadata={"check": _int_at_least(1)})
@@ -135,6 +135,10 @@ class TrainConfig:
     collocation_band: float = field(default=0.1, metadata={"check": _positive_float})
     collocation_pool: int = field(default=4, metadata={"check": _int_at_least(1)})
     collocation_uniform_share: float = field(default=0.5, metadata={"check": _fraction})
+    # PDE times-to-go reach (1 + time_margin) T instead of T (the horizon T itself is unchanged): tau = T is
+    # then inside the trained time interval, not at its edge, where the learned tube keeps growing after the
+    # true one has stopped (benchmarks/README.md, "time margin"). MPC labels stay in [0, T].
+    time_margin: float = field(default=0.0, metadata={"check": _fraction})
 
 
 @dataclass

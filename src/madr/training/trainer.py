@@ -2,7 +2,8 @@
 
 Each step samples states uniformly in the system's sampling box and
 times-to-go ``tau ~ U(0, tau_max(k))`` with the curriculum
-``tau_max(k) = T * min(1, k / curriculum_steps)``, and takes one Adam step on
+``tau_max(k) = (1 + time_margin) T * min(1, k / curriculum_steps)`` (``train.time_margin``, default 0),
+and takes one Adam step on
 the HJI-VI residual loss (``madr.pde``), plus, for ``mpc`` and ``madr``, an
 MPC loss on labels from ``madr.training.supervision`` once the first dataset
 exists. Sampling keys are ``fold_in(PRNGKey(seed), k)``, so a run is a pure
@@ -60,7 +61,8 @@ def curriculum_tau_max(step, curriculum_steps: int, horizon: float):
 
 
 def sample_batch(system: System, cfg: TrainConfig, step, mesh=None, value=None):
-    """States in the sampling box and tau ~ U(0, tau_max(step)), from the step's own key.
+    """States in the sampling box and tau ~ U(0, tau_max(step)), from the step's own key; tau_max reaches
+    ``(1 + cfg.time_margin) T``.
 
     ``train.collocation: uniform``: uniform states. ``boundary``: the same count picked from a
     larger uniform pool by ``madr.training.focus.near_boundary`` with ``value(xs, taus)``, the
@@ -69,7 +71,7 @@ def sample_batch(system: System, cfg: TrainConfig, step, mesh=None, value=None):
     """
     key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), step)
     kx, kt = jax.random.split(key)
-    tau_max = curriculum_tau_max(step, cfg.curriculum_steps, system.horizon)
+    tau_max = curriculum_tau_max(step, cfg.curriculum_steps, system.horizon * (1.0 + cfg.time_margin))
     if cfg.collocation == "uniform":
         xs = par.shard_batch(system.sample_states(kx, cfg.batch_size), mesh)
         taus = par.shard_batch(jax.random.uniform(kt, (cfg.batch_size,)), mesh) * tau_max
