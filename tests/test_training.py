@@ -44,6 +44,25 @@ def test_learned_value_matches_closed_form_on_integrator(tmp_path):
     assert np.abs(np.asarray(tv.system.batch_boundary(xs) - tv.system.exact_value(xs, jnp.ones(400)))).max() > 0.4
 
 
+def test_time_margin_learns_the_longer_game_and_keeps_the_horizon(tmp_path):
+    """train.time_margin = 0.5: PDE times reach 1.5 T, the run's horizon stays T, and the value matches the
+    closed form both at tau = T (now inside the trained interval) and at tau = 1.25 T (the longer game)."""
+    cfg = config_from_dict({"system": "integrator1d", "model": {"width": 32, "depth": 2, "omega0": 10.0},
+                            "train": {"steps": 1500, "batch_size": 1024, "lr": 1e-3, "curriculum_steps": 750,
+                                      "checkpoint_every": 1500, "log_every": 100, "time_margin": 0.5}})
+    train(cfg, tmp_path / "run", progress=False)
+    tv = load_value(tmp_path / "run")
+    T = tv.system.horizon
+    assert T == 1.0 and tv.config.train.time_margin == 0.5
+    log = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert max(r.get("tau_max", 0.0) for r in log) == pytest.approx(1.5 * T)
+    xs = jnp.concatenate([jnp.linspace(-2.0, -0.75, 200), jnp.linspace(0.75, 2.0, 200)])[:, None]
+    for tau in (0.5, T, 1.25 * T):
+        taus = jnp.full(xs.shape[0], tau)
+        err = np.abs(np.asarray(tv.value(xs, taus) - tv.system.exact_value(xs, taus)))
+        assert err.max() < 0.03, (tau, err.max())
+
+
 def test_same_seed_same_loss_curve_and_parameters(tmp_path):
     cfg = tiny("dubins6d")
     a = train(cfg, tmp_path / "a", progress=False)
