@@ -1,8 +1,10 @@
 # The best configuration measured by benchmarks/frontier.py (issue 11,
-# variant madr-focus-lfeat): the medium budget with the work put near the
-# learned zero level set and l(x) as a network input. Use it with --method
-# madr (with --method vanilla it is the fair vanilla: the same collocation
-# and input, no MPC, and on Dubins it is as good). The 3-seed table:
+# variant madr-focus-lfeat-margin): the medium budget with the work put near
+# the learned zero level set, l(x) as a network input, and PDE times-to-go
+# up to 1.25 T so that tau = T is not at the edge of the trained interval.
+# Use it with --method madr (with --method vanilla it is the fair vanilla:
+# the same collocation, input and times, no MPC, and on Dubins it is as
+# good). The 3-seed table:
 # benchmarks/README.md, "Value quality per CPU-minute".
 system: dubins6d
 objective: avoid
@@ -20,6 +22,7 @@ train:
   checkpoint_every: 1000
   log_every: 100
   collocation: boundary        # PDE points: half uniform, half near |V_theta| small
+  time_margin: 0.25            # PDE times-to-go in [0, 1.25 T]; the horizon stays T = 3 s
 # MPC supervision (--method mpc / madr): the quick MPC (N = 50, K = 5,
 # H = 10 x 0.05 s) with 800 start states per dataset, refreshed every 0.2 s
 # of curriculum time from step 1,000 (15 datasets per perspective).
