@@ -15,14 +15,16 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
+import sys
 from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-OUT = REPO / "benchmarks" / "frontier"
-GRID = REPO / "runs" / "grid_dubins_101.npz"
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from frontier import GRID, OUT, REPO, fmt, mean_std  # noqa: E402
+
 TAUS = (0.6, 1.2, 1.8, 2.4, 2.7, 3.0)
 COLUMNS = ("learned_unsafe_volume", "iou", "iou_unsafe", "false_safe", "false_unsafe")
 
@@ -35,22 +37,16 @@ def profile(run: Path, grid, taus) -> list[dict]:
     return [brt_metrics(tv, grid, tau=t) for t in taus]
 
 
-def mean_std(x) -> str:
-    x = np.asarray(x, float)
-    return f"{x.mean():.4f} ± {x.std(ddof=1):.4f}" if x.size > 1 else f"{x.mean():.4f}"
-
-
 def table(rows: dict, taus, grid_volume: dict) -> str:
     lines = ["| variant | seeds | tau s | grid unsafe % | learned unsafe % | safe IOU | unsafe IOU | false safe % | "
              "false unsafe % |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for variant, per_seed in rows.items():
         for i, t in enumerate(taus):
             col = lambda k, s=1.0: [s * r[i][k] for r in per_seed]
-            vol = np.asarray(col("learned_unsafe_volume", 100.0))
             lines.append(
                 f"| {variant} | {len(per_seed)} | {t:g} | {100 * grid_volume[t]:.2f} | "
-                f"{vol.mean():.2f} ± {vol.std(ddof=1) if vol.size > 1 else 0:.2f} | {mean_std(col('iou'))} | "
-                f"{mean_std(col('iou_unsafe'))} | {np.mean(col('false_safe', 100.0)):.2f} | "
+                f"{fmt(*mean_std(col('learned_unsafe_volume', 100.0)), 2)} | {fmt(*mean_std(col('iou')), 4)} | "
+                f"{fmt(*mean_std(col('iou_unsafe')), 4)} | {np.mean(col('false_safe', 100.0)):.2f} | "
                 f"{np.mean(col('false_unsafe', 100.0)):.2f} |")
     return "\n".join(lines)
 
@@ -113,7 +109,7 @@ def main() -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     md = (f"# Dubins tube growth, {args.budget} budget\n\nRegenerate: `.venv/bin/python benchmarks/tube_growth.py "
           f"--budget {args.budget} --variants {args.variants} --seeds {args.seeds}`. Machine: "
-          f"{platform.machine()}, {__import__('os').cpu_count()} cores. Slice: cell-centred 121 x 121 x 72; grid: "
+          f"{platform.machine()}, {os.cpu_count()} cores. Slice: cell-centred 121 x 121 x 72; grid: "
           f"101 points, [-4, 4]^2. Means ± sample standard deviation over seeds.\n\n"
           f"{table(rows, taus, grid_volume)}\n")
     out.with_suffix(".md").write_text(md)

@@ -3,8 +3,8 @@
 Each step samples states uniformly in the system's sampling box and
 times-to-go ``tau ~ U(0, tau_max(k))`` with the curriculum
 ``tau_max(k) = (1 + m) T * min(1, k / curriculum_steps)`` (``m = train.time_margin``,
-default 0), and takes one Adam step on the HJI-VI residual loss (``madr.pde``), plus, for ``mpc`` and ``madr``, an
-MPC loss on labels from ``madr.training.supervision`` once the first dataset
+default 0), and takes one Adam step on the HJI-VI residual loss (``madr.pde``),
+plus, for ``mpc`` and ``madr``, an MPC loss on labels from ``madr.training.supervision`` once the first dataset
 exists. Sampling keys are ``fold_in(PRNGKey(seed), k)``, so a run is a pure
 function of its config: a resumed run reproduces an uninterrupted one bit for
 bit on the same machine (datasets travel in the checkpoints).
