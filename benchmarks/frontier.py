@@ -58,6 +58,10 @@ VARIANTS = {
     "vanilla-band-lfeat-margin": ("vanilla", FOCUS_TRAIN + ["model.boundary_feature=true", "train.time_margin=0.25"]),
     "madr-focus-lfeat-margin": ("madr", FOCUS_TRAIN + FOCUS_MPC + ["model.boundary_feature=true",
                                                                  "train.time_margin=0.25"]),
+    # MPC rollouts as long as the game (30 steps of 0.1 s = T = 3 s instead of 10 of 0.05 s): no label
+    # bootstraps V_theta as cost to go, so labels at tau near T no longer carry the network's own error.
+    "madr-focus-lfeat-margin-h3s": ("madr", FOCUS_TRAIN + FOCUS_MPC + [
+        "model.boundary_feature=true", "train.time_margin=0.25", "mpc.horizon_steps=30", "mpc.dt=0.1"]),
 }
 # (better, baseline): the claims the table tests, each against the vanilla with the same collocation.
 COMPARISONS = [("madr-focus", "vanilla-band"), ("madr", "vanilla"), ("vanilla-band", "vanilla"),
@@ -66,7 +70,9 @@ COMPARISONS = [("madr-focus", "vanilla-band"), ("madr", "vanilla"), ("vanilla-ba
                ("madr-focus-lfeat", "madr-focus"), ("madr-focus-lfeat", "vanilla-band-lfeat"),
                ("madr-near-lfeat", "vanilla-band-lfeat"), ("madr-near-lfeat", "madr-focus-lfeat"),
                ("madr-focus-lfeat-margin", "madr-focus-lfeat"), ("vanilla-band-lfeat-margin", "vanilla-band-lfeat"),
-               ("madr-focus-lfeat-margin", "vanilla-band-lfeat-margin")]
+               ("madr-focus-lfeat-margin", "vanilla-band-lfeat-margin"),
+               ("madr-focus-lfeat-margin-h3s", "madr-focus-lfeat-margin"),
+               ("madr-focus-lfeat-margin-h3s", "vanilla-band-lfeat-margin")]
 BUDGETS = ("quick", "medium")
 METRICS = ("iou", "iou_unsafe", "learned_unsafe_volume", "grid_unsafe_volume", "false_safe", "false_unsafe")
 

@@ -82,6 +82,8 @@ def main() -> None:
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--taus", default=",".join(map(str, TAUS)), help="comma list of stored grid times (s)")
     ap.add_argument("--out", default=str(OUT / "tube_growth"), help="path stem for .md, .png and .json")
+    ap.add_argument("--reuse", help="an earlier tube_growth .json: a variant it holds whose runs are not here "
+                                    "is taken from it (same budget, times and seeds; the runs are deterministic)")
     args = ap.parse_args()
 
     from madr.grid import GridSolution
@@ -91,10 +93,22 @@ def main() -> None:
     stored = [t for t in taus if np.min(np.abs(grid.taus - t)) > 1e-6]
     if stored:
         ap.error(f"--taus: {stored} not stored in the grid (stored: {np.round(grid.taus, 3).tolist()})")
-    rows, grid_volume = {}, {}
+    seeds = [int(s) for s in args.seeds.split(",")]
+    earlier = json.loads(Path(args.reuse).read_text()) if args.reuse else None
+    if earlier and (earlier["budget"] != args.budget or not np.allclose(earlier["taus"], taus)):
+        ap.error(f"--reuse: {args.reuse} holds budget {earlier['budget']} at {earlier['taus']}, "
+                 f"not {args.budget} at {taus}")
+    rows, grid_volume, reused = {}, {}, []
     for variant in args.variants.split(","):
+        missing = any(not (REPO / "runs" / "frontier" / args.budget / f"{variant}_seed{s}" / "summary.json").exists()
+                      for s in seeds)
+        if missing and earlier and len(earlier["runs"].get(variant, [])) == len(seeds):
+            rows[variant] = earlier["runs"][variant]
+            grid_volume.update(dict(zip(taus, earlier["grid_unsafe_volume"])))
+            reused.append(variant)
+            continue
         per_seed = []
-        for seed in (int(s) for s in args.seeds.split(",")):
+        for seed in seeds:
             run = REPO / "runs" / "frontier" / args.budget / f"{variant}_seed{seed}"
             if not (run / "summary.json").exists():
                 ap.error(f"--variants: {run} is not a finished run (train it with benchmarks/frontier.py)")
@@ -108,9 +122,13 @@ def main() -> None:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     md = (f"# Dubins tube growth, {args.budget} budget\n\nRegenerate: `.venv/bin/python benchmarks/tube_growth.py "
-          f"--budget {args.budget} --variants {args.variants} --seeds {args.seeds}`. Machine: "
+          f"--budget {args.budget} --variants {args.variants} --seeds {args.seeds}"
+          f"{f' --reuse {args.reuse}' if args.reuse else ''}"
+          f"{f' --out {args.out}' if args.out != str(OUT / 'tube_growth') else ''}`. Machine: "
           f"{platform.machine()}, {os.cpu_count()} cores. Slice: cell-centred 121 x 121 x 72; grid: "
-          f"101 points, [-4, 4]^2. Means ± sample standard deviation over seeds.\n\n"
+          f"101 points, [-4, 4]^2. Means ± sample standard deviation over seeds."
+          + (f" Taken from `{Path(args.reuse).name}`, not re-evaluated: {', '.join(reused)}." if reused else "")
+          + "\n\n"
           f"{table(rows, taus, grid_volume)}\n")
     out.with_suffix(".md").write_text(md)
     out.with_suffix(".json").write_text(json.dumps(
