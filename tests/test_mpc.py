@@ -69,6 +69,21 @@ def test_labels_are_values_some_rollout_achieved():
                 assert float(j) == pytest.approx(float(v[i, h]), abs=1e-5)
 
 
+def test_a_rollout_as_long_as_the_game_reads_the_value_only_through_the_opponent():
+    """With H dt >= tau0 the label is min l along the rollout, so V + c (same gradient, same opponent)
+    gives the same labels bit for bit; a shorter rollout adds V as cost to go, and its labels move."""
+    shifted = lambda params, x, tau: AVOID(params, x, tau) + 0.3
+    for H in (20, 10):  # 1 s covers every start's tau0; 0.5 s cuts the starts with tau0 > 0.5
+        base = MPC(SYS, AVOID, perspective="control", samples=32, iterations=4, horizon_steps=H, dt=0.05)
+        moved = MPC(SYS, shifted, perspective="control", samples=32, iterations=4, horizon_steps=H, dt=0.05)
+        j0 = np.asarray(base.solve(None, jax.random.PRNGKey(3), X0, T0, 1.0)[1])
+        j1 = np.asarray(moved.solve(None, jax.random.PRNGKey(3), X0, T0, 1.0)[1])
+        reaches_end = np.asarray(T0) <= H * 0.05 + 1e-6
+        np.testing.assert_array_equal(j0[reaches_end], j1[reaches_end])
+        if H == 10:
+            assert not reaches_end.all() and np.any(j1[~reaches_end] > j0[~reaches_end] + 0.1)
+
+
 def test_mppi_and_sbmpc_agree_on_a_trivial_problem():
     a = _mpc("control", mode="sbmpc", horizon_steps=5).solve(None, jax.random.PRNGKey(2), X0, T0, 1.0)[1]
     b = _mpc("control", mode="mppi", temperature=0.005, horizon_steps=5).solve(None, jax.random.PRNGKey(2), X0, T0, 1.0)[1]
