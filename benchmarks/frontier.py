@@ -62,6 +62,15 @@ VARIANTS = {
     # bootstraps V_theta as cost to go, so labels at tau near T no longer carry the network's own error.
     "madr-focus-lfeat-margin-h3s": ("madr", FOCUS_TRAIN + FOCUS_MPC + [
         "model.boundary_feature=true", "train.time_margin=0.25", "mpc.horizon_steps=30", "mpc.dt=0.1"]),
+    # The same MPC work (starts x samples x iterations) as a stronger search from fewer starts: N 2x,
+    # K 2x, starts / 4. At N 50, K 5 the control labels of a trained network lie below its disturbance
+    # labels on average (benchmarks/label_horizon.py), an inverted bracket for the hinge.
+    "madr-focus-lfeat-margin-search": ("madr", FOCUS_TRAIN + FOCUS_MPC + [
+        "model.boundary_feature=true", "train.time_margin=0.25", "mpc.samples=2x", "mpc.iterations=2x",
+        "mpc.dataset_size=0.25x"]),
+    # The same without the margin, for the quick budget (where the margin hurt both methods).
+    "madr-focus-lfeat-h3s": ("madr", FOCUS_TRAIN + FOCUS_MPC + [
+        "model.boundary_feature=true", "mpc.horizon_steps=30", "mpc.dt=0.1"]),
 }
 # (better, baseline): the claims the table tests, each against the vanilla with the same collocation.
 COMPARISONS = [("madr-focus", "vanilla-band"), ("madr", "vanilla"), ("vanilla-band", "vanilla"),
@@ -72,7 +81,10 @@ COMPARISONS = [("madr-focus", "vanilla-band"), ("madr", "vanilla"), ("vanilla-ba
                ("madr-focus-lfeat-margin", "madr-focus-lfeat"), ("vanilla-band-lfeat-margin", "vanilla-band-lfeat"),
                ("madr-focus-lfeat-margin", "vanilla-band-lfeat-margin"),
                ("madr-focus-lfeat-margin-h3s", "madr-focus-lfeat-margin"),
-               ("madr-focus-lfeat-margin-h3s", "vanilla-band-lfeat-margin")]
+               ("madr-focus-lfeat-margin-h3s", "vanilla-band-lfeat-margin"),
+               ("madr-focus-lfeat-h3s", "madr-focus-lfeat"), ("madr-focus-lfeat-h3s", "vanilla-band-lfeat"),
+               ("madr-focus-lfeat-margin-search", "madr-focus-lfeat-margin"),
+               ("madr-focus-lfeat-margin-search", "vanilla-band-lfeat-margin")]
 BUDGETS = ("quick", "medium")
 METRICS = ("iou", "iou_unsafe", "learned_unsafe_volume", "grid_unsafe_volume", "false_safe", "false_unsafe")
 
