@@ -83,7 +83,8 @@ def main() -> None:
     ap.add_argument("--taus", default=",".join(map(str, TAUS)), help="comma list of stored grid times (s)")
     ap.add_argument("--out", default=str(OUT / "tube_growth"), help="path stem for .md, .png and .json")
     ap.add_argument("--reuse", help="an earlier tube_growth .json: a variant it holds whose runs are not here "
-                                    "is taken from it (same budget, times and seeds; the runs are deterministic)")
+                                    "is taken from it with its own seeds (same budget and times; the runs are "
+                                    "deterministic)")
     args = ap.parse_args()
 
     from madr.grid import GridSolution
@@ -98,12 +99,14 @@ def main() -> None:
     if earlier and (earlier["budget"] != args.budget or not np.allclose(earlier["taus"], taus)):
         ap.error(f"--reuse: {args.reuse} holds budget {earlier['budget']} at {earlier['taus']}, "
                  f"not {args.budget} at {taus}")
-    rows, grid_volume, reused = {}, {}, []
+    rows, grid_volume, reused, run_seeds = {}, {}, [], {}
     for variant in args.variants.split(","):
         missing = any(not (REPO / "runs" / "frontier" / args.budget / f"{variant}_seed{s}" / "summary.json").exists()
                       for s in seeds)
-        if missing and earlier and len(earlier["runs"].get(variant, [])) == len(seeds):
+        if missing and earlier and variant in earlier["runs"]:
             rows[variant] = earlier["runs"][variant]
+            # Files written before seeds were recorded hold seeds 0, 1, ... in order.
+            run_seeds[variant] = earlier.get("seeds", {}).get(variant, list(range(len(rows[variant]))))
             grid_volume.update(dict(zip(taus, earlier["grid_unsafe_volume"])))
             reused.append(variant)
             continue
@@ -118,7 +121,7 @@ def main() -> None:
             print(f"{variant} seed {seed}: " + ", ".join(
                 f"{t:g} s {100 * m['learned_unsafe_volume']:.2f}%/{m['iou']:.4f}" for t, m in zip(taus, ms)),
                 flush=True)
-        rows[variant] = per_seed
+        rows[variant], run_seeds[variant] = per_seed, seeds
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     md = (f"# Dubins tube growth, {args.budget} budget\n\nRegenerate: `.venv/bin/python benchmarks/tube_growth.py "
@@ -132,7 +135,7 @@ def main() -> None:
           f"{table(rows, taus, grid_volume)}\n")
     out.with_suffix(".md").write_text(md)
     out.with_suffix(".json").write_text(json.dumps(
-        {"budget": args.budget, "taus": taus, "grid_unsafe_volume": [grid_volume[t] for t in taus],
+        {"budget": args.budget, "taus": taus, "grid_unsafe_volume": [grid_volume[t] for t in taus], "seeds": run_seeds,
          "runs": {v: [[{k: m[k] for k in COLUMNS} for m in ms] for ms in per] for v, per in rows.items()}},
         indent=1) + "\n")
     figure(rows, taus, grid_volume, out.with_suffix(".png"))
