@@ -68,6 +68,12 @@ VARIANTS = {
     "madr-focus-lfeat-margin-search": ("madr", FOCUS_TRAIN + FOCUS_MPC + [
         "model.boundary_feature=true", "train.time_margin=0.25", "mpc.samples=2x", "mpc.iterations=2x",
         "mpc.dataset_size=0.25x"]),
+    # That search with the paper's regression instead of the hinge: with the stronger search the labels of a
+    # trained network are nearly unbiased on both sides (label_horizon_search.md), and a one-sided bound
+    # at each label state leaves V free on its other side.
+    "madr-near-lfeat-margin-search": ("madr", FOCUS_TRAIN + [
+        "mpc.start_states=boundary", "model.boundary_feature=true", "train.time_margin=0.25", "mpc.samples=2x",
+        "mpc.iterations=2x", "mpc.dataset_size=0.25x"]),
     # The same without the margin, for the quick budget (where the margin hurt both methods).
     "madr-focus-lfeat-h3s": ("madr", FOCUS_TRAIN + FOCUS_MPC + [
         "model.boundary_feature=true", "mpc.horizon_steps=30", "mpc.dt=0.1"]),
@@ -84,7 +90,9 @@ COMPARISONS = [("madr-focus", "vanilla-band"), ("madr", "vanilla"), ("vanilla-ba
                ("madr-focus-lfeat-margin-h3s", "vanilla-band-lfeat-margin"),
                ("madr-focus-lfeat-h3s", "madr-focus-lfeat"), ("madr-focus-lfeat-h3s", "vanilla-band-lfeat"),
                ("madr-focus-lfeat-margin-search", "madr-focus-lfeat-margin"),
-               ("madr-focus-lfeat-margin-search", "vanilla-band-lfeat-margin")]
+               ("madr-focus-lfeat-margin-search", "vanilla-band-lfeat-margin"),
+               ("madr-near-lfeat-margin-search", "madr-focus-lfeat-margin-search"),
+               ("madr-near-lfeat-margin-search", "vanilla-band-lfeat-margin")]
 BUDGETS = ("quick", "medium")
 METRICS = ("iou", "iou_unsafe", "learned_unsafe_volume", "grid_unsafe_volume", "false_safe", "false_unsafe")
 
