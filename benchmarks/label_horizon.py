@@ -89,12 +89,17 @@ def main() -> None:
     K = m.iterations if args.iterations is None else args.iterations
     if N < 2 or K < 1:
         ap.error(f"--samples / --iterations: need N >= 2 and K >= 1, got {N} and {K}")
+    if not system.name.startswith("dubins6d"):
+        ap.error(f"run: {args.run} is a {system.name} run; the grid comparison and the wall margin are dubins6d's")
+    if args.starts < 1:
+        ap.error(f"--starts: need at least 1, got {args.starts}")
     T = float(system.horizon)
     bad = [t for t in taus if not 0 < t <= T]
     if bad:
         ap.error(f"--taus: {bad} outside (0, T = {T:g}]")
     lines = [f"# {args.run} (step {tv.step}); N = {N}, K = {K}, opponent gradient at "
              f"tau = {T:g} s; {args.starts} near starts per tau, seed {args.seed}", "",
+             "Regenerate: `.venv/bin/python benchmarks/label_horizon.py " + " ".join(sys.argv[1:]) + "`", "",
              "| tau s | H x dt | perspective | mean label - V_DP | mean abs | network V - V_DP | network abs |",
              "|---:|---|---|---:|---:|---:|---:|"]
     print("\n".join(lines), flush=True)
