@@ -74,9 +74,6 @@ VARIANTS = {
     "madr-near-lfeat-margin-search": ("madr", FOCUS_TRAIN + [
         "mpc.start_states=boundary", "model.boundary_feature=true", "train.time_margin=0.25", "mpc.samples=2x",
         "mpc.iterations=2x", "mpc.dataset_size=0.25x"]),
-    # The same without the margin, for the quick budget (where the margin hurt both methods).
-    "madr-focus-lfeat-h3s": ("madr", FOCUS_TRAIN + FOCUS_MPC + [
-        "model.boundary_feature=true", "mpc.horizon_steps=30", "mpc.dt=0.1"]),
 }
 # (better, baseline): the claims the table tests, each against the vanilla with the same collocation.
 COMPARISONS = [("madr-focus", "vanilla-band"), ("madr", "vanilla"), ("vanilla-band", "vanilla"),
@@ -88,7 +85,6 @@ COMPARISONS = [("madr-focus", "vanilla-band"), ("madr", "vanilla"), ("vanilla-ba
                ("madr-focus-lfeat-margin", "vanilla-band-lfeat-margin"),
                ("madr-focus-lfeat-margin-h3s", "madr-focus-lfeat-margin"),
                ("madr-focus-lfeat-margin-h3s", "vanilla-band-lfeat-margin"),
-               ("madr-focus-lfeat-h3s", "madr-focus-lfeat"), ("madr-focus-lfeat-h3s", "vanilla-band-lfeat"),
                ("madr-focus-lfeat-margin-search", "madr-focus-lfeat-margin"),
                ("madr-focus-lfeat-margin-search", "vanilla-band-lfeat-margin"),
                ("madr-near-lfeat-margin-search", "madr-focus-lfeat-margin-search"),
