@@ -59,7 +59,8 @@ VARIANTS = {
     "madr-focus-lfeat-margin": ("madr", FOCUS_TRAIN + FOCUS_MPC + ["model.boundary_feature=true",
                                                                  "train.time_margin=0.25"]),
     # MPC rollouts as long as the game (30 steps of 0.1 s = T = 3 s instead of 10 of 0.05 s): no label
-    # bootstraps V_theta as cost to go, so labels at tau near T no longer carry the network's own error.
+    # bootstraps V_theta as cost to go. Tested hypothesis: no gain; a 30-step search finds worse labels than a
+    # 10-step one plus the cost to go (benchmarks/frontier/label_horizon.md).
     "madr-focus-lfeat-margin-h3s": ("madr", FOCUS_TRAIN + FOCUS_MPC + [
         "model.boundary_feature=true", "train.time_margin=0.25", "mpc.horizon_steps=30", "mpc.dt=0.1"]),
     # The same MPC work (starts x samples x iterations) as a stronger search from fewer starts: N 2x,
