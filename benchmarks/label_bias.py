@@ -28,6 +28,12 @@ def grid_value(grid: GridSolution, xs, taus):
     return (1 - w) * v[k, idx] + w * v[k + 1, idx]
 
 
+def far_from_walls(xs) -> np.ndarray:
+    """Evader at least 1.5 m from every wall (x in [-3, 3], y in [-2, 2]): it cannot reach one within 3 s at
+    0.5 m/s, so there the wall-free grid value is the game's."""
+    return (np.abs(xs[:, 0]) <= 3.0 - 1.5) & (np.abs(xs[:, 1]) <= 2.0 - 1.5)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("run")
@@ -44,8 +50,7 @@ def main() -> None:
             continue
         n = int(extra[f"{p}.count"])
         xs, taus, vals = extra[f"{p}.xs"][:n], extra[f"{p}.taus"][:n], extra[f"{p}.values"][:n]
-        ex, ey = xs[:, 0], xs[:, 1]
-        central = (np.abs(ex) <= 3.0 - 1.5) & (np.abs(ey) <= 2.0 - 1.5)
+        central = far_from_walls(xs)
         xs, taus, vals = xs[central], taus[central], vals[central]
         vg = grid_value(grid, xs, taus)
         near = np.abs(vg) < 0.4

@@ -10,7 +10,8 @@ it. This measures that directly, on one trained network and the same start state
 Start states: uniform in the sampling box, kept where the evader is at least 1.5 m from every wall
 (the grid game is wall-free; the evader cannot reach a wall within 3 s) and |V_DP(x, tau)| < 0.4 (the
 near-boundary states the labels are for), ``--starts`` of them per tau. For each tau, horizon ``HxDT``
-and perspective, the MPC (the run's samples, iterations, temperature; opponent: the network's gradient at
+and perspective, the MPC (the run's samples and iterations unless ``--samples`` / ``--iterations`` say
+otherwise, its temperature; opponent: the network's gradient at
 ``tau_opp`` = T, as at the end of training) labels each start once (no labels along the trajectory).
 Printed per row: mean label - V_DP (positive: optimistic for the safe set), mean |label - V_DP|, and the
 network's own mean V_theta - V_DP and |V_theta - V_DP| at the same states, with the seconds per
@@ -26,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from label_bias import grid_value  # noqa: E402
+from label_bias import far_from_walls, grid_value  # noqa: E402
 
 TAUS = (0.6, 1.2, 1.8, 2.4, 3.0)
 
@@ -35,16 +36,15 @@ def near_starts(system, grid, tau: float, n: int, seed: int):
     """``n`` states with the evader >= 1.5 m from the walls and |V_DP(x, tau)| < 0.4."""
     import jax
 
-    keep, key = [], jax.random.PRNGKey(seed)
+    keep, values, key = [], [], jax.random.PRNGKey(seed)
     while sum(len(k) for k in keep) < n:
         key, sub = jax.random.split(key)
         xs = np.asarray(system.sample_states(sub, 20_000))
-        central = (np.abs(xs[:, 0]) <= 3.0 - 1.5) & (np.abs(xs[:, 1]) <= 2.0 - 1.5)
-        xs = xs[central]
+        xs = xs[far_from_walls(xs)]
         v = grid_value(grid, xs, np.full(len(xs), tau))
         keep.append(xs[np.abs(v) < 0.4])
-    xs = np.concatenate(keep)[:n]
-    return xs, grid_value(grid, xs, np.full(n, tau))
+        values.append(v[np.abs(v) < 0.4])
+    return np.concatenate(keep)[:n], np.concatenate(values)[:n]
 
 
 def parse_horizons(text: str, ap) -> list[tuple[int, float]]:
