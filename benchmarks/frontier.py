@@ -75,6 +75,21 @@ VARIANTS = {
     "madr-near-lfeat-margin-search": ("madr", FOCUS_TRAIN + [
         "mpc.start_states=boundary", "model.boundary_feature=true", "train.time_margin=0.25", "mpc.samples=2x",
         "mpc.iterations=2x", "mpc.dataset_size=0.25x"]),
+    # The curriculum reaches (1 + m) T at 0.6 of its preset step (medium: 7,500 of 15,000), so tau = T is in
+    # the PDE's range for 9,000 steps instead of 5,000; labels refreshed every 2,500 steps after it (equal
+    # MPC work within 10%). The evader and the slice read V at tau = T.
+    "madr-focus-lfeat-margin-early": ("madr", FOCUS_TRAIN + FOCUS_MPC + [
+        "model.boundary_feature=true", "train.time_margin=0.25", "train.curriculum_steps=0.6x",
+        "mpc.finetune_refresh_every=2500"]),
+    "vanilla-band-lfeat-margin-early": ("vanilla", FOCUS_TRAIN + ["model.boundary_feature=true",
+                                                                  "train.time_margin=0.25",
+                                                                  "train.curriculum_steps=0.6x"]),
+    # The system's reduced state as more network inputs (model.reduction_feature; Dubins: the pursuer's pose in
+    # the evader's frame, in which the wall-free part of the value lives exactly).
+    "madr-focus-lfeat-margin-rel": ("madr", FOCUS_TRAIN + FOCUS_MPC + [
+        "model.boundary_feature=true", "train.time_margin=0.25", "model.reduction_feature=true"]),
+    "vanilla-band-lfeat-margin-rel": ("vanilla", FOCUS_TRAIN + ["model.boundary_feature=true", "train.time_margin=0.25",
+                                                                "model.reduction_feature=true"]),
 }
 # (better, baseline): the claims the table tests, each against the vanilla with the same collocation.
 COMPARISONS = [("madr-focus", "vanilla-band"), ("madr", "vanilla"), ("vanilla-band", "vanilla"),
@@ -89,7 +104,13 @@ COMPARISONS = [("madr-focus", "vanilla-band"), ("madr", "vanilla"), ("vanilla-ba
                ("madr-focus-lfeat-margin-search", "madr-focus-lfeat-margin"),
                ("madr-focus-lfeat-margin-search", "vanilla-band-lfeat-margin"),
                ("madr-near-lfeat-margin-search", "madr-focus-lfeat-margin-search"),
-               ("madr-near-lfeat-margin-search", "vanilla-band-lfeat-margin")]
+               ("madr-near-lfeat-margin-search", "vanilla-band-lfeat-margin"),
+               ("madr-focus-lfeat-margin-early", "madr-focus-lfeat-margin"),
+               ("vanilla-band-lfeat-margin-early", "vanilla-band-lfeat-margin"),
+               ("madr-focus-lfeat-margin-early", "vanilla-band-lfeat-margin-early"),
+               ("madr-focus-lfeat-margin-rel", "madr-focus-lfeat-margin"),
+               ("vanilla-band-lfeat-margin-rel", "vanilla-band-lfeat-margin"),
+               ("madr-focus-lfeat-margin-rel", "vanilla-band-lfeat-margin-rel")]
 BUDGETS = ("quick", "medium")
 METRICS = ("iou", "iou_unsafe", "learned_unsafe_volume", "grid_unsafe_volume", "false_safe", "false_unsafe")
 
@@ -151,9 +172,10 @@ def train_run(variant: str, budget: str, seed: int) -> Path:
 
 
 class Evaluator:
-    """The grid, the slice and the DP pursuer, loaded once per sweep."""
+    """The grid, the slice and the DP pursuer, loaded once per sweep; ``n`` near states drawn with ``seed``
+    (the table's protocol: 100, seed 0)."""
 
-    def __init__(self):
+    def __init__(self, n: int = 100, seed: int = 0):
         from madr.evaluate.matchup import initial_states
         from madr.grid import GridSolution
         from madr.policies import grid_player
@@ -161,15 +183,20 @@ class Evaluator:
 
         self.grid = GridSolution.load(GRID)
         self.system = make_system(SYSTEM)
-        self.x0, _ = initial_states(self.system, "near", 100, 0, self.grid)
+        self.x0, _ = initial_states(self.system, "near", n, seed, self.grid)
         self.dp_pursuer = grid_player(self.system, self.grid, "pursuer")
 
-    def capture_vs_dp(self, evader) -> float:
-        """Capture rate (%) of ``evader`` against the DP pursuer from the 100 near states, 3 s, dt 0.05 s."""
+    def caught(self, evader) -> np.ndarray:
+        """(n,) bool: ``evader`` fails (capture or arena exit) against the DP pursuer from each near state within
+        the 3 s game, RK4 at dt 0.05 s."""
         from madr.simulate import simulate
 
         res = simulate(self.system, evader, self.dp_pursuer, self.x0, self.system.horizon, 0.05, record=False)
-        return float(100.0 * np.isfinite(res.failure_time).mean())
+        return np.isfinite(np.asarray(res.failure_time))
+
+    def capture_vs_dp(self, evader) -> float:
+        """Capture rate (%) of ``evader`` against the DP pursuer from the near states."""
+        return float(100.0 * self.caught(evader).mean())
 
     def references(self) -> dict:
         """The grid's own evaders on the same protocol: what ``capture_vs_dp`` is for an exact value."""

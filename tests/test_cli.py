@@ -54,6 +54,12 @@ def test_cli_config_error_is_one_line_without_traceback(capsys, tmp_path):
     code, _, err = run_cli(capsys, "train", "dubins6d", "--set", "train.batch_size=0", "--out", str(tmp_path / "r"))
     assert code == 2 and "train.batch_size must be an integer >= 1, got 0" in err
     assert not (tmp_path / "r").exists()
+    code, _, err = run_cli(capsys, "train", "quadrotor13d", "--set", "model.reduction_feature=true",
+                           "--out", str(tmp_path / "r"))
+    assert code == 2 and err.strip().splitlines()[-1] == (
+        "madr: error: model.reduction_feature needs a system with a reduction() hook; quadrotor13d has none "
+        "(allowed: false)")
+    assert not (tmp_path / "r").exists()
 
 
 def test_presets_load_and_paper_matches_the_paper():

@@ -99,6 +99,42 @@ def test_boundary_feature_reads_l_and_keeps_the_boundary_condition_and_derivativ
         assert abs(float(model.network.apply(params, z0.at[-1].add(0.1)) - model.network.apply(params, z0))) > 1e-4
 
 
+def test_reduction_feature_reads_the_relative_pose_and_keeps_the_boundary_condition_and_derivatives():
+    """model.reduction_feature: the last inputs are the reduced system's encoding of lift(x) (Dubins: the
+    pursuer's pose in the evader's frame, closed form below), equal for two states that differ by a rigid
+    motion of both cars; V(x, 0) = l(x) still holds; the derivatives through lift match finite differences."""
+    system = make_system("dubins6d")
+    with enable_x64():
+        model = ValueModel.build(system, width=32, depth=2, sine_impl="builtin", boundary_feature=True,
+                                 reduction_feature=True)
+        assert model.network.in_dim == 1 + system.encoding_dim + 1 + 4
+        assert ValueModel.input_dim(system, True, True) == model.network.in_dim
+        params = jax.tree_util.tree_map(lambda a: a.astype(jnp.float64), model.init(jax.random.PRNGKey(3)))
+        xs = system.sample_states(jax.random.PRNGKey(4), 8, jnp.float64)
+        z = np.asarray(jax.vmap(model.network_input)(xs, jnp.full(8, 1.0)))
+        x = np.asarray(xs)
+        dx, dy = x[:, 3] - x[:, 0], x[:, 4] - x[:, 1]
+        xr = np.cos(x[:, 2]) * dx + np.sin(x[:, 2]) * dy
+        yr = -np.sin(x[:, 2]) * dx + np.cos(x[:, 2]) * dy
+        psi = x[:, 5] - x[:, 2]
+        np.testing.assert_allclose(z[:, -4:], np.stack([xr / 4.0, yr / 4.0, np.sin(psi), np.cos(psi)], 1),
+                                   atol=1e-12)
+        # A rigid motion of both cars (rotate by a, then shift) leaves the relative inputs unchanged.
+        a, shift = 0.7, np.array([0.3, -0.2])
+        R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        moved = x.copy()
+        moved[:, 0:2] = x[:, 0:2] @ R.T + shift
+        moved[:, 3:5] = x[:, 3:5] @ R.T + shift
+        moved[:, [2, 5]] = x[:, [2, 5]] + a
+        zm = np.asarray(jax.vmap(model.network_input)(jnp.asarray(moved), jnp.full(8, 1.0)))
+        np.testing.assert_allclose(zm[:, -4:], z[:, -4:], atol=1e-12)
+        assert np.abs(zm[:, :-5] - z[:, :-5]).max() > 0.1   # the absolute inputs do move
+        np.testing.assert_allclose(model.batch_value(params, xs, jnp.zeros(8)), system.batch_boundary(xs), atol=1e-12)
+        _assert_grads_match_central_differences(model, params, xs, jnp.linspace(0.1, 2.9, 8))
+    with pytest.raises(ValueError, match="quadrotor13d has none"):
+        ValueModel.build(make_system("quadrotor13d"), width=8, depth=1, reduction_feature=True)
+
+
 def _analytic_case(u_max, d_max):
     """Integrator1D values in closed form, away from x = 0 (|x| > rate * tau)."""
     s = Integrator1D(u_max=u_max, d_max=d_max, radius=0.5)

@@ -110,6 +110,8 @@ class ModelConfig:
     sine: str = field(default="auto", metadata={"check": _one_of(SINE_IMPLS)})
     # Feed l(x) to the network as one more input (madr.value.model); false is DeepReach's input.
     boundary_feature: bool = field(default=False, metadata={"check": _boolean})
+    # Feed the system's reduced state (its reduction() hook, e.g. Dubins' relative pose) as more inputs.
+    reduction_feature: bool = field(default=False, metadata={"check": _boolean})
 
 
 @dataclass
@@ -299,6 +301,14 @@ def config_from_dict(data: dict) -> RunConfig:
         except SystemSpecError as exc:
             raise ConfigError(f"config error: {exc}") from None
     return cfg
+
+
+def check_model_for_system(cfg: RunConfig, system) -> None:
+    """The ``model`` fields that depend on the system (one-line ``ConfigError``): ``reduction_feature``
+    needs the system's ``reduction()`` hook."""
+    if cfg.model.reduction_feature and system.reduction() is None:
+        raise ConfigError(f"config error: model.reduction_feature needs a system with a reduction() hook; "
+                          f"{system.name} has none (allowed: false)")
 
 
 def package_preset_dir() -> Path:

@@ -35,7 +35,7 @@ from madr.training.checkpoint import (
     remove_stale_temporaries, save_checkpoint,
 )
 from madr.files import atomic_write_text
-from madr.training.config import ConfigError, RunConfig, config_from_dict, save_config
+from madr.training.config import ConfigError, RunConfig, check_model_for_system, config_from_dict, save_config
 from madr.training.method import OutOfMemory, RunDirError, TrainingDiverged, method_class
 
 
@@ -260,6 +260,7 @@ def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: b
     """
     out = Path(out_dir)
     cfg, system = system_for_run(cfg, system)
+    check_model_for_system(cfg, system)
     if not par.is_main_process():  # several processes: process 0 owns the directory, the others only read
         return _follower(cfg, system, out, resume, progress)
     saved, latest = check_run_dir(cfg, out, resume)

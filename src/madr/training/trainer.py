@@ -26,7 +26,7 @@ from madr.pde import hji_residual, pde_loss
 from madr.systems import System, make_system
 from madr.training import focus
 from madr.training.checkpoint import restore_tree
-from madr.training.config import MPC_PERSPECTIVES, ConfigError, RunConfig, TrainConfig
+from madr.training.config import MPC_PERSPECTIVES, ConfigError, RunConfig, TrainConfig, check_model_for_system
 from madr.training.method import Method, RunDirError, TrainingDiverged  # noqa: F401 (re-exported)
 from madr.training.supervision import MPCSupervisor
 from madr.value import ValueModel
@@ -36,8 +36,10 @@ def build_model(cfg: RunConfig, system: System | None = None) -> tuple[System, V
     """The system (``cfg.system`` unless given) and the value network ``cfg.model`` describes."""
     system = make_system(cfg.system, **cfg.system_params) if system is None else system
     m = cfg.model
+    check_model_for_system(cfg, system)
     model = ValueModel.build(system, width=m.width, depth=m.depth, omega0=m.omega0, bc_scale=m.bc_scale,
-                             sine_impl=m.sine, boundary_feature=m.boundary_feature)
+                             sine_impl=m.sine, boundary_feature=m.boundary_feature,
+                             reduction_feature=m.reduction_feature)
     return system, model
 
 
@@ -197,7 +199,7 @@ class DeepReach(Method):
         step = 5 * t.batch_size * m.width * (m.depth + 1) * 4
         if t.collocation == "boundary":  # one forward pass over the candidate pool (two live layers)
             step += 2 * focus.pool_size(t.batch_size, t.collocation_pool, t.collocation_uniform_share) * m.width * 4
-        n_in = ValueModel.input_dim(system, m.boundary_feature)
+        n_in = ValueModel.input_dim(system, m.boundary_feature, m.reduction_feature)
         n_params = (n_in + 1) * m.width + m.depth * (m.width + 1) * m.width + m.width + 1
         labels = 0
         if MPC_PERSPECTIVES[cfg.method]:

@@ -6,7 +6,11 @@ With ``boundary_feature`` the network also reads ``l(x)`` itself,
 ``NN(tau / T, encode(x), l(x))``: a failure set that is a minimum of several
 parts (a capture disc and arena walls) puts the kinks of ``l`` into
 ``(V - l) / tau``, and a smooth network of a kinked input represents them
-where one of ``x`` alone has to build them from sines.
+where one of ``x`` alone has to build them from sines. With
+``reduction_feature`` it also reads the encoded reduced state of the
+system's own ``reduction()`` hook (Dubins: the pursuer's pose in the
+evader's frame), the coordinates in which the game's value mostly lives,
+so the network need not learn the frame change from sines of ``x``.
 ``value_and_grads`` returns ``V``, ``dV/dtau`` and ``grad_x V`` from one
 forward and one backward pass.
 """
@@ -17,7 +21,7 @@ from dataclasses import dataclass
 import jax
 import jax.numpy as jnp
 
-from madr.systems.base import System
+from madr.systems.base import Reduction, System
 from madr.value.network import SineNetwork
 
 
@@ -27,17 +31,23 @@ class ValueModel:
     network: SineNetwork
     bc_scale: float = 1.0
     boundary_feature: bool = False
+    reduction: Reduction | None = None
 
     @classmethod
     def build(cls, system: System, width: int = 512, depth: int = 3, omega0: float = 30.0,
-              bc_scale: float = 1.0, sine_impl: str = "auto", boundary_feature: bool = False) -> "ValueModel":
-        net = SineNetwork(cls.input_dim(system, boundary_feature), width, depth, omega0, sine_impl)
-        return cls(system, net, bc_scale, boundary_feature)
+              bc_scale: float = 1.0, sine_impl: str = "auto", boundary_feature: bool = False,
+              reduction_feature: bool = False) -> "ValueModel":
+        reduction = feature_reduction(system) if reduction_feature else None
+        net = SineNetwork(cls.input_dim(system, boundary_feature, reduction_feature), width, depth, omega0,
+                          sine_impl)
+        return cls(system, net, bc_scale, boundary_feature, reduction)
 
     @staticmethod
-    def input_dim(system: System, boundary_feature: bool = False) -> int:
-        """Network inputs: tau / T, ``encode(x)`` and, with ``boundary_feature``, ``l(x)``."""
-        return 1 + system.encoding_dim + int(boundary_feature)
+    def input_dim(system: System, boundary_feature: bool = False, reduction_feature: bool = False) -> int:
+        """Network inputs: tau / T, ``encode(x)``, with ``boundary_feature`` ``l(x)``, and with
+        ``reduction_feature`` the reduced system's ``encode(lift(x))``."""
+        extra = feature_reduction(system).system.encoding_dim if reduction_feature else 0
+        return 1 + system.encoding_dim + int(boundary_feature) + extra
 
     def init(self, key):
         return self.network.init(key)
@@ -46,6 +56,8 @@ class ValueModel:
         parts = [jnp.reshape(tau / self.system.horizon, (1,)).astype(x.dtype), self.system.encode(x)]
         if self.boundary_feature:
             parts.append(jnp.reshape(self.system.boundary(x), (1,)).astype(x.dtype))
+        if self.reduction is not None:
+            parts.append(self.reduction.system.encode(self.reduction.lift(x)).astype(x.dtype))
         return jnp.concatenate(parts)
 
     def value(self, params, x, tau):
@@ -64,3 +76,12 @@ class ValueModel:
             return v, dtau, dx
 
         return jax.vmap(one)(xs, taus)
+
+
+def feature_reduction(system: System) -> Reduction:
+    """The system's default ``reduction()``, for ``reduction_feature``; a system without one is refused."""
+    reduction = system.reduction()
+    if reduction is None:
+        raise ValueError(f"model.reduction_feature needs a system with a reduction() hook; {system.name} has none "
+                         f"(allowed: false)")
+    return reduction
