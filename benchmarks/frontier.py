@@ -75,15 +75,6 @@ VARIANTS = {
     "madr-near-lfeat-margin-search": ("madr", FOCUS_TRAIN + [
         "mpc.start_states=boundary", "model.boundary_feature=true", "train.time_margin=0.25", "mpc.samples=2x",
         "mpc.iterations=2x", "mpc.dataset_size=0.25x"]),
-    # The curriculum reaches (1 + m) T at 0.6 of its preset step (medium: 7,500 of 15,000), so tau = T is in
-    # the PDE's range for 9,000 steps instead of 5,000; labels refreshed every 2,500 steps after it (equal
-    # MPC work within 10%). The evader and the slice read V at tau = T.
-    "madr-focus-lfeat-margin-early": ("madr", FOCUS_TRAIN + FOCUS_MPC + [
-        "model.boundary_feature=true", "train.time_margin=0.25", "train.curriculum_steps=0.6x",
-        "mpc.finetune_refresh_every=2500"]),
-    "vanilla-band-lfeat-margin-early": ("vanilla", FOCUS_TRAIN + ["model.boundary_feature=true",
-                                                                  "train.time_margin=0.25",
-                                                                  "train.curriculum_steps=0.6x"]),
     # The system's reduced state as more network inputs (model.reduction_feature; Dubins: the pursuer's pose in
     # the evader's frame, in which the wall-free part of the value lives exactly).
     "madr-focus-lfeat-margin-rel": ("madr", FOCUS_TRAIN + FOCUS_MPC + [
@@ -105,9 +96,6 @@ COMPARISONS = [("madr-focus", "vanilla-band"), ("madr", "vanilla"), ("vanilla-ba
                ("madr-focus-lfeat-margin-search", "vanilla-band-lfeat-margin"),
                ("madr-near-lfeat-margin-search", "madr-focus-lfeat-margin-search"),
                ("madr-near-lfeat-margin-search", "vanilla-band-lfeat-margin"),
-               ("madr-focus-lfeat-margin-early", "madr-focus-lfeat-margin"),
-               ("vanilla-band-lfeat-margin-early", "vanilla-band-lfeat-margin"),
-               ("madr-focus-lfeat-margin-early", "vanilla-band-lfeat-margin-early"),
                ("madr-focus-lfeat-margin-rel", "madr-focus-lfeat-margin"),
                ("vanilla-band-lfeat-margin-rel", "vanilla-band-lfeat-margin"),
                ("madr-focus-lfeat-margin-rel", "vanilla-band-lfeat-margin-rel")]

@@ -136,16 +136,16 @@ def test_focused_madr_trains_deterministically(tmp_path):
 
 
 def test_focus_preset_is_the_measured_configuration():
-    """The shipped `focus` preset is what benchmarks/frontier.py measured as madr-focus-lfeat-margin at the
-    medium budget: the medium preset plus the three focus fields, the boundary feature and the time margin,
-    nothing else."""
+    """The shipped `focus` preset is what benchmarks/frontier.py measured as madr-focus-lfeat-margin-rel at the
+    medium budget: the medium preset plus the three focus fields, the boundary and reduction features and the
+    time margin, nothing else."""
     from madr.training.config import load_preset
 
     focus_cfg, medium = load_preset("dubins6d", "focus").to_dict(), load_preset("dubins6d", "medium").to_dict()
     diff = {(s, k) for s in ("model", "train", "mpc", "isaacs") for k in medium[s] if focus_cfg[s][k] != medium[s][k]}
     assert diff == {("train", "collocation"), ("mpc", "start_states"), ("mpc", "label_loss"),
-                    ("model", "boundary_feature"), ("train", "time_margin")}
+                    ("model", "boundary_feature"), ("model", "reduction_feature"), ("train", "time_margin")}
     assert focus_cfg["train"]["time_margin"] == 0.25
-    assert focus_cfg["model"]["boundary_feature"] is True
+    assert focus_cfg["model"]["boundary_feature"] is True and focus_cfg["model"]["reduction_feature"] is True
     assert (focus_cfg["train"]["collocation"], focus_cfg["mpc"]["start_states"], focus_cfg["mpc"]["label_loss"]) == \
         ("boundary", "boundary", "hinge")

@@ -1,7 +1,8 @@
 # The best configuration measured by benchmarks/frontier.py (issue 11,
-# variant madr-focus-lfeat-margin): the medium budget with the work put near
-# the learned zero level set, l(x) as a network input, and PDE times-to-go
-# up to 1.25 T so that tau = T is not at the edge of the trained interval.
+# variant madr-focus-lfeat-margin-rel): the medium budget with the work put
+# near the learned zero level set, l(x) and the relative pose (the game's
+# reduction) as network inputs, and PDE times-to-go up to 1.25 T so that
+# tau = T is not at the edge of the trained interval.
 # Use it with --method madr (with --method vanilla it is the fair vanilla:
 # the same collocation, input and times, no MPC, and on Dubins it is as
 # good). The 3-seed table:
@@ -9,7 +10,8 @@
 system: dubins6d
 objective: avoid
 method: vanilla
-model: {width: 128, depth: 3, omega0: 10.0, bc_scale: 1.0, boundary_feature: true}   # l(x) as an input
+# l(x) and the pursuer's pose in the evader's frame as inputs
+model: {width: 128, depth: 3, omega0: 10.0, bc_scale: 1.0, boundary_feature: true, reduction_feature: true}
 train:
   steps: 15000
   batch_size: 4096
