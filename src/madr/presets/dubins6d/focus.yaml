@@ -4,8 +4,8 @@
 # reduction) as network inputs, and PDE times-to-go up to 1.25 T so that
 # tau = T is not at the edge of the trained interval.
 # Use it with --method madr (with --method vanilla it is the fair vanilla:
-# the same collocation, input and times, no MPC, and on Dubins it is as
-# good). The 3-seed table:
+# the same collocation, inputs and times, no MPC; on Dubins it has the same
+# IOU and a weaker gradient evader). The 3-seed table:
 # benchmarks/README.md, "Value quality per CPU-minute".
 system: dubins6d
 objective: avoid
