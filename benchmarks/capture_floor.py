@@ -50,7 +50,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.n < 10:
         ap.error(f"--n must be >= 10 near states, got {args.n}")
-    from madr.policies import grid_lookahead_player, grid_player, value_lookahead_player, value_player
+    from madr.files import atomic_write_text
+    from madr.policies import value_lookahead_player, value_player
     from madr.training import load_value
 
     values = {}
@@ -63,9 +64,8 @@ def main(argv=None) -> int:
     ensure_grid()
     t0 = time.time()
     ev = Evaluator(args.n, args.seed)
-    S = ev.system
-    refs = {"dp-walls": ev.caught(grid_player(S, ev.grid, "evader", walls=True)),
-            "dp-walls-lookahead": ev.caught(grid_lookahead_player(S, ev.grid, "evader", walls=True))}
+    grid_evaders = ev.grid_evaders()
+    refs = {name: ev.caught(grid_evaders[name]) for name in ("dp-walls", "dp-walls-lookahead")}
     records = []
     for run, tv in values.items():
         for evader, player in (("gradient", value_player(tv, "evader")),
@@ -89,15 +89,15 @@ def main(argv=None) -> int:
                      f"{r['se']:.1f} |")
     lines += ["", "Per variant, mean ± sample sd over its runs:", "",
               "| variant | evader | runs | capture % | vs dp-walls (pp) |", "|---|---|---:|---:|---:|"]
+    sd = (lambda a: f" ± {a.std(ddof=1):.1f}" if len(a) > 1 else "")
     for v in dict.fromkeys(r["variant"] for r in records):
         for evader in ("gradient", "lookahead"):
             rs = [r for r in records if r["variant"] == v and r["evader"] == evader]
             cap, dif = np.array([r["capture"] for r in rs]), np.array([r["diff_vs_dp_walls"] for r in rs])
-            sd = (lambda a: f" ± {a.std(ddof=1):.1f}" if len(a) > 1 else "")
             lines.append(f"| {v} | {evader} | {len(rs)} | {cap.mean():.1f}{sd(cap)} | {dif.mean():+.1f}{sd(dif)} |")
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    Path(f"{args.out}.md").write_text("\n".join(lines) + "\n")
-    Path(f"{args.out}.json").write_text(json.dumps(
+    atomic_write_text(Path(f"{args.out}.md"), "\n".join(lines) + "\n")
+    atomic_write_text(Path(f"{args.out}.json"), json.dumps(
         {"n": args.n, "seed": args.seed, "grid": {k: 100.0 * v.mean() for k, v in refs.items()},
          "records": records}, indent=1) + "\n")
     print("\n".join(lines))

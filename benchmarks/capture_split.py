@@ -16,15 +16,15 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from frontier import Evaluator  # noqa: E402
 
-from madr.policies import grid_player, value_player  # noqa: E402
+from madr.policies import value_player  # noqa: E402
 from madr.simulate import simulate  # noqa: E402
 from madr.training import load_value  # noqa: E402
 
 
 def main() -> None:
     ev = Evaluator()
-    players = {"dp": grid_player(ev.system, ev.grid, "evader"),
-               "dp-walls": grid_player(ev.system, ev.grid, "evader", walls=True)}
+    grid_evaders = ev.grid_evaders()
+    players = {name: grid_evaders[name] for name in ("dp", "dp-walls")}
     players.update({run: value_player(load_value(run), "evader") for run in sys.argv[1:]})
     print("| evader | capture rate % | captures | arena exits (not captured) |")
     print("|---|---:|---:|---:|")

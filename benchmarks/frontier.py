@@ -186,15 +186,18 @@ class Evaluator:
         """Capture rate (%) of ``evader`` against the DP pursuer from the near states."""
         return float(100.0 * self.caught(evader).mean())
 
-    def references(self) -> dict:
-        """The grid's own evaders on the same protocol: what ``capture_vs_dp`` is for an exact value."""
+    def grid_evaders(self) -> dict:
+        """The grid's own evaders: ``dp`` (the wall-free relative value's gradient), ``dp-walls`` (the gradient
+        of min(V_DP, wall distance)) and ``dp-walls-lookahead`` (the lookahead evader on that value)."""
         from madr.policies import grid_lookahead_player, grid_player
 
-        out = {name: self.capture_vs_dp(grid_player(self.system, self.grid, "evader", walls=walls))
-               for name, walls in (("dp", False), ("dp-walls", True))}
-        out["dp-walls-lookahead"] = self.capture_vs_dp(grid_lookahead_player(self.system, self.grid, "evader",
-                                                                             walls=True))
-        return out
+        return {"dp": grid_player(self.system, self.grid, "evader"),
+                "dp-walls": grid_player(self.system, self.grid, "evader", walls=True),
+                "dp-walls-lookahead": grid_lookahead_player(self.system, self.grid, "evader", walls=True)}
+
+    def references(self) -> dict:
+        """The grid's own evaders on the same protocol: what ``capture_vs_dp`` is for an exact value."""
+        return {name: self.capture_vs_dp(evader) for name, evader in self.grid_evaders().items()}
 
     def lookahead_capture(self, tv) -> float:
         from madr.policies import value_lookahead_player

@@ -306,9 +306,13 @@ def config_from_dict(data: dict) -> RunConfig:
 def check_model_for_system(cfg: RunConfig, system) -> None:
     """The ``model`` fields that depend on the system (one-line ``ConfigError``): ``reduction_feature``
     needs the system's ``reduction()`` hook."""
-    if cfg.model.reduction_feature and system.reduction() is None:
-        raise ConfigError(f"config error: model.reduction_feature needs a system with a reduction() hook; "
-                          f"{system.name} has none (allowed: false)")
+    if cfg.model.reduction_feature:
+        from madr.value.model import feature_reduction
+
+        try:
+            feature_reduction(system)
+        except ValueError as exc:
+            raise ConfigError(f"config error: {exc}") from None
 
 
 def package_preset_dir() -> Path:
