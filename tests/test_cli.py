@@ -125,3 +125,33 @@ def test_unknown_import_path_is_one_line(capsys, tmp_path):
     assert code == 2 and "no preset 'quick' for no_such_pkg.games:Game" in err
     code, _, err = run_cli(capsys, "grid", "no_such_pkg.games:Game", "--out", str(tmp_path / "g.npz"))
     assert code == 2 and err.count("\n") == 1 and "cannot import module 'no_such_pkg.games'" in err
+
+
+MADR_TINY = {"method": "madr", "model": {"width": 8, "depth": 1},
+             "train": {"steps": 4, "batch_size": 32, "curriculum_steps": 2, "checkpoint_every": 2, "log_every": 2},
+             "mpc": {"samples": 4, "iterations": 1, "horizon_steps": 2, "dt": 0.1, "dataset_size": 8, "chunk": 8,
+                     "start_step": 1, "batch_size": 8}}
+
+
+def test_method_unset_means_the_configs_method(tmp_path, capsys):
+    """Regression: --method used to default to vanilla and override the config file's (and a resumed run's)."""
+    from madr.training.config import run_config
+    from madr.training.checkpoint import read_checkpoint, latest_checkpoint
+
+    (tmp_path / "madr.yaml").write_text(yaml.safe_dump(MADR_TINY))
+    assert run_config("integrator1d", None, config_file=tmp_path / "madr.yaml").method == "madr"
+    assert run_config("integrator1d", "vanilla", config_file=tmp_path / "madr.yaml").method == "vanilla"
+    code, _, err = run_cli(capsys, "train", "integrator1d", "--config", str(tmp_path / "madr.yaml"), "--out",
+                           str(tmp_path / "run"), "--steps", "2", "--no-progress")
+    assert code == 0, err
+    assert yaml.safe_load((tmp_path / "run" / "config.yaml").read_text())["method"] == "madr"
+    assert read_checkpoint(latest_checkpoint(tmp_path / "run"))["meta"]["method"] == "madr"
+    # --resume of a madr run without --method continues it as madr (here: already finished, nothing changes)
+    assert run_config("integrator1d", None, resume_dir=tmp_path / "run").method == "madr"
+    code, out, err = run_cli(capsys, "train", "integrator1d", "--resume", "--out", str(tmp_path / "run"),
+                             "--no-progress")
+    assert code == 0 and "already finished" in out, err
+    # another method on resume is a config difference, refused in one line
+    code, _, err = run_cli(capsys, "train", "integrator1d", "--resume", "--method", "vanilla", "--out",
+                           str(tmp_path / "run"), "--no-progress")
+    assert code == 2 and "method: run has 'madr', asked 'vanilla'" in err, err

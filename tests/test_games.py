@@ -10,7 +10,7 @@ from madr import policies as P
 from madr.cli import main
 from madr.grid import lifted_value, solve_grid
 from madr.simulate import simulate
-from madr.systems import Dubins6D, make_system
+from madr.systems import Dubins6D, fingerprint, make_system
 from madr.training.config import config_from_dict
 from madr.training import load_value, train
 
@@ -48,6 +48,7 @@ def relative_grid():
     rel = make_system("dubins_relative3d", extent=2.0, horizon=1.0)
     sol = solve_grid(rel, 41, np.linspace(0, 1.0, 3), progress=False)
     sol.settings["lifted_from"] = "dubins6d_nowalls"
+    sol.settings["game"] = fingerprint(make_system("dubins6d", horizon=1.0))  # what `madr grid dubins6d` records
     return sol
 
 

@@ -116,7 +116,9 @@ def test_import_path_builds_trains_and_loads_a_user_system(user_module, tmp_path
     cfg = tiny(spec, system_params={"b": 0.25})
     train(cfg, tmp_path / "run", progress=False)
     assert "usergames:make" in (tmp_path / "run" / "config.yaml").read_text()
-    tv = load_value(tmp_path / "run")
+    with pytest.raises(RunDirError, match="does not import code named in a file"):
+        load_value(tmp_path / "run")  # a recorded import path is data: not imported unless the caller names it
+    tv = load_value(tmp_path / "run", system=spec)
     assert tv.system.name == "slider" and tv.system.disturbance_set.hi[0] == 0.25
     train(cfg, tmp_path / "run", resume=True, progress=False)  # finished run: resume has nothing left to do
 
@@ -130,13 +132,16 @@ def test_system_object_is_recorded_by_class_and_checked_on_load(user_module, tmp
     same = mod.Slider()
     train(tiny("dubins6d"), tmp_path / "a", progress=False, system=same)
     assert yaml.safe_load((tmp_path / "a" / "config.yaml").read_text())["system"] == "usergames:Slider"
-    assert load_value(tmp_path / "a").system.name == "slider"  # rebuilt in any process from the import path
+    with pytest.raises(RunDirError, match="--system usergames:Slider"):
+        load_value(tmp_path / "a")
+    # rebuilt in any process from the import path, once the caller names it
+    assert load_value(tmp_path / "a", system="usergames:Slider").system.name == "slider"
 
     odd = mod.Slider(a=0.8)  # not what Slider() rebuilds: the run can only be reopened with system=
     with pytest.warns(UserWarning, match="reopen this run with system="):
         train(tiny("dubins6d"), tmp_path / "b", progress=False, system=odd)
     with pytest.raises(RunDirError, match="different game"):
-        load_value(tmp_path / "b")
+        load_value(tmp_path / "b", system="usergames:Slider")
     assert load_value(tmp_path / "b", system=odd).system is odd
     with pytest.raises(RunDirError, match="different game"):
         load_value(tmp_path / "b", system=mod.Slider(a=0.5))

@@ -2,8 +2,10 @@
 
 The CLI parses, calls library functions and prints. SYSTEM is a system spec
 (a name, an entry point of the ``madr.systems`` group, or an import path
-``package.module:factory``; the current directory is searched last for the
-module). Errors a user can fix print one line starting with ``madr: error:``: exit
+``package.module:factory``; for an import path typed on this command line the
+current directory is searched last for the module). Files are data: a run or
+a grid that records an import path is opened only with ``--system SPEC``
+typed by the user; nothing a file names is imported otherwise. Errors a user can fix print one line starting with ``madr: error:``: exit
 2 for a request that cannot be carried out (bad config or arguments, unknown
 system, run-directory conflicts, unreadable files, games that differ), 1 for
 a run that failed (divergence, out of memory); a traceback only for bugs.
@@ -16,6 +18,8 @@ import sys
 from pathlib import Path
 
 import yaml
+
+from madr.files import atomic_write_text, json_text, write_json
 
 
 def _parse_set(items: list[str]) -> dict:
@@ -33,6 +37,17 @@ def _parse_set(items: list[str]) -> dict:
             value = raw
         out[key.strip()] = parse_number(value) if isinstance(value, str) else value
     return out
+
+
+def _figure(make, *a, **kw):
+    """A figure's path, or None with a one-line warning when it cannot be drawn or written: a figure failing
+    never throws away the results it shows (those are written first)."""
+    try:
+        return make(*a, **kw)
+    except (OSError, ValueError, RuntimeError) as exc:
+        print(f"madr: warning: figure not written ({type(exc).__name__}: {str(exc).splitlines()[0][:160]})",
+              file=sys.stderr)
+        return None
 
 
 def cmd_systems(args) -> int:
@@ -76,6 +91,12 @@ def cmd_train(args) -> int:
     cfg = C.run_config(args.system, args.method, preset=args.preset, preset_dirs=args.preset_dir or (),
                        config_file=args.config, resume_dir=out if args.resume else None, overrides=overrides,
                        steps=args.steps)
+    try:  # several processes: the same config, seed, process count and resume flag, or none trains
+        parallel.check_agreement(json_text({"config": cfg.to_dict(), "resume": args.resume,
+                                            "processes": args.num_processes}, indent=None),
+                                 "config (seed, learning rate, ...), --resume or --num-processes")
+    except ValueError as exc:
+        raise C.ConfigError(str(exc)) from None
     if not args.quiet and cfg.method == "isaacs":
         i = cfg.isaacs
         print(f"madr train {cfg.system} method=isaacs rounds={i.rounds} envs={i.envs}x{i.env_steps} steps of {i.dt:g} s "
@@ -113,11 +134,10 @@ def cmd_grid(args) -> int:
         raise C.ConfigError(str(exc)) from None
     if args.grid < 5:
         raise C.ConfigError(f"--grid must be >= 5 points per dimension, got {args.grid}")
-    if args.times < 2:
-        raise C.ConfigError(f"--times must be >= 2, got {args.times}")
+    _check_count("--times", args.times, 2)
+    _check_seconds("--max-hours", args.max_hours, "hours")
     horizon = args.horizon if args.horizon is not None else system.horizon
-    if horizon <= 0:
-        raise C.ConfigError(f"--horizon must be > 0 seconds, got {horizon}")
+    _check_seconds("--horizon", horizon)
     red = system.reduction(**options)
     target = red.system if red is not None else system
     if target.state_dim > MAX_GRID_DIMS:
@@ -140,9 +160,10 @@ def cmd_grid(args) -> int:
     try:
         sol = solve_game(system, args.grid, taus, objective=args.objective, accuracy=args.accuracy,
                          reduction_options=options, spec=args.system, system_params=system_params,
-                         progress=not args.no_progress)
+                         progress=not args.no_progress, max_seconds=args.max_hours * 3600)
     except ValueError as exc:
-        raise C.ConfigError(str(exc)) from None
+        raise C.ConfigError(str(exc).replace(f"limit of {args.max_hours * 3600:g} s",
+                                             f"--max-hours {args.max_hours:g}")) from None
     sol.save(args.out)
     import resource
 
@@ -154,31 +175,44 @@ def cmd_grid(args) -> int:
     return 0
 
 
-def _load_run_and_grid(args):
-    from madr.grid import GridSolution
-    from madr.training import config as C
+def _load_run(args, path=None):
+    """The run at ``path`` (default ``args.run``), its system built from a name or from the ``--system`` the
+    user typed (``load_value``: nothing the run records is imported)."""
     from madr.training import load_value
 
+    return load_value(args.run if path is None else path, system=getattr(args, "system_spec", None))
+
+
+def _load_grid(path, args):
+    from madr.grid import GridSolution
+    from madr.training import config as C
+
     try:
-        grid = GridSolution.load(args.grid)
+        return GridSolution.load(path, allow_unrecorded=getattr(args, "allow_unrecorded_grid", False),
+                                 warn=lambda m: print(f"madr: warning: {m}", file=sys.stderr))
     except ValueError as exc:
         raise C.ConfigError(f"--grid: {exc}") from None
-    return load_value(args.run), grid
+
+
+def _load_run_and_grid(args):
+    grid = _load_grid(args.grid, args)
+    return _load_run(args), grid
 
 
 def cmd_evaluate_brt(args) -> int:
-    import json
-
     from madr.evaluate.brt import brt_metrics
     from madr.training import config as C
 
+    _check_finite("--tau", args.tau)
+    for flag, v in (("--n-xy", args.n_xy), ("--n-psi", args.n_psi), ("--samples", args.samples)):
+        _check_count(flag, v)
     trained, grid = _load_run_and_grid(args)
     try:
         m = brt_metrics(trained, grid, tau=args.tau, n_xy=args.n_xy, n_psi=args.n_psi, n_samples=args.samples)
     except ValueError as exc:
         raise C.ConfigError(str(exc)) from None
     if args.json:
-        print(json.dumps(m, indent=2))
+        print(json_text(m), end="")
         return 0
     print(f"{trained.system.name} at time-to-go {m['tau']:g} s; {m['region']}, resolution {m['resolution']}")
     print("| metric | value |")
@@ -203,30 +237,26 @@ def cmd_plot_game(args) -> int:
 
 
 def cmd_evaluate_safety(args) -> int:
-    import json
-
     from madr.evaluate.safety import safety_metrics
     from madr.plots import plot_cost_error
     from madr.training import config as C
     from madr.training import load_value
 
-    if args.n < 1:
-        raise C.ConfigError(f"--n must be an integer >= 1, got {args.n}")
-    if not args.dt > 0:
-        raise C.ConfigError(f"--dt must be > 0 seconds, got {args.dt}")
+    _check_count("--n", args.n)
+    _check_seconds("--dt", args.dt)
     _check_seed(args.seed)
-    trained = load_value(args.run)
+    trained = _load_run(args)
     try:
         m = safety_metrics(trained, n=args.n, seed=args.seed, dt=args.dt, disturbance=args.disturbance)
     except ValueError as exc:
         raise C.ConfigError(str(exc)) from None
     errors = m.pop("_errors")
     run_dir = Path(args.run) if Path(args.run).is_dir() else Path(args.run).parent
-    png = plot_cost_error(errors, run_dir / "cost_error.png",
-                          f"{trained.system.name}: safe rate {100 * m['safe_rate']:.1f}% of {m['n']:,}")
-    m["histogram"] = str(png)
+    png = _figure(plot_cost_error, errors, run_dir / "cost_error.png",
+                  f"{trained.system.name}: safe rate {100 * m['safe_rate']:.1f}% of {m['n']:,}")
+    m["histogram"] = None if png is None else str(png)
     if args.json:
-        print(json.dumps(m, indent=2))
+        print(json_text(m), end="")
         return 0
     print(f"{trained.system.name} ({trained.config.method}), {m['n']:,} rollouts from V > 0, dt {m['dt']} s, "
           f"disturbance = {m['disturbance']}")
@@ -234,6 +264,7 @@ def cmd_evaluate_safety(args) -> int:
     print("|---|---:|")
     print(f"| sampling box the value calls safe (V > 0) | {100 * m['claimed_safe_fraction']:.2f}% |")
     print(f"| safe rate | {100 * m['safe_rate']:.2f}% |")
+    print(f"| non-finite rollouts (counted unsafe) | {m['nonfinite']:,} |")
     print(f"| safety overestimated (min l < V) | {100 * m['overestimated']:.2f}% |")
     print(f"| cost error mean / median / 5th pct | {m['cost_error_mean']:+.3f} / {m['cost_error_median']:+.3f} / "
           f"{m['cost_error_p05']:+.3f} |")
@@ -241,7 +272,8 @@ def cmd_evaluate_safety(args) -> int:
         rate = m[f"{name}_safe_rate"]
         print(f"| {name.replace('_', '-')} subset ({description}), n = {m[f'{name}_n']} | "
               + ("-" if rate is None else f"{100 * rate:.2f}%") + " |")
-    print(f"histogram: {png}")
+    if png is not None:
+        print(f"histogram: {png}")
     return 0
 
 
@@ -277,15 +309,52 @@ def cmd_plot_brt(args) -> int:
     return 0
 
 
+MAX_COUNT = 10**9  # --n and the like: beyond this no evaluation fits this kind of machine's memory
+
+
+def _check_count(flag: str, v, lo: int = 1):
+    from madr.training import config as C
+
+    if v is not None and v < lo:
+        raise C.ConfigError(f"{flag} must be an integer >= {lo}, got {v}")
+    if v is not None and v > MAX_COUNT:
+        raise C.ConfigError(f"{flag} must be an integer <= {MAX_COUNT:,} (more does not fit in memory), got {v}")
+
+
+def _check_seconds(flag: str, v, unit: str = "seconds"):
+    """A finite positive number (None: the default applies)."""
+    import math
+
+    from madr.training import config as C
+
+    if v is not None and not (math.isfinite(v) and v > 0):
+        raise C.ConfigError(f"{flag} must be > 0 {unit} (a finite number), got {v}")
+
+
+def _check_finite(flag: str, v):
+    import math
+
+    from madr.training import config as C
+
+    if v is not None and not math.isfinite(v):
+        raise C.ConfigError(f"{flag} must be a finite number, got {v}")
+
+
+def _check_mpc_args(args):
+    for flag, v in (("--mpc-samples", args.mpc_samples), ("--mpc-iterations", args.mpc_iterations),
+                    ("--mpc-horizon", args.mpc_horizon)):
+        _check_count(flag, v)
+    _check_seconds("--mpc-dt", args.mpc_dt)
+
+
 def _check_game_args(args):
     from madr.training import config as C
 
-    if args.n < 1:
-        raise C.ConfigError(f"--n must be an integer >= 1, got {args.n}")
-    if not args.dt > 0:
-        raise C.ConfigError(f"--dt must be > 0 seconds, got {args.dt}")
-    if args.duration is not None and not args.duration >= args.dt:
+    _check_count("--n", args.n)
+    _check_seconds("--dt", args.dt)
+    if args.duration is not None and not (args.duration >= args.dt and args.duration < float("inf")):
         raise C.ConfigError(f"--duration must be at least one step (--dt {args.dt:g} s), got {args.duration}")
+    _check_finite("--eps", args.eps)
     _check_seed(args.seed)
 
 
@@ -306,7 +375,7 @@ def _matchup_setup(args):
     from madr.training import config as C
     from madr.training import load_value
 
-    runs = [load_value(r) for r in (args.runs or [])]
+    runs = [load_value(r, system=args.system) for r in (args.runs or [])]
     for r, tv in zip(args.runs or [], runs):
         if tv.config.system != args.system:
             raise C.ConfigError(f"run {r} is a {tv.config.system} run, not {args.system}")
@@ -318,9 +387,9 @@ def _matchup_setup(args):
             raise C.ConfigError(f"--runs describe different games: {diff}")
     grid = None
     if args.grid:
+        grid = _load_grid(args.grid, args)
         try:
-            grid = GridSolution.load(args.grid)
-            check_grid_matches(system, grid)
+            check_grid_matches(system, grid, "avoid")
         except ValueError as exc:
             raise C.ConfigError(str(exc)) from None
     log = lambda msg: print(msg, file=sys.stderr)
@@ -344,8 +413,6 @@ def _matchup_setup(args):
 
 
 def cmd_matchup(args) -> int:
-    import json
-
     from madr.evaluate import matchup as Mt
     from madr.plots import plot_games, plot_heatmap
 
@@ -353,12 +420,11 @@ def cmd_matchup(args) -> int:
     table, results = Mt.play_matchups(system, evaders, pursuers, x0, duration, args.dt, progress=not args.no_progress)
     out = Path(args.out)
     Mt.write_tables(table, out)
-    plot_heatmap(table, out / "capture_rate.png",
-                    f"{system.name}: capture rate (%), n = {args.n}, {duration:g} s")
-    plot_games(results, system, out / "games.png")
+    _figure(plot_heatmap, table, out / "capture_rate.png",
+            f"{system.name}: capture rate (%), n = {args.n}, {duration:g} s")
+    _figure(plot_games, results, system, out / "games.png")
     if args.json:
-        print(json.dumps({"capture_rate": table["capture_rate"], "time_to_capture": table["time_to_capture"]},
-                         indent=2))
+        print(json_text({k: table[k] for k in ("capture_rate", "time_to_capture", "nonfinite")}), end="")
     else:
         print(f"capture rate (%), {which}, {duration:g} s, dt {args.dt}")
         print(Mt.table_markdown(table, "capture_rate", ".0f"))
@@ -371,15 +437,16 @@ def cmd_matchup(args) -> int:
 def _guarantee_text(m: dict) -> str:
     return (f"guarantee: with confidence 1 - {m['beta']:g} (over the {m['n']:,} certifying samples), a state drawn "
             f"uniformly from the certified set {{x in the sampling box : V(x, {m['tau']:g}) >= {m['delta']:.4g}}} "
-            f"fails (l <= 0 at a step of {m['dt']:g} s within {m['tau']:g} s) with probability at most "
+            f"fails (l <= 0, or a non-finite state, at a step of {m['dt']:g} s within {m['tau']:g} s) with "
+            f"probability at most "
             f"{m['epsilon_hat']:.3g}, in the closed loop '{m['policy']} (zero-order hold, RK4) vs "
             f"{m['adversary']}'. Not covered: other adversaries, other start "
-            f"distributions, states outside the sampling box, times between steps.")
+            f"distributions, states outside the sampling box, times between steps."
+            + (f" {m['nonfinite_rollouts']} of the {m['k']} violations are rollouts that went non-finite."
+               if m.get("nonfinite_rollouts") else ""))
 
 
 def cmd_verify(args) -> int:
-    import json
-
     import jax.numpy as jnp
 
     from madr.evaluate import scenario as S
@@ -398,11 +465,23 @@ def cmd_verify(args) -> int:
     if args.n < need:
         raise C.ConfigError(f"--n {args.n} is too small for any certificate at epsilon={args.epsilon:g}, "
                             f"beta={args.beta:g} ({args.attempts} attempts): need --n >= {need}")
-    if args.dt <= 0:
-        raise C.ConfigError(f"--dt must be > 0 seconds, got {args.dt}")
+    _check_seconds("--dt", args.dt)
+    _check_count("--n", args.n)
+    _check_count("--calibration", args.calibration)
+    _check_count("--chunk", args.chunk)
+    _check_seed(args.seed)
+    _check_mpc_args(args)
     if args.policy not in Vf.POLICIES:
         raise C.ConfigError(f"--policy must be one of {', '.join(Vf.POLICIES)}, got {args.policy!r}")
-    trained = load_value(args.run)
+    trained = _load_run(args)
+    grid = _load_grid(args.grid, args) if args.grid else None  # checked before any rollout
+    if grid is not None:
+        from madr.evaluate.brt import check_grid_matches
+
+        try:
+            check_grid_matches(trained.system, grid, trained.config.objective)
+        except ValueError as exc:
+            raise C.ConfigError(f"--grid: {exc}") from None
     if not hasattr(trained, "model"):
         raise C.ConfigError(f"madr verify needs a learned value; {args.run} is a {trained.config.method} run")
     system = trained.system
@@ -430,11 +509,9 @@ def cmd_verify(args) -> int:
     m["adversary"] = described
     m["policy"] = policy_text
     m["run"] = str(args.run)
-    if args.grid:
-        from madr.grid import GridSolution
-
+    if grid is not None:
         try:
-            checks = Vf.grid_check(trained, GridSolution.load(args.grid), tau, m["delta"])
+            checks = Vf.grid_check(trained, grid, tau, m["delta"])
         except ValueError as exc:
             raise C.ConfigError(f"--grid: {exc}") from None
         m["grid"] = {k: {key: v[key] for key in ("region", "false_safe", "false_unsafe", "iou", "learned_unsafe_volume",
@@ -442,12 +519,15 @@ def cmd_verify(args) -> int:
     out = Path(args.out) if args.out else (Path(args.run) if Path(args.run).is_dir() else Path(args.run).parent) / "verify"
     out.mkdir(parents=True, exist_ok=True)
     m["guarantee"] = _guarantee_text(m)
-    png = plot_certified_volume(m, out / "certified_volume.png",
-                                f"{system.name}: certified volume vs delta, adversary {args.adversary}")
-    m["figure"] = str(png)
-    (out / "verify.json").write_text(json.dumps(m, indent=2) + "\n")
+    m["figure"] = str(out / "certified_volume.png")
+    write_json(out / "verify.json", m)  # the result first: a figure that fails loses nothing
+    png = _figure(plot_certified_volume, m, out / "certified_volume.png",
+                  f"{system.name}: certified volume vs delta, adversary {args.adversary}")
+    if png is None:
+        m["figure"] = None
+        write_json(out / "verify.json", m)
     if args.json:
-        print(json.dumps({k: v for k, v in m.items() if k != "curve"}, indent=2))
+        print(json_text({k: v for k, v in m.items() if k != "curve"}), end="")
     else:
         print(f"{system.name} ({trained.config.method}, step {trained.step}), adversary: {described}")
         print("| quantity | value |")
@@ -458,6 +538,7 @@ def cmd_verify(args) -> int:
         print(f"| epsilon (bound) / requested | {m['epsilon_hat']:.3g} / {m['epsilon']:g} |")
         print(f"| beta (overall; per test) | {m['beta']:g}; {m['beta_per_test']:.3g} |")
         print(f"| calibration violations | {m['calibration_violations']} / {m['n_calibration']:,} |")
+        print(f"| non-finite rollouts (counted as violations) | {m['nonfinite_rollouts']} of the {m['k']} |")
         print(f"| box share, uncorrected V >= 0 | {100 * m['uncorrected_volume']:.2f}% |")
         print(f"| box share, certified V >= delta | {100 * m['certified_volume']:.2f}% |")
         if "grid" in m:
@@ -465,34 +546,33 @@ def cmd_verify(args) -> int:
                 print(f"| false-safe vs grid, {k} | {100 * m['grid'][k]['false_safe']:.3f}% |")
         print(f"| rollouts / wall time | {m['rollouts']:,} / {m['wall_s']:.1f} s |")
         print(m["guarantee"])
-        print(f"figure {png}; details {out / 'verify.json'}")
+        print(f"figure {png}; details {out / 'verify.json'}" if png else f"details {out / 'verify.json'}")
     return 0 if m["certified"] else 1
 
 
 def cmd_evaluate_filter(args) -> int:
-    import json
-
     from madr.evaluate import filtering as Fe
     from madr.plots import plot_filter_games
     from madr.tasks import task_for
     from madr.training import config as C
     from madr.training import load_value
 
-    if args.n < 1:
-        raise C.ConfigError(f"--n must be >= 1, got {args.n}")
-    if args.rate <= 0:
-        raise C.ConfigError(f"--rate must be > 0 (1/s), got {args.rate}")
-    if args.dt is not None and args.dt <= 0:
-        raise C.ConfigError(f"--dt must be > 0 seconds, got {args.dt}")
+    _check_count("--n", args.n)
+    _check_seconds("--rate", args.rate, "(1/s)")
+    _check_seconds("--dt", args.dt)
+    _check_seconds("--duration", args.duration)
+    _check_finite("--threshold", args.threshold)
+    _check_seed(args.seed)
+    _check_mpc_args(args)
     try:
         lookahead = None if args.lookahead == "dt" else float(args.lookahead)  # None: the game's dt, below
-        if lookahead is not None and not lookahead >= 0:
+        if lookahead is not None and not 0 <= lookahead < float("inf"):
             raise ValueError
     except ValueError:
         raise C.ConfigError(f"--lookahead must be 'dt' or seconds >= 0, got {args.lookahead}") from None
     if args.trust not in Fe.TRUST:
         raise C.ConfigError(f"--trust must be one of {', '.join(Fe.TRUST)}, got {args.trust!r}")
-    trained = load_value(args.run)
+    trained = _load_run(args)
     if not hasattr(trained, "model"):
         raise C.ConfigError(f"a safety filter needs a learned value; {args.run} is a {trained.config.method} run")
     try:
@@ -509,12 +589,15 @@ def cmd_evaluate_filter(args) -> int:
     out = Path(args.out) if args.out else Path(args.run) / "filter"
     out.mkdir(parents=True, exist_ok=True)
     strongest = result["meta"]["strongest_adversary"]
-    png = plot_filter_games(games, task, strongest, out / "filter_games.png")
-    result["meta"]["figure"] = str(png)
-    (out / "filter.json").write_text(json.dumps(result, indent=2) + "\n")
-    (out / "filter.md").write_text(Fe.table_markdown(result) + "\n")
+    result["meta"]["figure"] = str(out / "filter_games.png")
+    write_json(out / "filter.json", result)
+    atomic_write_text(out / "filter.md", Fe.table_markdown(result) + "\n")
+    png = _figure(plot_filter_games, games, task, strongest, out / "filter_games.png")
+    if png is None:
+        result["meta"]["figure"] = None
+        write_json(out / "filter.json", result)
     if args.json:
-        print(json.dumps(result, indent=2))
+        print(json_text(result), end="")
         return 0
     meta = result["meta"]
     print(f"{trained.system.name}: {meta['task_description']}; {args.n} games of {meta['duration']:g} s, "
@@ -526,10 +609,19 @@ def cmd_evaluate_filter(args) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with madr's error shape: one ``madr: error:`` line naming the command, exit code 2."""
+
+    def error(self, message):
+        command = self.prog.removeprefix("madr").strip()
+        sys.stderr.write(f"madr: error: {command + ': ' if command else ''}{message} (see {self.prog} --help)\n")
+        sys.exit(2)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from madr.training.config import METHODS
 
-    p = argparse.ArgumentParser(prog="madr", description="MPC-guided adversarial DeepReach (HJI reachability).")
+    p = _Parser(prog="madr", description="MPC-guided adversarial DeepReach (HJI reachability).")
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("systems", help="list systems with dimensions, horizons and presets")
@@ -538,7 +630,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("train", help="train a value function")
     t.add_argument("system", help="a system name or an import path package.module:factory")
-    t.add_argument("--method", default="vanilla", choices=METHODS)
+    t.add_argument("--method", choices=METHODS, help="default: the method of the --config file, the preset, or the "
+                   "resumed run (the shipped presets: vanilla)")
     t.add_argument("--preset", default="quick", help="a preset name (shipped: quick, paper; dubins6d also medium, focus)")
     t.add_argument("--preset-dir", action="append", metavar="DIR",
                    help="search DIR/<system>/<preset>.yaml and DIR/<preset>.yaml first (also $MADR_PRESET_PATH)")
@@ -575,7 +668,8 @@ def build_parser() -> argparse.ArgumentParser:
     esub = e.add_subparsers(dest="what", required=True)
     eb = esub.add_parser("brt", help="unsafe volumes and IOU against a grid solution")
     eb.add_argument("run", help="run directory or checkpoint file")
-    eb.add_argument("--grid", required=True, help="a `madr grid` .npz")
+    _grid_arguments(eb, required=True)
+    _system_argument(eb)
     eb.add_argument("--tau", type=float, help="time-to-go in seconds (default: the grid's last)")
     eb.add_argument("--n-xy", type=int, default=121, help="Dubins slice: points per relative position axis")
     eb.add_argument("--n-psi", type=int, default=72, help="Dubins slice: relative headings")
@@ -589,6 +683,7 @@ def build_parser() -> argparse.ArgumentParser:
     es.add_argument("--dt", type=float, default=0.005)
     es.add_argument("--disturbance", default="value", choices=("value", "mpc"))
     es.add_argument("--json", action="store_true")
+    _system_argument(es)
     es.set_defaults(func=cmd_evaluate_safety)
 
     ef = esub.add_parser("filter", help="a nominal task controller with and without safety filters vs adversaries")
@@ -610,6 +705,7 @@ def build_parser() -> argparse.ArgumentParser:
     ef.add_argument("--out", help="folder (default: RUN/filter)")
     ef.add_argument("--json", action="store_true")
     ef.add_argument("--no-progress", action="store_true")
+    _system_argument(ef)
     ef.set_defaults(func=cmd_evaluate_filter)
 
     vf = sub.add_parser("verify", help="certified safe set by scenario optimisation against an adversary")
@@ -625,7 +721,8 @@ def build_parser() -> argparse.ArgumentParser:
     vf.add_argument("--dt", type=float, default=0.05, help="rollout step, seconds")
     vf.add_argument("--attempts", type=int, default=3, help="certification attempts (beta is split over them)")
     vf.add_argument("--chunk", type=int, help="rollouts per compiled call (default 10000; mpc 1000)")
-    vf.add_argument("--grid", help="a `madr grid` .npz: also report false-safe fractions against it")
+    _grid_arguments(vf, help="a `madr grid` .npz: also report false-safe fractions against it")
+    _system_argument(vf)
     _mpc_arguments(vf)
     vf.add_argument("--seed", type=int, default=0)
     vf.add_argument("--out", help="folder for verify.json and certified_volume.png (default: RUN/verify)")
@@ -651,7 +748,8 @@ def build_parser() -> argparse.ArgumentParser:
     pt.set_defaults(func=cmd_plot_training)
     pb = psub.add_parser("brt", help="zero-level sets, learned against grid, on 2D slices")
     pb.add_argument("run")
-    pb.add_argument("--grid", required=True)
+    _grid_arguments(pb, required=True)
+    _system_argument(pb)
     pb.add_argument("--out", help="folder for the PNGs (default: RUN/plots)")
     pb.set_defaults(func=cmd_plot_brt)
     return p
@@ -663,7 +761,7 @@ def _matchup_arguments(mt, n_default: int = 100):
 
     mt.add_argument("--evaders", default="dp,madr,vanilla", help=f"comma list of {', '.join(PLAYERS)}")
     mt.add_argument("--pursuers", default="dp,madr-follow,madr,vanilla")
-    mt.add_argument("--grid", help="a `madr grid` .npz (dp players and initial states)")
+    _grid_arguments(mt, help="a `madr grid` .npz (dp players and initial states)")
     mt.add_argument("--runs", nargs="*", help="run directories; players are found by their method and objective")
     mt.add_argument("--n", type=int, default=n_default)
     mt.add_argument("--seed", type=int, default=0)
@@ -678,6 +776,19 @@ def _matchup_arguments(mt, n_default: int = 100):
     mt.add_argument("--no-progress", action="store_true")
 
 
+def _system_argument(p):
+    p.add_argument("--system", dest="system_spec", metavar="SPEC",
+                   help="the run's system, when it records an import path (package.module:factory): madr imports "
+                        "code only when you name it here, never because a file names it")
+
+
+def _grid_arguments(p, required: bool = False, help: str = "a `madr grid` .npz"):
+    p.add_argument("--grid", required=required, help=help)
+    p.add_argument("--allow-unrecorded-grid", action="store_true",
+                   help="accept a grid file that records no game fingerprint (older madr): only its system name "
+                        "can be checked")
+
+
 def _mpc_arguments(p):
     p.add_argument("--mpc-samples", type=int, default=50, help="mpc adversary: samples N per iteration")
     p.add_argument("--mpc-iterations", type=int, default=5, help="mpc adversary: iterations K")
@@ -685,15 +796,58 @@ def _mpc_arguments(p):
     p.add_argument("--mpc-dt", type=float, help="mpc adversary: planning step, seconds (default: the run's mpc.dt)")
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread like Ctrl-C so that the same cleanup runs."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
+def _interrupted(args, exc) -> int:
+    """One line for Ctrl-C / SIGTERM, then leave without interpreter teardown: atomic writes and the run lock
+    have already cleaned up on the way out, and tearing down XLA's threads mid-flight is what crashed."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    what = "terminated" if isinstance(exc, Terminated) else "interrupted"
+    if args.command == "train":
+        tail = "the newest checkpoint is intact; continue with --resume"
+    else:
+        tail = "nothing was left half-written"
+    print(f"madr: error: {what}; {tail}", file=sys.stderr)
+    sys.stderr.flush()
+    sys.stdout.flush()
+    os._exit(143 if isinstance(exc, Terminated) else 130)
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if os.getcwd() not in sys.path:
-        sys.path.append(os.getcwd())  # user systems named by import path, found after installed modules
-    from madr.systems.registry import SystemSpecError
+    import signal
+    import threading
+
+    args = build_parser().parse_args(argv)
+    standalone = argv is None and threading.current_thread() is threading.main_thread()
+    if standalone:
+        signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        return _dispatch(args)
+    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM, at any point: imports, compiles, the work
+        if not standalone:  # called from Python (tests, notebooks): leave the process to its owner
+            print("madr: error: interrupted", file=sys.stderr)
+            return 130
+        return _interrupted(args, exc)
+
+
+def _dispatch(args) -> int:
+    """Run the command; a user's error is one ``madr: error:`` line and its exit code."""
+    from madr.systems.registry import SystemSpecError, is_import_path
     from madr.training import OutOfMemory, RunDirError, TrainingDiverged
     from madr.training.config import ConfigError
 
+    typed = [getattr(args, k, None) for k in ("system", "system_spec")]
+    if any(isinstance(v, str) and is_import_path(v) for v in typed) and os.getcwd() not in sys.path:
+        sys.path.append(os.getcwd())  # an import path the user typed: found after installed modules
     try:
         return args.func(args)
     except SystemSpecError as exc:
@@ -708,14 +862,33 @@ def main(argv: list[str] | None = None) -> int:
     except (TrainingDiverged, OutOfMemory) as exc:  # the run itself failed
         print(f"madr: error: {exc}", file=sys.stderr)
         return 1
+    except MemoryError:
+        print("madr: error: out of memory; ask for fewer states or samples (--n, --samples, --grid)",
+              file=sys.stderr)
+        return 1
     except OSError as exc:  # a path the user named cannot be read or written
         where = f" {exc.filename}" if getattr(exc, "filename", None) else ""
         print(f"madr: error: cannot use{where}: {exc.strerror or exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("madr: interrupted; the newest checkpoint is intact, continue with --resume", file=sys.stderr)
-        return 130
+
+
+def entry() -> None:
+    """The ``madr`` console script: ``main()``, then leave without interpreter teardown (XLA's threads and a
+    signal arriving during teardown are what crashed or killed finished commands); a multi-process job is
+    shut down first, and output is flushed."""
+    code = main()
+    parallel = sys.modules.get("madr.parallel")
+    if parallel is not None and parallel.joined():
+        try:
+            import jax
+
+            jax.distributed.shutdown()
+        except Exception:  # noqa: BLE001 (best effort: the work is done and written)
+            pass
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -106,8 +106,12 @@ class GridSolution:
         atomic_write(Path(path), lambda fh: np.savez_compressed(fh, **arrays))
 
     @classmethod
-    def load(cls, path: str | Path) -> "GridSolution":
-        """Read a ``madr grid`` file; ``ValueError`` (one line) for a missing, truncated or foreign file."""
+    def load(cls, path: str | Path, allow_unrecorded: bool = False, warn=None) -> "GridSolution":
+        """Read a ``madr grid`` file; ``ValueError`` (one line) for a missing, truncated or foreign file, for
+        values that are not finite numbers, and for a grid that does not record its game
+        (``settings["game"]``), unless ``allow_unrecorded`` (files written before madr recorded it; then
+        ``warn``, default ``warnings.warn``, says that only the system name can be checked). Reading runs
+        no code: nothing the file names is imported."""
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"grid file {path} does not exist (make one with `madr grid SYSTEM --out FILE.npz`)")
@@ -116,14 +120,35 @@ class GridSolution:
                 header = json.loads(str(d["header"]))
                 n_axes = sum(1 for k in d.files if k.startswith("axis_"))
                 axes = [np.array(d[f"axis_{i}"]) for i in range(n_axes)]
-                sol = cls(header["system"], axes, np.array(d["taus"]), np.array(d["values"]),
-                          tuple(header["periodic"]), header["objective"], header["settings"])
+                sol = cls(str(header["system"]), axes, np.array(d["taus"]), np.array(d["values"]),
+                          tuple(int(i) for i in header["periodic"]), str(header["objective"]),
+                          dict(header["settings"]))
         except Exception as exc:  # not an npz, truncated, or an npz of something else
             raise ValueError(f"{path} is not a readable madr grid file ({type(exc).__name__}: "
                              f"{(str(exc).splitlines() or [''])[0][:100]})") from None
+        arrays = {"values": sol.values, "taus": sol.taus, **{f"axis_{i}": a for i, a in enumerate(axes)}}
+        for name, a in arrays.items():
+            if a.dtype.kind not in "fiu":
+                raise ValueError(f"{path}: {name} must hold numbers, got dtype {a.dtype}")
         if sol.values.shape != (len(sol.taus), *(len(a) for a in axes)):
             raise ValueError(f"{path} is not a consistent madr grid file (values {sol.values.shape}, "
                              f"axes {[len(a) for a in axes]}, {len(sol.taus)} times)")
+        for name, a in arrays.items():
+            bad = int(np.size(a) - np.count_nonzero(np.isfinite(a)))
+            if bad:
+                raise ValueError(f"{path}: {bad:,} of {np.size(a):,} entries of {name} are not finite (NaN or "
+                                 f"inf); a grid with non-finite values is no ground truth")
+        if sol.objective not in ("avoid", "follow"):
+            raise ValueError(f"{path}: objective must be avoid or follow, got {sol.objective!r}")
+        if not sol.settings.get("game"):
+            if not allow_unrecorded:
+                raise ValueError(f"{path} does not record the game it solves (no fingerprint: written by an older "
+                                 f"madr, or edited); re-solve it with `madr grid`, or accept it knowingly "
+                                 f"(allow_unrecorded=True; CLI: --allow-unrecorded-grid)")
+            import warnings
+
+            (warn or (lambda m: warnings.warn(m, stacklevel=2)))(
+                f"{path} records no game fingerprint; only its system name ({sol.system_name}) is checked")
         return sol
 
 
@@ -155,10 +180,70 @@ def grid_cost(system: System, shape: Sequence[int], n_times: int, horizon: float
             "seconds": cells * steps * SECONDS_PER_CELL_STEP}
 
 
+class GridSolveError(ValueError):
+    """A grid solve that cannot give ground truth (non-finite dynamics or values, over its time limit)."""
+
+
+class _Watch:
+    """hj_reachability's progress-bar slot, used as a wall-clock guard: at every solver sub-step (a host
+    callback) it checks the clock, and past ``limit_s`` it raises, which stops the compiled solve; with
+    ``progress`` it also shows a tqdm bar of simulated seconds."""
+
+    reference_time = 0.0  # hj_reachability measures progress from here (our times start at 0)
+
+    def __init__(self, total: float, limit_s: float | None, progress: bool):
+        self.total, self.limit_s, self.progress = float(total), limit_s, progress
+        self.t0, self.reached, self.tripped, self._bar = time.perf_counter(), 0.0, False, None
+
+    def _check(self, n):
+        self.reached = float(n)
+        if self._bar is not None:
+            self._bar.update(self.reached - self._bar.n)
+        if self.limit_s is not None and time.perf_counter() - self.t0 > self.limit_s:
+            self.tripped = True
+            raise TimeoutError("grid solve over its wall-clock limit")
+
+    def update_to(self, n):
+        jax.experimental.io_callback(self._check, None, n, ordered=True)
+
+    def __enter__(self):
+        if self.progress:
+            from tqdm.auto import tqdm
+
+            self._bar = tqdm(total=self.total, unit="sim_s", desc="grid", dynamic_ncols=True)
+        return self
+
+    def __exit__(self, *exc):
+        if self._bar is not None:
+            self._bar.close()
+
+
+def check_grid_dynamics(system: System, states, max_states: int = 2_000_000) -> None:
+    """``GridSolveError`` naming a state where ``l``, ``f``, ``g`` or ``w`` is not finite (a solver would loop
+    forever on an infinite speed, or return NaN); grids larger than ``max_states`` are checked on a strided
+    subset."""
+    states = jnp.asarray(states).reshape(-1, system.state_dim)
+    if states.shape[0] > max_states:
+        states = states[:: -(-states.shape[0] // max_states)]
+    probe = jax.jit(system.batch_finite)
+    for i in range(0, states.shape[0], 262_144):
+        part = states[i:i + 262_144]
+        ok = np.asarray(probe(part))
+        if not ok.all():
+            x = np.asarray(part[int(np.argmin(ok))]).round(4).tolist()
+            raise GridSolveError(f"{system.name}: l, f, g or w is not finite at the grid state {x} "
+                                 f"({int((~ok).sum())} of {len(ok)} states checked in this block); no grid "
+                                 f"solution can be ground truth there (shift the grid or fix the dynamics)")
+
+
 def solve_grid(system: System, points: int | Sequence[int] = 101, taus: Sequence[float] | None = None,
                objective: str = "avoid", accuracy: str = "very_high", domain: Box | None = None,
-               progress: bool = True) -> GridSolution:
-    """Solve the avoid (or follow) game on a grid over ``domain`` (default: the sampling box)."""
+               progress: bool = True, max_seconds: float | None = None) -> GridSolution:
+    """Solve the avoid (or follow) game on a grid over ``domain`` (default: the sampling box).
+
+    Refused (``GridSolveError``) before solving where the dynamics or ``l`` are not finite on the grid, and
+    after it where any value is not finite; ``max_seconds`` stops a solve that runs longer (checked at every
+    solver sub-step, so it holds when the time step collapses)."""
     n = system.state_dim
     if n > MAX_GRID_DIMS:
         raise ValueError(f"grid solving supports at most {MAX_GRID_DIMS} state dims; {system.name} has {n}")
@@ -181,22 +266,39 @@ def solve_grid(system: System, points: int | Sequence[int] = 101, taus: Sequence
         lo[i], hi[i] = -np.pi, np.pi
     grid = hj.Grid.from_lattice_parameters_and_boundary_conditions(
         hj.sets.Box(jnp.asarray(lo, jnp.float32), jnp.asarray(hi, jnp.float32)), shape, periodic_dims=periodic)
+    check_grid_dynamics(system, grid.states)
     l = jax.vmap(system.boundary)(grid.states.reshape(-1, n)).reshape(grid.shape)
     post = (lambda t, v: jnp.minimum(v, l)) if objective == "avoid" else (lambda t, v: jnp.maximum(v, l))
     settings = hj.SolverSettings.with_accuracy(accuracy, value_postprocessor=post)
     t0 = time.perf_counter()
-    values = hj.solve(settings, GridDynamics(system), grid, jnp.asarray(-taus, jnp.float32), l, progress_bar=progress)
-    values = np.asarray(jax.block_until_ready(values))
+    with _Watch(taus[-1], max_seconds, progress) as watch:
+        try:
+            values = hj.solve(settings, GridDynamics(system), grid, jnp.asarray(-taus, jnp.float32), l,
+                              progress_bar=watch)
+            values = np.asarray(jax.block_until_ready(values))
+        except Exception:
+            if not watch.tripped:
+                raise
+            raise GridSolveError(f"{system.name}: the grid solve passed its limit of {max_seconds:g} s having "
+                                 f"reached time-to-go {watch.reached:.4g} of {taus[-1]:g} s") from None
     wall = time.perf_counter() - t0
+    bad = int(values.size - np.count_nonzero(np.isfinite(values)))
+    if bad:
+        raise GridSolveError(f"{system.name}: {bad:,} of {values.size:,} grid values are not finite (NaN or inf) "
+                             f"after the solve; not saved (check the dynamics and the grid's domain)")
     axes = [np.asarray(c) for c in grid.coordinate_vectors]
+    from madr.systems.provenance import fingerprint
+
     meta = {"accuracy": accuracy, "shape": list(shape), "solve_s": round(wall, 3), "cfl": float(settings.CFL_number),
-            "domain_lo": lo.tolist(), "domain_hi": hi.tolist(), "bytes": int(values.nbytes)}
+            "domain_lo": lo.tolist(), "domain_hi": hi.tolist(), "bytes": int(values.nbytes),
+            "game": fingerprint(system)}
     return GridSolution(system.name, axes, taus, values, periodic, objective, meta)
 
 
 def solve_game(system: System, points: int | Sequence[int] = 101, taus: Sequence[float] | None = None,
                objective: str = "avoid", accuracy: str = "very_high", reduction_options: dict | None = None,
-               spec: str | None = None, system_params: dict | None = None, progress: bool = True) -> GridSolution:
+               spec: str | None = None, system_params: dict | None = None, progress: bool = True,
+               max_seconds: float | None = None) -> GridSolution:
     """Ground truth for ``system``: on its own grid, or, where it declares ``reduction()``, on the reduced
     system's grid, lifted back by ``lifted_value``. The solution records the game it describes
     (``settings["game"]``, the full system's fingerprint), how to rebuild it (``system_spec``,
@@ -208,7 +310,8 @@ def solve_game(system: System, points: int | Sequence[int] = 101, taus: Sequence
     target = red.system if red is not None else system
     if taus is None:
         taus = np.linspace(0.0, system.horizon, 11)
-    sol = solve_grid(target, points, taus, objective=objective, accuracy=accuracy, progress=progress)
+    sol = solve_grid(target, points, taus, objective=objective, accuracy=accuracy, progress=progress,
+                     max_seconds=max_seconds)
     sol.settings["game"] = fingerprint(system)
     sol.settings["system_spec"] = spec
     sol.settings["system_params"] = dict(system_params or {})
@@ -244,11 +347,12 @@ def is_lifted(solution: GridSolution) -> bool:
 
 
 def solution_system(solution: GridSolution) -> System:
-    """The full system a lifted solution describes, rebuilt from its recorded spec and parameters."""
-    from madr.systems import make_system
+    """The full system a lifted solution describes, rebuilt from its recorded spec and parameters: a system
+    name only (an import path recorded in the file is refused, never imported; pass ``system=`` instead)."""
+    from madr.systems.registry import make_recorded_system
 
     spec = solution.settings.get("system_spec") or solution.settings["lifted_from"]
-    return make_system(spec, **solution.settings.get("system_params", {}))
+    return make_recorded_system(spec, solution.settings.get("system_params", {}), "the grid")
 
 
 def lifted_value(solution: GridSolution, states, tau_index: int = -1, system: System | None = None):

@@ -14,7 +14,11 @@ Conventions:
 """
 from __future__ import annotations
 
+import hashlib
 import os
+import re
+import sys
+import threading
 
 import jax
 import numpy as np
@@ -125,14 +129,70 @@ def cluster_detected(environ=None) -> bool:
     return False
 
 
+JOIN_TIMEOUT_S = 45.0  # seconds for every process to join; $MADR_JOIN_TIMEOUT_S overrides it
+_ADDRESS = re.compile(r"^(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9][A-Za-z0-9.\-]*):(\d{1,5})$")
+
+
+_JOINED = threading.Event()
+
+
+def joined() -> bool:
+    """Whether this process joined a ``jax.distributed`` job through ``initialize``."""
+    return _JOINED.is_set()
+
+
+def _join(timeout_s: float, where: str, **kwargs) -> None:
+    """``jax.distributed.initialize(**kwargs)``, bounded: JAX aborts the process with a C++ stack when a peer
+    never comes, so a watchdog ends it first with one ``madr: error:`` line (exit code 2)."""
+    joined = threading.Event()
+
+    def watchdog():
+        if not joined.wait(timeout_s):
+            sys.stderr.write(f"madr: error: not every process joined the job at {where} within {timeout_s:g} s "
+                             f"(a peer missing, started with another --num-processes, or a duplicate "
+                             f"--process-id); stopped\n")
+            sys.stderr.flush()
+            os._exit(2)
+
+    threading.Thread(target=watchdog, daemon=True, name="madr-join-watchdog").start()
+    try:
+        jax.distributed.initialize(initialization_timeout=int(timeout_s) + 60, **kwargs)
+        _JOINED.set()
+    finally:
+        joined.set()
+
+
+def check_agreement(payload: str, what: str = "config") -> None:
+    """Every process of the job passes the same ``payload`` (the run's config, seed and process count as
+    text), or every process gets one ``ValueError`` naming the processes that differ from process 0,
+    before anything is trained or written. One process: nothing to check."""
+    if jax.process_count() == 1:
+        return
+    from jax.experimental import multihost_utils
+
+    words = np.frombuffer(hashlib.sha256(payload.encode()).digest(), np.uint32).copy()
+    every = np.asarray(multihost_utils.process_allgather(words)).reshape(jax.process_count(), -1)
+    differ = [i for i in range(1, every.shape[0]) if not np.array_equal(every[i], every[0])]
+    if differ:
+        raise ValueError(f"the processes of this job disagree: the {what} of process(es) "
+                         f"{', '.join(map(str, differ))} differs from process 0's; start every process with the "
+                         f"same arguments")
+
+
 def initialize(coordinator: str | None = None, num_processes: int | None = None,
-               process_id: int | None = None) -> bool:
+               process_id: int | None = None, timeout_s: float | None = None) -> bool:
     """Join a ``jax.distributed`` job: from explicit settings, else from the cluster environment
     (Slurm ``srun``, Open MPI ``mpirun``, ``JAX_COORDINATOR_ADDRESS``); returns whether it did.
 
     Must run before JAX touches a device. A single process without such an
-    environment does nothing (the one-process code path).
+    environment does nothing (the one-process code path). A job whose processes
+    do not all join within ``timeout_s`` ends this process with one line (exit 2).
     """
+    if timeout_s is None:
+        try:
+            timeout_s = float(os.environ.get("MADR_JOIN_TIMEOUT_S", JOIN_TIMEOUT_S))
+        except ValueError:
+            raise ValueError(f"MADR_JOIN_TIMEOUT_S must be seconds, got {os.environ['MADR_JOIN_TIMEOUT_S']!r}") from None
     explicit = (coordinator, num_processes, process_id)
     if any(v is not None for v in explicit):
         if coordinator is None or num_processes is None or process_id is None:
@@ -140,10 +200,14 @@ def initialize(coordinator: str | None = None, num_processes: int | None = None,
         if num_processes < 1 or not 0 <= process_id < num_processes:
             raise ValueError(f"--process-id must be in [0, {num_processes}) with --num-processes >= 1, "
                              f"got {process_id} of {num_processes}")
-        jax.distributed.initialize(coordinator_address=coordinator, num_processes=num_processes,
-                                   process_id=process_id)
+        m = _ADDRESS.match(coordinator)
+        if not m or not 1 <= int(m.group(2)) <= 65535:
+            raise ValueError(f"--coordinator must be HOST:PORT (a host name or address and a port in 1..65535), "
+                             f"got {coordinator!r}")
+        _join(timeout_s, coordinator, coordinator_address=coordinator, num_processes=num_processes,
+              process_id=process_id)
         return True
     if cluster_detected():
-        jax.distributed.initialize()
+        _join(timeout_s, "the cluster's coordinator")
         return True
     return False

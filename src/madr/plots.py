@@ -9,6 +9,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from madr.files import save_figure  # noqa: E402
 from madr.grid import GridSolution, lifted_value  # noqa: E402
 
 
@@ -21,7 +22,7 @@ def plot_brt(trained, grid: GridSolution, out_dir: str | Path, taus=None, n: int
     from madr.evaluate.brt import check_grid_matches
 
     system = trained.system
-    check_grid_matches(system, grid)
+    check_grid_matches(system, grid, trained.config.objective)
     panels = system.brt_panels(n)
     if not panels:
         raise ValueError(f"{system.name} ({system.state_dim}D) declares no 2D slices for BRT figures (brt_panels)")
@@ -42,7 +43,7 @@ def plot_brt(trained, grid: GridSolution, out_dir: str | Path, taus=None, n: int
                      f"(learned step {trained.step})", fontsize=9 if len(panels) == 1 else None)
         fig.tight_layout()
         path = out_dir / f"brt_tau{grid.taus[k]:.2f}.png"
-        fig.savefig(path, dpi=110)
+        save_figure(fig, path, dpi=110)
         plt.close(fig)
         written.append(path)
     return written
@@ -79,7 +80,7 @@ def plot_heatmap(table: dict, path: Path, title: str = "") -> Path:
     ax.set_title(title or f"capture rate (%), n = {table['n']}, {table['duration']:g} s")
     fig.colorbar(im, ax=ax, label="capture rate % (blue: evader stronger, red: pursuer stronger)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -112,7 +113,7 @@ def plot_games(results: dict, system, path: Path, n_show: int = 3) -> Path:
         ax.set_title(f"evader {e} vs pursuer {p}", fontsize=9)
     fig.suptitle("top view (x, y): solid evader (o start), dashed pursuer (s start), x: capture")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, dpi=100)
     plt.close(fig)
     return path
 
@@ -126,7 +127,7 @@ def plot_cost_error(errors: np.ndarray, path: Path, title: str) -> Path:
     ax.set_title(title)
     ax.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -136,11 +137,13 @@ def read_metrics(run_dir: Path) -> tuple[list[dict], list[dict]]:
     import json
 
     rows, events = [], []
-    for line in (Path(run_dir) / "metrics.jsonl").read_text().splitlines():
+    for line in (Path(run_dir) / "metrics.jsonl").read_text(errors="replace").splitlines():
         try:
             rec = json.loads(line)
         except json.JSONDecodeError:
             continue
+        if not isinstance(rec, dict) or not isinstance(rec.get("step"), (int, float)):
+            continue  # not a metrics record (edited by hand)
         (events if "event" in rec else rows).append(rec)
     return rows, events
 
@@ -192,7 +195,7 @@ def plot_training(run_dir: str | Path, path: Path) -> Path:
         ax.grid(alpha=0.3)
     fig.suptitle(str(run_dir))
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, dpi=100)
     plt.close(fig)
     return path
 
@@ -218,7 +221,7 @@ def plot_certified_volume(result: dict, path: Path, title: str = "") -> Path:
     ax.legend(lines[0] + lines2[0], lines[1] + lines2[1], fontsize=8, loc="upper right")
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -255,6 +258,6 @@ def plot_filter_games(games: dict, task, adversary: str, path: Path, n_show: int
     fig.suptitle(f"{task.name} vs {adversary}: top view; red dots: filter intervened, x: failure, "
                  "green: goal" + (", dashed: opponent" if task.opponent_position is not None else ""), fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, dpi=100)
     plt.close(fig)
     return path

@@ -8,6 +8,10 @@ Events, checked at every step including ``t = 0``: ``failure`` (l <= 0, the
 table's "capture"); for pursuit-evasion games also ``capture`` (capture
 distance <= 0) and ``exit`` (the evader outside the arena) separately.
 Times are the first step at which an event holds, ``inf`` if never.
+
+Non-finite is failure: a step whose state or ``l`` is NaN or infinite counts
+as ``l = -inf`` (and, for games, as a capture), so no score can call a run
+that blew up safe; ``nonfinite_time`` records when it first happened.
 """
 from __future__ import annotations
 
@@ -31,13 +35,27 @@ class GameResult(NamedTuple):
     capture_time: np.ndarray  # (B,), first t with capture distance <= 0 (games only, else = failure_time)
     exit_time: np.ndarray     # (B,), first t with the evader outside the arena (games only, else inf)
     dt: float
+    nonfinite_time: np.ndarray | None = None  # (B,), first t with a non-finite state or l (counted as failure)
+
+
+def failure_margin(system: System, x):
+    """``l(x)`` of one state, ``-inf`` where the state or ``l`` is not finite (non-finite is failure)."""
+    l = system.boundary(x)
+    ok = jnp.isfinite(l) & jnp.all(jnp.isfinite(x))
+    return jnp.where(ok, l, -jnp.inf)
+
+
+def batch_failure_margin(system: System, xs):
+    """``failure_margin`` of states (B, n) -> (B,)."""
+    return jax.vmap(lambda x: failure_margin(system, x))(xs)
 
 
 def _events(system: System, xs):
-    l = system.boundary(xs)
+    """(l, capture distance, arena distance) of one state, ``-inf`` where the state is not finite."""
+    l = failure_margin(system, xs)
     if isinstance(system, PursuitEvasionGame):
         xe, xp = system.split(xs)
-        cap = system.capture_distance(xe, xp)
+        cap = jnp.where(jnp.isfinite(l), system.capture_distance(xe, xp), -jnp.inf)
         ext = system.arena_distance(xe)
         return l, cap, ext
     return l, l, jnp.asarray(jnp.inf, xs.dtype)
@@ -75,4 +93,4 @@ def simulate(system: System, control: Policy, disturbance: Policy, x0, duration:
         hit = mask.any(axis=0)
         return np.where(hit, times[np.argmax(mask, axis=0)], np.inf)
 
-    return GameResult(xs, ls, first(ls <= 0), first(caps <= 0), first(exits <= 0), dt)
+    return GameResult(xs, ls, first(ls <= 0), first(caps <= 0), first(exits <= 0), dt, first(np.isneginf(ls)))

@@ -42,6 +42,7 @@ from madr.baselines.sac import (
     cube_to_set, gaussian_head, mlp_apply, mlp_init, sample_tanh_gaussian,
 )
 from madr.integrate import integrate
+from madr.simulate import batch_failure_margin
 from madr.systems import System
 from madr.training.checkpoint import restore_tree
 from madr.training.config import ConfigError, ISAACSConfig, RunConfig
@@ -256,7 +257,8 @@ def _temperature_step(opt, log_alpha, state, logp, dim: int):
 # ----- leaderboard evaluation ----------------------------------------------------
 def make_safe_rate_matrix(nets: ISAACSNets, steps: int, dt: float):
     """Compiled ``M(ctrl_pool, dstb_pool, x0)``: safe rate of every (controller, disturbance) pair, mean actions,
-    ``steps`` RK4 steps of ``dt`` from the states ``x0``; l checked at every step including t = 0."""
+    ``steps`` RK4 steps of ``dt`` from the states ``x0``; l checked at every step including t = 0 (a state that
+    goes non-finite is a failure)."""
     system = nets.system
     step_one = jax.vmap(lambda x, u, d: integrate(system, x, u, d, dt))
 
@@ -265,9 +267,9 @@ def make_safe_rate_matrix(nets: ISAACSNets, steps: int, dt: float):
             x, min_l = carry
             obs = nets.observe(x)
             x = step_one(x, nets.control(nets.mean_action(pc, obs)), nets.disturbance(nets.mean_action(pd, obs)))
-            return (x, jnp.minimum(min_l, system.batch_boundary(x))), None
+            return (x, jnp.minimum(min_l, batch_failure_margin(system, x))), None
 
-        (_, min_l), _ = jax.lax.scan(body, (x0, system.batch_boundary(x0)), None, length=steps)
+        (_, min_l), _ = jax.lax.scan(body, (x0, batch_failure_margin(system, x0)), None, length=steps)
         return jnp.mean(min_l > 0)
 
     return jax.jit(lambda cs, ds, x0: jax.vmap(lambda pc: jax.vmap(lambda pd: rate(pc, pd, x0))(ds))(cs))

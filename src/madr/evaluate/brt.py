@@ -51,10 +51,15 @@ def set_metrics(v_learned, v_grid) -> dict:
     }
 
 
-def check_grid_matches(system, grid: GridSolution) -> None:
-    """Refuse (``ValueError``) a system and a grid that describe different games, naming the difference.
+def check_grid_matches(system, grid: GridSolution, objective: str | None = None) -> None:
+    """Refuse (``ValueError``) a system and a grid that describe different games, naming the difference, and a
+    grid of another ``objective`` (avoid / follow) where one is given.
 
-    Grids written before madr recorded the game (``settings["game"]``) are checked by system name only."""
+    Grids written before madr recorded the game (``settings["game"]``; ``GridSolution.load`` accepts them only
+    when asked) are checked by system name only."""
+    if objective is not None and grid.objective != objective:
+        raise ValueError(f"the grid solves the {grid.objective} objective, the value is of the {objective} "
+                         f"objective: they are different games (solve the grid with --objective {objective})")
     diff = game_difference(fingerprint(system), grid.settings.get("game"), ("run", "grid"))
     if diff:
         raise ValueError(f"the run and the grid describe different games: {diff}")
@@ -76,7 +81,7 @@ def brt_metrics(trained, grid: GridSolution, tau: float | None = None, n_xy: int
     system = trained.system
     if system.horizon < tau - 1e-9:
         raise ValueError(f"tau={tau} exceeds the learned value's horizon {system.horizon}")
-    check_grid_matches(system, grid)
+    check_grid_matches(system, grid, trained.config.objective)
     learned = lambda xs: trained.value(xs, jnp.full(xs.shape[0], tau, jnp.float32))
     slc = system.evaluation_slice(n_xy=n_xy, n_psi=n_psi, evader_heading=evader_heading)
     if slc is not None:

@@ -9,7 +9,8 @@ or the first failure) at which the filter changed the nominal input;
 ``left_domain`` = share of runs whose state left the value's domain (the
 sampling box, ``System.in_domain``) before their end, where a learned value
 is extrapolation; ``failed_outside`` = share of runs that failed after
-leaving it. The *strongest* adversary is the one giving the unfiltered value controller its
+leaving it; ``nonfinite`` = share of runs whose state went non-finite (each
+also counted as a failure). The *strongest* adversary is the one giving the unfiltered value controller its
 lowest safety rate (ties: lowest mean over all controllers).
 """
 from __future__ import annotations
@@ -117,6 +118,7 @@ def evaluate_filters(trained, task: Task, adversaries: dict, n: int = 100, seed:
         row = {"safety_rate": float(safe.mean()), "task_success": float((safe & reached).mean()),
                "reached_goal": float(reached.mean()), "left_domain": float(left.mean()),
                "failed_outside": float((left & ~safe).mean()),
+               "nonfinite": float(np.isfinite(res.nonfinite_time).mean()),
                "median_exit_s": float(np.median(exit_t[left])) if left.any() else None,
                "wall_s": time.perf_counter() - t0}
         flags = None

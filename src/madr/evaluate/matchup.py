@@ -2,13 +2,13 @@
 
 Every (evader, pursuer) pair plays the same initial states. A run counts as
 captured if l <= 0 at any step (capture or, for Dubins, the evader leaving
-the arena; both counts are kept). Capture rate in percent; mean time to
+the arena; both counts are kept) or if its state goes non-finite (counted
+as a capture and kept as ``nonfinite``). Capture rate in percent; mean time to
 capture over the captured runs (seconds).
 """
 from __future__ import annotations
 
 import csv
-import json
 from pathlib import Path
 
 import numpy as np
@@ -55,7 +55,7 @@ def play_matchups(system: System, evaders: dict, pursuers: dict, x0, duration: f
     """Capture rate (%), mean time to capture (s), capture and exit counts for every pairing."""
     from tqdm.auto import tqdm
 
-    out = {"capture_rate": {}, "time_to_capture": {}, "captures": {}, "exits": {}, "n": int(len(x0)),
+    out = {"capture_rate": {}, "time_to_capture": {}, "captures": {}, "exits": {}, "nonfinite": {}, "n": int(len(x0)),
            "duration": duration, "dt": dt}
     pairs = [(e, p) for e in evaders for p in pursuers]
     bar = tqdm(pairs, disable=not progress, desc="matchups", unit="pair")
@@ -69,6 +69,7 @@ def play_matchups(system: System, evaders: dict, pursuers: dict, x0, duration: f
         out["time_to_capture"].setdefault(e, {})[p] = float(res.failure_time[failed].mean()) if failed.any() else None
         out["captures"].setdefault(e, {})[p] = int(np.isfinite(res.capture_time).sum())
         out["exits"].setdefault(e, {})[p] = int((np.isfinite(res.exit_time) & ~np.isfinite(res.capture_time)).sum())
+        out["nonfinite"].setdefault(e, {})[p] = int(np.isfinite(res.nonfinite_time).sum())
     return out, results
 
 
@@ -83,21 +84,26 @@ def table_markdown(table: dict, key: str, fmt: str) -> str:
 
 
 def write_tables(table: dict, out_dir: Path) -> list[Path]:
+    """``capture_rate`` / ``time_to_capture`` as CSV and markdown and the whole table as JSON, each written
+    atomically."""
+    import io
+
+    from madr.files import atomic_write_text, write_json
+
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
     for key, fmt in (("capture_rate", ".0f"), ("time_to_capture", ".2f")):
         cols = list(next(iter(table[key].values())))
+        buf = io.StringIO()
+        w = csv.writer(buf)
+        w.writerow(["evader"] + cols)
+        for r, row in table[key].items():
+            w.writerow([r] + ["" if row[c] is None else row[c] for c in cols])
         p = out_dir / f"{key}.csv"
-        with open(p, "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(["evader"] + cols)
-            for r, row in table[key].items():
-                w.writerow([r] + ["" if row[c] is None else row[c] for c in cols])
+        atomic_write_text(p, buf.getvalue())
         paths.append(p)
         md = out_dir / f"{key}.md"
-        md.write_text(table_markdown(table, key, fmt) + "\n")
+        atomic_write_text(md, table_markdown(table, key, fmt) + "\n")
         paths.append(md)
-    j = out_dir / "matchups.json"
-    j.write_text(json.dumps(table, indent=2) + "\n")
-    paths.append(j)
+    paths.append(write_json(out_dir / "matchups.json", table))
     return paths

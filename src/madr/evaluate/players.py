@@ -89,14 +89,14 @@ def _lookahead_player(base: str, side: str, system, grid, runs):
 
 def run_pursuer(trained, path, time_to_go="full", game_duration=None):
     """``(policy, run)``: player II of the run at ``path`` (its value's ``d*``, or an ISAACS disturbance's
-    mean action), refused (``ValueError``) unless that run plays the same game as ``trained``."""
-    from madr.systems.provenance import fingerprint, game_difference
-    from madr.training import load_value
+    mean action), refused (``ValueError``) unless that run plays the same game as ``trained``. The run is
+    opened with ``trained``'s own system object, so nothing it records is built or imported."""
+    from madr.training import RunDirError, load_value
 
-    other = load_value(path)
-    diff = game_difference(fingerprint(trained.system), fingerprint(other.system), ("run", "adversary run"))
-    if diff:
-        raise ValueError(f"adversary run {path} plays another game: {diff}")
+    try:
+        other = load_value(path, system=trained.system)
+    except RunDirError as exc:
+        raise ValueError(f"adversary run {path}: {exc}") from None
     return P.value_player(other, "pursuer", time_to_go, game_duration), other
 
 

@@ -11,7 +11,9 @@ rate on a small set: read the two together). ``safe_rate`` = share whose
 ``min_t l(x(t)) > 0``; the cost error is ``min_t l - V(x0, T)``: negative
 means the value overestimated safety. Subsets a system declares
 (``evaluation_subsets``, e.g. the quadrotor's high-speed states) get their
-own ``<name>_n`` and ``<name>_safe_rate``.
+own ``<name>_n`` and ``<name>_safe_rate``. A rollout that goes non-finite
+is unsafe (``simulate``) and counted in ``nonfinite``; the cost error figures
+are over the finite rollouts.
 """
 from __future__ import annotations
 
@@ -54,10 +56,12 @@ def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, 
     min_l = map_chunks(lambda part: simulate(system, u_pol, d_pol, part, T, dt, record=False).ls.min(axis=0), x0,
                        chunk, jit=False)
     err = min_l - v0
+    finite = np.isfinite(err)
+    fin = err[finite] if finite.any() else np.array([np.nan])
     out = {"n": int(n), "dt": dt, "disturbance": disturbance, "claimed_safe_fraction": claimed,
-           "safe_rate": float(np.mean(min_l > 0)),
-           "overestimated": float(np.mean(err < 0)), "cost_error_mean": float(err.mean()),
-           "cost_error_p05": float(np.quantile(err, 0.05)), "cost_error_median": float(np.median(err))}
+           "safe_rate": float(np.mean(min_l > 0)), "nonfinite": int((~finite).sum()),
+           "overestimated": float(np.mean(err < 0)), "cost_error_mean": float(fin.mean()),
+           "cost_error_p05": float(np.quantile(fin, 0.05)), "cost_error_median": float(np.median(fin))}
     subsets = {}
     for name, (mask, description) in system.evaluation_subsets(x0).items():
         mask = np.asarray(mask, bool)
@@ -66,5 +70,5 @@ def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, 
         subsets[name] = description
     if subsets:
         out["subsets"] = subsets
-    out["_errors"] = err
+    out["_errors"] = err[finite]
     return out

@@ -8,7 +8,8 @@ hold over ``dt``, RK4), player II plays the named adversary", run
 for ``tau`` seconds, and about **states drawn uniformly from S_delta**: with
 confidence ``1 - beta`` (over the draw of the samples), the probability that
 such a state reaches ``l <= 0`` at one of the steps ``t = 0, dt, ..., tau`` is
-at most ``epsilon``. It says nothing about adversaries other than the one
+at most ``epsilon``. A rollout whose state or ``l`` goes non-finite counts as
+a violation and is also reported on its own (``nonfinite_rollouts``). It says nothing about adversaries other than the one
 played, about states outside the sampling box, or about what happens between
 the steps.
 
@@ -41,13 +42,15 @@ from madr.batching import map_chunks
 from madr.evaluate import scenario as S
 from madr.integrate import integrate
 from madr.policies import LOOKAHEAD_HOLD
+from madr.simulate import batch_failure_margin
 from madr.systems.base import System
 
 ADVERSARIES = ("value", "mpc")
 
 
 def rollout_min_l(system: System, control: Callable, adversary: Callable, duration: float, dt: float):
-    """Compiled ``x0 (B, n) -> min over steps t = 0, dt, .., duration of l(x(t))`` (B,)."""
+    """Compiled ``x0 (B, n) -> min over steps t = 0, dt, .., duration of l(x(t))`` (B,); ``-inf`` for a
+    rollout whose state or ``l`` went non-finite (``simulate.failure_margin``: a violation, never a pass)."""
     steps = int(round(duration / dt))
     if steps < 1:
         raise ValueError(f"duration must be at least one step of dt={dt}, got {duration}")
@@ -59,9 +62,9 @@ def rollout_min_l(system: System, control: Callable, adversary: Callable, durati
             x, low = carry
             t = k * dt
             nxt = step(x, control(x, t), adversary(x, t))
-            return (nxt, jnp.minimum(low, system.batch_boundary(nxt))), None
+            return (nxt, jnp.minimum(low, batch_failure_margin(system, nxt))), None
 
-        (_, low), _ = jax.lax.scan(body, (x0, system.batch_boundary(x0)), jnp.arange(steps))
+        (_, low), _ = jax.lax.scan(body, (x0, batch_failure_margin(system, x0)), jnp.arange(steps))
         return low
 
     return run
@@ -140,7 +143,8 @@ def certify(system: System, value_batch: Callable, control: Callable, adversary:
     bar = tqdm(total=n_cal + n, disable=not progress, desc="verify rollouts", unit="state", smoothing=0.1)
 
     x_cal, v_cal = sample_level_set(system, value_batch, 0.0, n_cal, jax.random.fold_in(key, 1))
-    bad_cal = map_chunks(run, x_cal, chunk, jit=False, progress=bar.update) <= 0
+    low_cal = map_chunks(run, x_cal, chunk, jit=False, progress=bar.update)
+    bad_cal, nonfinite_cal = low_cal <= 0, int(np.isneginf(low_cal).sum())
     pool_v, pool_bad = v_cal, bad_cal
     delta = choose_level(pool_v, pool_bad, 0.0, n, k_allowed)
     if progress:
@@ -152,10 +156,12 @@ def certify(system: System, value_batch: Callable, control: Callable, adversary:
             bar.total += n
             bar.refresh()
         xs, vs = sample_level_set(system, value_batch, delta, n, jax.random.fold_in(key, 100 + a))
-        bad = map_chunks(run, xs, chunk, jit=False, progress=bar.update) <= 0
+        low = map_chunks(run, xs, chunk, jit=False, progress=bar.update)
+        bad = low <= 0
         k = int(bad.sum())
         eps_hat = S.scenario_epsilon(n, k, beta_test)
-        records.append({"delta": delta, "k": k, "n": n, "epsilon_hat": eps_hat})
+        records.append({"delta": delta, "k": k, "n": n, "epsilon_hat": eps_hat,
+                        "nonfinite": int(np.isneginf(low).sum())})
         if progress:
             bar.write(f"attempt {a + 1}: delta {delta:.4g}, k {k} of {n}, epsilon_hat {eps_hat:.3g} "
                       f"({'certified' if eps_hat <= epsilon else 'not yet'})", file=sys.stderr)
@@ -176,6 +182,8 @@ def certify(system: System, value_batch: Callable, control: Callable, adversary:
         "certified": certified, "delta": last["delta"], "k": last["k"], "n": n, "epsilon": epsilon, "beta": beta,
         "epsilon_hat": last["epsilon_hat"], "beta_per_test": beta_test, "attempts": records, "k_allowed": k_allowed,
         "n_calibration": n_cal, "calibration_violations": int(bad_cal.sum()), "tau": tau, "dt": dt,
+        "nonfinite_rollouts": last["nonfinite"], "calibration_nonfinite": nonfinite_cal,
+        "value_nonfinite_share": float(np.mean(~np.isfinite(v_box))),
         "certified_volume": float(np.mean(v_box >= last["delta"])), "uncorrected_volume": float(np.mean(v_box >= 0)),
         "volume_samples": volume_samples, "wall_s": time.perf_counter() - t0, "rollouts": n_cal + n * len(records),
         "curve": {"delta": levels.tolist(), "volume": curve.tolist(), "calibration_rate": cal_rate.tolist()},
@@ -234,7 +242,7 @@ class _Shifted:
     """A learned value lowered by ``delta`` (so ``V - delta > 0`` is the certified set), for ``brt_metrics``."""
 
     def __init__(self, trained, delta: float):
-        self.system, self._t, self._d = trained.system, trained, float(delta)
+        self.system, self.config, self._t, self._d = trained.system, trained.config, trained, float(delta)
 
     def value(self, xs, taus):
         return self._t.value(xs, taus) - self._d

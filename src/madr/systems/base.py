@@ -203,6 +203,12 @@ class System:
     def batch_boundary(self, xs):
         return jax.vmap(self.boundary)(xs)
 
+    def batch_finite(self, xs):
+        """(B,) bool: whether ``l``, ``f``, ``g`` and ``w`` are all finite at each state of ``xs`` (B, n)."""
+        rows = jax.vmap(lambda x: jnp.concatenate([self.boundary(x)[None], self.f(x), self.g(x).ravel(),
+                                                   self.w(x).ravel()]))(xs)
+        return jnp.all(jnp.isfinite(rows), axis=1)
+
     def batch_hamiltonian(self, xs, ps):
         return jax.vmap(self.hamiltonian)(xs, ps)
 

@@ -16,6 +16,13 @@ spec*, resolved in this order:
 arguments, or the tuple in its ``system_parameters`` attribute if it has one
 (for factories that pass ``**kwargs`` on). Every failure is a
 ``SystemSpecError`` whose message is one line naming the spec.
+
+Files are data. A spec *recorded in a file* (a checkpoint header, a
+``config.yaml``, a grid) is built by ``make_recorded_system``, which takes
+names only (built in, registered in this process, or declared by an
+installed package): an import path read from a file is never imported
+unless the caller names it too (``trusted``), so opening a run cannot run
+code that the run's author chose.
 """
 from __future__ import annotations
 
@@ -155,6 +162,28 @@ def check_system_params(spec: str, params: dict, field: str | None = None) -> No
         if key not in allowed:
             what = f"field '{field}.{key}' for {spec}" if field else f"parameter {key!r} for system {spec}"
             raise SystemSpecError(f"unknown {what} (allowed: {', '.join(allowed) or 'none'})")
+
+
+def is_name(spec) -> bool:
+    """Whether ``spec`` is a system *name* (built in, registered here, or an installed entry point)."""
+    return isinstance(spec, str) and (spec in BUILTIN or spec in _REGISTERED or spec in entry_point_systems())
+
+
+def make_recorded_system(spec, params, where: str, trusted=()) -> System:
+    """The system a file records (``spec`` and ``params`` read from ``where``), built without importing
+    anything the file names: ``spec`` must be a system name, or an import path listed in ``trusted`` (the specs
+    this caller's user named: ``--system``, ``system=``). Refusals are one-line ``SystemSpecError``."""
+    if not isinstance(spec, str):
+        raise SystemSpecError(f"{where} records no usable system (got {spec!r})")
+    if not is_name(spec) and spec not in tuple(trusted):
+        if is_import_path(spec):
+            raise SystemSpecError(
+                f"{where} records the system {spec!r}, an import path; madr does not import code named in a file. "
+                f"If you trust that code, name it yourself: --system {spec} (CLI) or system= (Python)")
+        raise SystemSpecError(f"{where} records an unknown system {spec!r} (allowed: {', '.join(known_names())})")
+    if not isinstance(params, dict) or not all(isinstance(k, str) for k in params):
+        raise SystemSpecError(f"{where} records system_params that are not a mapping of names: {params!r}")
+    return make_system(spec, **params)
 
 
 def make_system(spec: str, **params) -> System:

@@ -3,6 +3,12 @@ parameters, the optimiser state and the step, written atomically (temporary
 file in the same directory, fsync, rename), so a kill never leaves a partial
 file under a checkpoint name. No pickle: leaves are plain arrays and the
 metadata is JSON.
+
+The sha256 covers every array and the header (config, step, meta): it finds
+damage and hand edits, not forgery (anyone can write a new checksum), which is
+why reading a checkpoint never imports or calls anything its header names
+(``madr.training.run.load_value``). Files written before the header was
+covered (no ``"covers"`` field) are checked over their arrays only.
 """
 from __future__ import annotations
 
@@ -48,8 +54,13 @@ class CorruptCheckpoint(ValueError):
     """A checkpoint file that cannot be read or whose checksum does not match."""
 
 
-def _digest(arrays: dict[str, np.ndarray]) -> str:
+def _digest(arrays: dict[str, np.ndarray], header: dict | None = None) -> str:
+    """sha256 over the arrays (name, dtype, shape, bytes) and, where given, the header as canonical JSON
+    (without its own ``sha256`` field)."""
     h = hashlib.sha256()
+    if header is not None:
+        body = {k: v for k, v in header.items() if k != "sha256"}
+        h.update(json.dumps(body, sort_keys=True, separators=(",", ":")).encode())
     for key in sorted(arrays):
         a = np.ascontiguousarray(arrays[key])
         h.update(f"{key}|{a.dtype.str}|{a.shape}|".encode())
@@ -69,7 +80,8 @@ def save_checkpoint(run_dir: Path, step: int, params, opt_state, config: dict, m
         for i, leaf in enumerate(jax.tree_util.tree_leaves(tree)):
             arrays[f"{prefix}_{i:04d}"] = np.asarray(leaf)
     header = {"format": FORMAT_VERSION, "step": int(step), "config": config, "meta": meta or {},
-              "sha256": _digest(arrays)}
+              "covers": "arrays+header"}
+    header["sha256"] = _digest(arrays, header)
     arrays["header"] = np.asarray(json.dumps(header))
     path = checkpoint_path(run_dir, step)
     atomic_write(path, lambda fh: np.savez(fh, **arrays))
@@ -91,16 +103,31 @@ def read_checkpoint(path: Path) -> dict[str, Any]:
             arrays = {k: np.array(data[k]) for k in data.files if k != "header"}
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, json.JSONDecodeError) as exc:
         raise CorruptCheckpoint(f"{path}: unreadable checkpoint ({type(exc).__name__}: {str(exc)[:120]})") from None
+    if not isinstance(header, dict):
+        raise CorruptCheckpoint(f"{path}: the header is not a JSON object")
     if header.get("format") != FORMAT_VERSION:
-        raise ValueError(f"{path}: checkpoint format {header.get('format')} not supported (expected {FORMAT_VERSION})")
-    if "sha256" in header and header["sha256"] != _digest(arrays):
-        raise CorruptCheckpoint(f"{path}: checksum mismatch (the file was changed or damaged)")
+        raise CorruptCheckpoint(f"{path}: checkpoint format {header.get('format')!r} not supported "
+                                f"(expected {FORMAT_VERSION})")
+    if "sha256" in header:
+        covered = header if header.get("covers") == "arrays+header" else None
+        if header["sha256"] != _digest(arrays, covered):
+            raise CorruptCheckpoint(f"{path}: checksum mismatch (the file was changed or damaged)")
+    step = header.get("step")
+    if isinstance(step, bool) or not isinstance(step, int) or step < 0:
+        raise CorruptCheckpoint(f"{path}: the header's step is not an integer >= 0 (got {step!r})")
+    for key, default in (("config", None), ("meta", {})):
+        if not isinstance(header.get(key, default), dict):
+            raise CorruptCheckpoint(f"{path}: the header's {key} is not a mapping")
+    header.setdefault("meta", {})
     leaves = {"params": [], "opt": [], "extra": {}}
     for key in sorted(arrays):
         if key.startswith("extra."):
             leaves["extra"][key[len("extra."):]] = arrays[key]
             continue
-        leaves[key.split("_")[0]].append(arrays[key])
+        kind = key.split("_")[0]
+        if kind not in leaves:
+            raise CorruptCheckpoint(f"{path}: unexpected array {key!r}")
+        leaves[kind].append(arrays[key])
     return {**header, **leaves}
 
 

@@ -358,11 +358,32 @@ def available_presets(system: str, extra=()) -> list[str]:
     return sorted(names)
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses a mapping with the same key twice (plain YAML keeps the last one
+    silently, so a config could say two things and mean one)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {key!r} (line {key_node.start_mark.line + 1})", key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
+def safe_load_unique(stream):
+    """``yaml.safe_load`` that refuses duplicate keys (``yaml.YAMLError``)."""
+    return yaml.load(stream, Loader=_UniqueKeyLoader)
+
+
 def load_yaml(path: Path) -> dict:
-    """A YAML file whose top level is a mapping (an empty file is ``{}``); one-line ``ConfigError`` otherwise."""
+    """A YAML file whose top level is a mapping (an empty file is ``{}``); one-line ``ConfigError`` otherwise
+    (duplicate keys included)."""
     try:
         with open(path, encoding="utf-8") as fh:
-            data = yaml.safe_load(fh)
+            data = safe_load_unique(fh)
     except yaml.YAMLError as exc:
         raise ConfigError(f"config error: {path} is not valid YAML ({str(exc).splitlines()[0]})") from None
     except UnicodeDecodeError:
@@ -430,11 +451,12 @@ def steps_overrides(cfg: RunConfig, method: str, steps: int, overrides: dict | N
     return overrides
 
 
-def run_config(system: str, method: str, preset: str = "quick", preset_dirs=(), config_file=None, resume_dir=None,
-               overrides: dict | None = None, steps: int | None = None) -> RunConfig:
+def run_config(system: str, method: str | None = None, preset: str = "quick", preset_dirs=(), config_file=None,
+               resume_dir=None, overrides: dict | None = None, steps: int | None = None) -> RunConfig:
     """The config ``madr train`` runs: a run's own (``resume_dir``), a config file, or a preset; then the
-    method, ``overrides`` (dotted fields) and ``steps`` (see ``steps_overrides``). A config file or run that
-    names another system than ``system`` is refused."""
+    method (``None``: the one that config names), ``overrides`` (dotted fields) and ``steps`` (see
+    ``steps_overrides``). A config file or run that names another system than ``system`` is refused; a
+    resumed run keeps its own method (another one is refused as a config difference when training starts)."""
     overrides = dict(overrides or {})
     if resume_dir is not None:
         cfg_file = Path(resume_dir) / "config.yaml"
@@ -452,6 +474,7 @@ def run_config(system: str, method: str, preset: str = "quick", preset_dirs=(), 
         cfg = config_from_dict(data)
     else:
         cfg = load_preset(system, preset, preset_dirs)
+    method = cfg.method if method is None else method
     if method != cfg.method:
         overrides["method"] = method
     if steps is not None:

@@ -29,12 +29,12 @@ import yaml
 from madr import __version__
 from madr import parallel as par
 from madr.systems import System, fingerprint, game_difference, make_system
-from madr.systems.registry import SystemSpecError
+from madr.systems.registry import SystemSpecError, make_recorded_system
 from madr.training.checkpoint import (
     CorruptCheckpoint, checkpoint_path, latest_checkpoint, list_checkpoints, newest_good_checkpoint, read_checkpoint,
     remove_stale_temporaries, save_checkpoint,
 )
-from madr.files import atomic_write_text
+from madr.files import atomic_write_text, json_text
 from madr.training.config import ConfigError, RunConfig, check_model_for_system, config_from_dict, save_config
 from madr.training.method import OutOfMemory, RunDirError, TrainingDiverged, method_class
 
@@ -181,19 +181,25 @@ class RunLock:
 
 
 def trim_metrics(path: Path, last_step: int) -> None:
-    """Drop metric lines past ``last_step`` (left by a run killed after its last checkpoint)."""
+    """Drop metric lines past ``last_step`` (left by a run killed after its last checkpoint), atomically: a
+    kill while trimming leaves the old file whole. Lines that are not JSON objects (cut short by a kill, or
+    edited) are dropped."""
     if not path.exists():
         return
     keep = []
-    for line in path.read_text().splitlines():
+    for line in path.read_text(errors="replace").splitlines():
         try:
             rec = json.loads(line)
         except json.JSONDecodeError:
             continue  # a line cut short by a kill
+        if not isinstance(rec, dict):
+            continue
         step = rec.get("step", 0)
+        if not isinstance(step, (int, float)) or isinstance(step, bool):
+            continue
         if step < last_step or (step == last_step and "event" not in rec):
             keep.append(line)  # events at last_step are redone by the resumed run
-    path.write_text("".join(l + "\n" for l in keep))
+    atomic_write_text(path, "".join(l + "\n" for l in keep))
 
 
 def open_run_dir(cfg: RunConfig, out: Path, resume: bool, start: int) -> Path:
@@ -319,7 +325,10 @@ def _run(method, cfg, system, out, resume, progress, saved, latest, write: bool 
     if saved is not None:
         extra = saved["extra"]
         window = {k[len(WINDOW):]: [float(v) for v in a] for k, a in extra.items() if k.startswith(WINDOW)}
-        method.restore({**saved, "extra": {k: a for k, a in extra.items() if not k.startswith(WINDOW)}})
+        try:
+            method.restore({**saved, "extra": {k: a for k, a in extra.items() if not k.startswith(WINDOW)}})
+        except (ValueError, KeyError, TypeError) as exc:  # a header that does not fit its arrays
+            raise RunDirError(f"{latest}: the stored arrays do not fit the recorded config ({exc})") from None
         start = saved["step"]
         prior_wall = float(saved["meta"].get("wall_s", 0.0))
     metrics_path = open_run_dir(cfg, out, resume, start) if write else Path(os.devnull)
@@ -376,32 +385,63 @@ def _run(method, cfg, system, out, resume, progress, saved, latest, write: bool 
                "checkpoint": last_ckpt.name if last_ckpt else None,
                **{k: v for k, v in meta.items() if k != "system_fingerprint"}}
     if write:
-        atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+        atomic_write_text(out / "summary.json", json_text(summary))
     return TrainResult(out, method.total, loss, wall, last_ckpt)
 
 
 # ----- the hand-off ------------------------------------------------------------------------
-def load_value(path: str | Path, system: System | None = None):
-    """Load a run directory (its newest checkpoint) or one checkpoint file.
+def recorded_config(path: Path, saved: dict, run_dir: Path | None) -> RunConfig:
+    """The config a checkpoint records, validated; for a run directory also its ``config.yaml``, which must
+    say the same (``RunDirError`` naming the first difference)."""
+    cfg = config_from_dict(saved["config"])
+    if run_dir is not None and (run_dir / "config.yaml").is_file():
+        from madr.training.config import load_yaml
+
+        shown = config_from_dict(load_yaml(run_dir / "config.yaml"))
+        if shown != cfg:
+            raise RunDirError(f"{run_dir}: config.yaml and {path.name} disagree "
+                              f"({config_diff(shown.to_dict(), cfg.to_dict())}); the run was changed by hand")
+    return cfg
+
+
+def load_value(path: str | Path, system: System | str | None = None):
+    """Load a run directory (its newest checkpoint) or one checkpoint file. Reading a run runs no code.
 
     Returns the method's loaded form: a ``TrainedValue`` for the value methods,
     an ``ISAACSAgent`` for ISAACS (both with ``config``, ``system``, ``step``,
-    ``meta`` and ``value(xs, taus)``). ``system``: the ``System`` object to use
-    instead of building the config's (it must describe the same game).
+    ``meta`` and ``value(xs, taus)``). ``system``: a ``System`` object to use
+    instead of building the config's, or a system spec the caller trusts, built
+    with the run's ``system_params``; either must describe the run's game. With
+    ``system=None`` the recorded system is built only if it is a name (built in,
+    registered, or an installed entry point): an import path recorded in the
+    file is refused, never imported (``madr.systems.registry.make_recorded_system``).
     """
     path = Path(path)
     if path.is_dir():
         ckpt, saved = newest_good_checkpoint(path)
         if ckpt is None:
             raise RunDirError(f"no {'intact ' if list_checkpoints(path) else ''}checkpoint found in {path}")
+        run_dir = path
     elif path.is_file():
         try:
             saved = read_checkpoint(path)
         except CorruptCheckpoint as exc:
             raise RunDirError(str(exc)) from None
+        ckpt, run_dir = path, None
     else:
         raise RunDirError(f"no checkpoint found at {path}")
-    cfg = config_from_dict(saved["config"])
-    system = build_system(cfg) if system is None else system
+    cfg = recorded_config(ckpt, saved, run_dir)
+    if not isinstance(system, System):
+        trusted = () if system is None else (system,)
+        spec = cfg.system if system is None else system
+        try:
+            system = make_recorded_system(spec, cfg.system_params, str(path), trusted)
+        except SystemSpecError as exc:
+            raise RunDirError(str(exc)) from None
     check_same_game(saved["meta"], system, path)
-    return method_class(cfg.method).load(saved, cfg, system)
+    try:
+        return method_class(cfg.method).load(saved, cfg, system)
+    except (ValueError, KeyError, TypeError) as exc:  # a header that does not fit its arrays
+        if isinstance(exc, ConfigError):
+            raise
+        raise RunDirError(f"{ckpt}: the stored arrays do not fit the recorded config ({exc})") from None

@@ -94,6 +94,17 @@ def make_loss(model: ValueModel, objective: str, kind: str) -> Callable:
     return loss
 
 
+def nonfinite_dynamics(system, n: int = 4096, seed: int = 0) -> str | None:
+    """Where ``l``, ``f``, ``g`` or ``w`` is not finite at ``n`` uniform states of the sampling box, in words;
+    None if they are finite at all of them."""
+    xs = system.sample_states(jax.random.PRNGKey(seed), n)
+    ok = np.asarray(system.batch_finite(xs))
+    if ok.all():
+        return None
+    x = np.asarray(xs[int(np.argmin(ok))]).round(4).tolist()
+    return f"l, f, g or w is NaN or infinite at {int((~ok).sum())} of {n} sampled states (e.g. x = {x})"
+
+
 def make_train_step(cfg: RunConfig, model: ValueModel, optimizer: optax.GradientTransformation, mesh=None):
     """Compiled ``step(params, opt_state, k) -> (params, opt_state, metrics)``.
 
@@ -234,6 +245,10 @@ class DeepReach(Method):
         return {key: float(v) for key, v in m.items()}
 
     def hint(self) -> str:
+        bad = nonfinite_dynamics(self.system)
+        if bad:
+            return (f"The system itself is not finite: {bad}; fix its dynamics or failure function (train.lr "
+                    f"cannot help).")
         return f"Try a lower train.lr (now {self.cfg.train.lr:g}) or a smaller model.omega0."
 
     def record(self, done: int, window: dict, m: dict) -> dict:
