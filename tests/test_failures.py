@@ -17,9 +17,30 @@ TINY = {"model": {"width": 8, "depth": 1, "omega0": 5.0},
 
 
 def madr(args, cwd, timeout=300):
+    """The CLI as its own process (exit codes, locks, warnings as a user sees them)."""
     env = {**os.environ, "JAX_PLATFORMS": "cpu"}
     cmd = [sys.executable, "-c", "import sys; from madr.cli import main; sys.exit(main())", *args]
     return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def madr_here(args, cwd):
+    """The CLI in this process, run from ``cwd``: the same ``main`` without an interpreter start per case."""
+    import contextlib
+    import io
+
+    from madr.cli import main
+
+    out, err, old = io.StringIO(), io.StringIO(), os.getcwd()
+    os.chdir(cwd)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main(list(args))
+            except SystemExit as exc:  # argparse's own errors
+                code = exc.code
+    finally:
+        os.chdir(old)
+    return subprocess.CompletedProcess(args, code, out.getvalue(), err.getvalue())
 
 
 def snapshot(root: Path, skip: Path | None = None) -> dict:
@@ -35,13 +56,14 @@ def world(tmp_path_factory):
     """A finished tiny run, a grid of its game, a grid of another game, and files of several kinds."""
     w = tmp_path_factory.mktemp("world")
     (w / "tiny.yaml").write_text(yaml.safe_dump(TINY))
-    assert madr(["train", "integrator1d", "--config", "tiny.yaml", "--out", "run", "--no-progress"], w).returncode == 0
-    assert madr(["grid", "integrator1d", "--grid", "41", "--times", "2", "--out", "grid.npz", "--no-progress"],
-                w).returncode == 0
-    assert madr(["grid", "integrator1d", "--grid", "41", "--times", "2", "--param", "d_max=0.7", "--out",
-                 "other.npz", "--no-progress"], w).returncode == 0
-    assert madr(["grid", "point2d", "--grid", "11", "--times", "2", "--out", "p2.npz", "--no-progress"],
-                w).returncode == 0
+    assert madr_here(["train", "integrator1d", "--config", "tiny.yaml", "--out", "run", "--no-progress"],
+                     w).returncode == 0
+    assert madr_here(["grid", "integrator1d", "--grid", "41", "--times", "2", "--out", "grid.npz", "--no-progress"],
+                     w).returncode == 0
+    assert madr_here(["grid", "integrator1d", "--grid", "41", "--times", "2", "--param", "d_max=0.7", "--out",
+                      "other.npz", "--no-progress"], w).returncode == 0
+    assert madr_here(["grid", "point2d", "--grid", "11", "--times", "2", "--out", "p2.npz", "--no-progress"],
+                     w).returncode == 0
     (w / "int.yaml").write_text(yaml.safe_dump({"system": "integrator1d", **TINY}))
     (w / "list.yaml").write_text("- 1\n- 2\n")
     (w / "latin1.yaml").write_bytes("model: {width: 8}\n# caf\xe9\n".encode("latin-1"))
@@ -103,9 +125,22 @@ CASES = [
 
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
 def test_cli_failure_table(world, case):
+    """In this process through ``main``; ``test_cli_failure_table_as_processes`` runs a few rows as processes."""
+    check_failure_case(world, case, madr_here)
+
+
+AS_PROCESSES = ("out-is-a-file", "huge-batch-oom", "unknown-system", "resume-finished")
+
+
+@pytest.mark.parametrize("case", [c for c in CASES if c[0] in AS_PROCESSES], ids=list(AS_PROCESSES))
+def test_cli_failure_table_as_processes(world, case):
+    check_failure_case(world, case, madr)
+
+
+def check_failure_case(world, case, run):
     name, argv, code, fragment, own = case
     before = snapshot(world)
-    res = madr(argv, world)
+    res = run(argv, world)
     err = res.stderr.strip()
     assert res.returncode == code, (res.stdout, res.stderr)
     assert "Traceback" not in res.stderr

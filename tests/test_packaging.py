@@ -23,8 +23,8 @@ def test_wheel_ships_and_finds_every_preset(tmp_path):
     assert res.returncode == 0, res.stderr
     code = ("import madr, sys; from madr.training.config import load_preset, available_presets;"
             "assert madr.__file__.startswith(sys.argv[1]), madr.__file__;"
-            "[load_preset(s, p) for s in ('dubins6d', 'quadrotor13d', 'drone20d') for p in available_presets(s)];"
-            "print(sorted((s, tuple(available_presets(s))) for s in ('dubins6d', 'quadrotor13d', 'drone20d')))")
+            "[load_preset(s, p) for s in ('dubins6d', 'dubins6d_nowalls', 'quadrotor13d', 'drone20d') for p in available_presets(s)];"
+            "print(sorted((s, tuple(available_presets(s))) for s in ('dubins6d', 'dubins6d_nowalls', 'quadrotor13d', 'drone20d')))")
     env = {**os.environ, "PYTHONPATH": str(target)}
     res = subprocess.run([sys.executable, "-c", code, str(target)], cwd=tmp_path, env=env, capture_output=True,
                          text=True)

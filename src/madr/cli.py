@@ -469,6 +469,7 @@ def cmd_verify(args) -> int:
     _check_count("--n", args.n)
     _check_count("--calibration", args.calibration)
     _check_count("--chunk", args.chunk)
+    _check_count("--truth-samples", args.truth_samples)
     _check_seed(args.seed)
     _check_mpc_args(args)
     if args.policy not in Vf.POLICIES:
@@ -488,6 +489,9 @@ def cmd_verify(args) -> int:
     tau = float(system.horizon if args.tau is None else args.tau)
     if not 0 < tau <= system.horizon + 1e-9:
         raise C.ConfigError(f"--tau must be in (0, {system.horizon:g}] seconds, got {tau}")
+    if grid is not None and not (abs(grid.taus - tau) <= 1e-6).any():
+        raise C.ConfigError(f"--grid: tau={tau:g} is not stored in the grid (stored: "
+                            f"{[round(float(t), 4) for t in grid.taus]}); pass --tau or re-solve with --times")
     mpc_dt = float(trained.config.mpc.dt if args.mpc_dt is None else args.mpc_dt)
     try:
         _, policy_text = Vf.value_control(trained, tau, args.policy)
@@ -516,6 +520,12 @@ def cmd_verify(args) -> int:
             raise C.ConfigError(f"--grid: {exc}") from None
         m["grid"] = {k: {key: v[key] for key in ("region", "false_safe", "false_unsafe", "iou", "learned_unsafe_volume",
                                                   "grid_unsafe_volume")} for k, v in checks.items()}
+        from madr.evaluate.truth import whole_box
+
+        try:
+            m["truth"] = whole_box(trained, grid, tau, m["delta"], n=args.truth_samples, seed=args.seed)
+        except ValueError as exc:
+            raise C.ConfigError(f"--grid: {exc}") from None
     out = Path(args.out) if args.out else (Path(args.run) if Path(args.run).is_dir() else Path(args.run).parent) / "verify"
     out.mkdir(parents=True, exist_ok=True)
     m["guarantee"] = _guarantee_text(m)
@@ -544,6 +554,15 @@ def cmd_verify(args) -> int:
         if "grid" in m:
             for k in ("uncorrected", "certified"):
                 print(f"| false-safe vs grid, {k} | {100 * m['grid'][k]['false_safe']:.3f}% |")
+        if "truth" in m:
+            t = m["truth"]
+            where = (f"whole box, {t['n']:,} samples" + ("" if t["exact"] else "; NOT exact truth: " + t["reason"]))
+            pct = lambda v: "-" if v is None else f"{100 * v:.2f}%"
+            print(f"| truly safe share (V_grid > 0; {where}) | {pct(t['true_safe_share'])} |")
+            for k in ("certified", "uncorrected"):
+                print(f"| {k}: recovery / boundary recovery (0 < V_grid <= {t['band']:g}) / false-safe | "
+                      f"{pct(t[f'{k}_recovery'])} / {pct(t[f'{k}_boundary_recovery'])} / "
+                      f"{pct(t[f'{k}_false_safe'])} |")
         print(f"| rollouts / wall time | {m['rollouts']:,} / {m['wall_s']:.1f} s |")
         print(m["guarantee"])
         print(f"figure {png}; details {out / 'verify.json'}" if png else f"details {out / 'verify.json'}")
@@ -721,7 +740,10 @@ def build_parser() -> argparse.ArgumentParser:
     vf.add_argument("--dt", type=float, default=0.05, help="rollout step, seconds")
     vf.add_argument("--attempts", type=int, default=3, help="certification attempts (beta is split over them)")
     vf.add_argument("--chunk", type=int, help="rollouts per compiled call (default 10000; mpc 1000)")
-    _grid_arguments(vf, help="a `madr grid` .npz: also report false-safe fractions against it")
+    _grid_arguments(vf, help="a `madr grid` .npz: also report false-safe fractions against it, and recovery over "
+                    "the whole box where the grid is exact there (madr.evaluate.truth)")
+    vf.add_argument("--truth-samples", type=int, default=1_000_000,
+                    help="uniform box samples for the whole-box comparison with --grid (default 1,000,000)")
     _system_argument(vf)
     _mpc_arguments(vf)
     vf.add_argument("--seed", type=int, default=0)

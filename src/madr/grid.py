@@ -302,7 +302,8 @@ def solve_game(system: System, points: int | Sequence[int] = 101, taus: Sequence
     """Ground truth for ``system``: on its own grid, or, where it declares ``reduction()``, on the reduced
     system's grid, lifted back by ``lifted_value``. The solution records the game it describes
     (``settings["game"]``, the full system's fingerprint), how to rebuild it (``system_spec``,
-    ``system_params``) and the reduction (``reduction``: system, options, note)."""
+    ``system_params``) and the reduction (``reduction``: system, options, note, exact, and ``game``, the
+    reduced game's fingerprint, which is what the values depend on)."""
     from madr.systems.provenance import fingerprint
 
     options = dict(reduction_options or {})
@@ -317,7 +318,8 @@ def solve_game(system: System, points: int | Sequence[int] = 101, taus: Sequence
     sol.settings["system_params"] = dict(system_params or {})
     if red is not None:
         sol.settings["lifted_from"] = spec or system.name
-        sol.settings["reduction"] = {"system": target.name, "options": options, "note": red.note}
+        sol.settings["reduction"] = {"system": target.name, "options": options, "note": red.note,
+                                     "exact": red.exact, "game": fingerprint(target)}
     return sol
 
 

@@ -55,12 +55,22 @@ def check_grid_matches(system, grid: GridSolution, objective: str | None = None)
     """Refuse (``ValueError``) a system and a grid that describe different games, naming the difference, and a
     grid of another ``objective`` (avoid / follow) where one is given.
 
-    Grids written before madr recorded the game (``settings["game"]``; ``GridSolution.load`` accepts them only
-    when asked) are checked by system name only."""
+    A lifted grid (of a system's ``reduction()``) is checked on the reduced game it solves where it records
+    one: then one grid serves every system with the same reduced game (Dubins with and without walls; whether
+    it is exact for a system is ``Reduction.exact``). Grids written before madr recorded the game
+    (``settings["game"]``; ``GridSolution.load`` accepts them only when asked) are checked by system name only."""
     if objective is not None and grid.objective != objective:
         raise ValueError(f"the grid solves the {grid.objective} objective, the value is of the {objective} "
                          f"objective: they are different games (solve the grid with --objective {objective})")
-    diff = game_difference(fingerprint(system), grid.settings.get("game"), ("run", "grid"))
+    reduced = grid.settings.get("reduction", {}).get("game") if is_lifted(grid) else None
+    try:
+        red = system.reduction(**grid.settings["reduction"].get("options", {})) if reduced else None
+    except (TypeError, ValueError):  # the system's reduction takes other options: not this grid's game
+        red = None
+    if red is not None:
+        diff = game_difference(fingerprint(red.system), reduced, ("run's reduced game", "grid"))
+    else:
+        diff = game_difference(fingerprint(system), grid.settings.get("game"), ("run", "grid"))
     if diff:
         raise ValueError(f"the run and the grid describe different games: {diff}")
     if not is_lifted(grid) and not grid.settings.get("game") and grid.system_name != system.name:

@@ -36,12 +36,15 @@ class Reduction:
     """An exact map of a system onto a lower-dimensional one: ``V_full(x, tau) = V_reduced(lift(x), tau)``.
 
     ``lift`` maps one full state (n,) to one reduced state; ``note`` says what
-    the reduction leaves out (printed by ``madr grid``).
+    the reduction leaves out (printed by ``madr grid``); ``exact``: whether the
+    reduced value *is* the full value (``False`` where the reduction leaves part
+    of the game out, e.g. walls), so that a grid of it is whole-box truth.
     """
 
     system: "System"
     lift: Callable
     note: str = ""
+    exact: bool = True
 
 
 @dataclass(frozen=True)

@@ -95,7 +95,7 @@ class Dubins6D(PursuitEvasionGame):
                                evader_speed=self.evader_speed, pursuer_speed=self.pursuer_speed,
                                evader_max_turn=self.evader_max_turn, pursuer_max_turn=self.pursuer_max_turn)
         note = "walls ignored: the relative game is wall-free" if self.arena is not None else "exact"
-        return Reduction(rel, relative_pose, note)
+        return Reduction(rel, relative_pose, note, exact=self.arena is None)
 
     def evaluation_slice(self, n_xy: int = 121, n_psi: int = 72, evader_heading: float = 0.0, extent: float = 1.5,
                          **_) -> EvaluationSlice:

@@ -410,11 +410,35 @@ def load_preset(system: str, preset: str, dirs=()) -> RunConfig:
         raise ConfigError(
             f"config error: no preset {preset!r} for {system} (available: {', '.join(have) or 'none'}; "
             f"searched --preset-dir/MADR_PRESET_PATH ({where}) and the package; or use --config FILE)")
-    data = load_yaml(path)
+    data = _inherited(load_yaml(path), path, dirs)
     data.setdefault("system", system)
     if data["system"] != system:
         raise ConfigError(f"config error: {path} is for system {data['system']!r}, not {system!r}")
     return config_from_dict(data)
+
+
+def _merged(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for key, value in over.items():
+        out[key] = _merged(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def _inherited(data: dict, path: Path, dirs=(), depth: int = 0) -> dict:
+    """A preset's fields over those of the preset its ``inherit: SYSTEM/PRESET`` names (found like any preset,
+    so a user's directory may hold either), field by field; chains up to 4 deep."""
+    if "inherit" not in data:
+        return data
+    name = data.pop("inherit")
+    if not isinstance(name, str) or name.count("/") != 1 or depth >= 4:
+        raise ConfigError(f"config error: {path}: inherit must name one preset as SYSTEM/PRESET (at most 4 deep), "
+                          f"got {name!r}")
+    base_path = preset_path(*name.split("/"), dirs)
+    if base_path is None:
+        raise ConfigError(f"config error: {path}: inherit names {name!r}, which is no preset")
+    base = _inherited(load_yaml(base_path), base_path, dirs, depth + 1)
+    base.pop("system", None)
+    return _merged(base, data)
 
 
 def apply_overrides(cfg: RunConfig, overrides: dict[str, Any]) -> RunConfig:

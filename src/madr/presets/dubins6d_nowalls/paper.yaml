@@ -1,0 +1,4 @@
+# The dubins6d paper preset, for the same two cars without walls: the relative
+# reduction is exact here, so a grid of it is the truth over the whole box.
+inherit: dubins6d/paper
+system: dubins6d_nowalls
