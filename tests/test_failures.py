@@ -64,6 +64,20 @@ def world(tmp_path_factory):
                       "other.npz", "--no-progress"], w).returncode == 0
     assert madr_here(["grid", "point2d", "--grid", "11", "--times", "2", "--out", "p2.npz", "--no-progress"],
                      w).returncode == 0
+    assert madr_here(["grid", "integrator1d", "--grid", "41", "--times", "2", "--objective", "follow", "--out",
+                      "follow.npz", "--no-progress"], w).returncode == 0
+    from madr.grid import GridSolution
+
+    g = GridSolution.load(w / "grid.npz")
+    g.values = np.full_like(g.values, np.nan)
+    g.save(w / "nan.npz")  # what a solver that went NaN would have saved before it refused to
+    g = GridSolution.load(w / "grid.npz")
+    del g.settings["game"]
+    g.save(w / "old.npz")  # a grid from before madr recorded the game
+    with np.load(w / "grid.npz") as d:
+        arrays = {k: np.array(d[k]) for k in d.files}
+    np.savez(w / "strings.npz", **{**arrays, "values": arrays["values"].astype(str)})
+    (w / "dup.yaml").write_text("model: {width: 8}\ntrain:\n  lr: 1.0e-3\n  lr: 1.0e-2\n")
     (w / "int.yaml").write_text(yaml.safe_dump({"system": "integrator1d", **TINY}))
     (w / "list.yaml").write_text("- 1\n- 2\n")
     (w / "latin1.yaml").write_bytes("model: {width: 8}\n# caf\xe9\n".encode("latin-1"))
@@ -120,6 +134,31 @@ CASES = [
     ("safety-dt-0", ["evaluate", "safety", "run", "--dt", "0"], 2, "--dt must be > 0", None),
     ("unknown-system", ["train", "integrator7d", "--out", "new"], 2, "unknown system 'integrator7d'", None),
     ("resume-finished", ["train", "integrator1d", "--resume", "--out", "run"], 0, None, None),
+    # issue 26: numbers and flags that used to give a traceback or be accepted
+    ("verify-dt-nan", ["verify", "run", "--dt", "nan"], 2, "--dt must be > 0", None),
+    ("verify-seed-2**64", ["verify", "run", "--seed", str(2**64)], 2, "--seed must be an integer in [0, 2**32 - 1]",
+     None),
+    ("verify-seed-negative", ["verify", "run", "--seed", "-1"], 2, "--seed must be an integer in [0, 2**32 - 1]", None),
+    ("verify-n-not-a-number", ["verify", "run", "--n", "ten"], 2, "argument --n: invalid int value", None),
+    ("verify-grid-of-other-objective", ["verify", "run", "--grid", "follow.npz", "--n", "300", "--epsilon", "0.1",
+                                        "--beta", "0.01"], 2, "follow objective", None),
+    ("filter-seed-negative", ["evaluate", "filter", "run", "--seed", "-1"], 2,
+     "--seed must be an integer in [0, 2**32 - 1]", None),
+    ("filter-rate-nan", ["evaluate", "filter", "run", "--rate", "nan"], 2, "--rate must be > 0", None),
+    ("filter-duration-0", ["evaluate", "filter", "run", "--duration", "0"], 2, "--duration must be > 0", None),
+    ("safety-n-1e13", ["evaluate", "safety", "run", "--n", str(10**13)], 2, "--n must be an integer <= ", None),
+    ("matchup-duration-inf", ["matchup", "drone20d", "--evaders", "zero", "--pursuers", "zero", "--duration", "inf"],
+     2, "--duration must be at least one step", None),
+    ("coordinator-not-a-host", ["train", "integrator1d", "--out", "new", "--coordinator", "not a host",
+                                "--num-processes", "2", "--process-id", "0"], 2, "--coordinator must be HOST:PORT", None),
+    ("yaml-duplicate-key", ["train", "integrator1d", "--config", "dup.yaml", "--out", "new"], 2, "duplicate key 'lr'",
+     None),
+    ("grid-max-hours-nan", ["grid", "integrator1d", "--max-hours", "nan", "--out", "g.npz"], 2,
+     "--max-hours must be > 0", None),
+    ("grid-string-values", ["evaluate", "brt", "run", "--grid", "strings.npz"], 2, "must hold numbers", None),
+    ("grid-all-nan", ["evaluate", "brt", "run", "--grid", "nan.npz"], 2, "not finite", None),
+    ("grid-without-fingerprint", ["evaluate", "brt", "run", "--grid", "old.npz"], 2, "does not record the game", None),
+    ("grid-follow-vs-avoid", ["evaluate", "brt", "run", "--grid", "follow.npz"], 2, "follow objective", None),
 ]
 
 

@@ -196,3 +196,29 @@ def test_drone_matchup_from_random_states(tmp_path, capsys):
     table = json.loads(capsys.readouterr().out)
     assert set(table["capture_rate"]["zero"]) == {"zero", "random"}
     assert (tmp_path / "d" / "games.png").exists()
+
+
+def test_matchup_and_game_figure_on_a_plain_system(tmp_path, capsys):
+    """A game that is not pursuit-evasion: matchup writes its tables (the path figure is skipped with a warning),
+    plot game is refused in one line before any game is played."""
+    from madr.systems import Integrator1D, register_system
+
+    class Line(Integrator1D):
+        name = "line"
+        initial_state_protocols = ("random",)
+
+        def initial_states(self, protocol, n, seed, value=None, reduction_options=None):
+            return np.random.default_rng(seed).uniform(-2.0, 2.0, (n, 1)).astype(np.float32)
+
+    register_system("line_game", Line)
+    code = main(["matchup", "line_game", "--evaders", "zero,random", "--pursuers", "zero", "--n", "5",
+                 "--out", str(tmp_path / "m"), "--no-progress"])
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    assert (tmp_path / "m" / "capture_rate.csv").exists() and (tmp_path / "m" / "capture_rate.png").exists()
+    assert "figure not written" in out.err and not (tmp_path / "m" / "games.png").exists()
+    code = main(["plot", "game", "line_game", "--evaders", "zero", "--pursuers", "zero", "--out",
+                 str(tmp_path / "g.png"), "--no-progress"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err.splitlines()[-1].startswith("madr: error: game figures need a pursuit-evasion game")
+    assert len(err.splitlines()) == 1 and not (tmp_path / "g.png").exists()

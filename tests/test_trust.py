@@ -3,7 +3,6 @@ a kill or a full disk loses nothing, processes that disagree do not train, signa
 import json
 import os
 import random
-import resource
 import signal
 import socket
 import subprocess
@@ -237,14 +236,10 @@ def test_games_count_nonfinite_runs_as_failures_and_report_them():
 
 
 # ----- grids: wrong truth refused ---------------------------------------------------------------------------
-def test_wrong_grids_are_refused_before_any_work(world, tmp_path, capsys, monkeypatch):
+def test_an_unrecorded_grid_is_accepted_only_when_asked_and_verify_checks_its_grid_first(world, tmp_path, capsys,
+                                                                                          monkeypatch):
+    """(The refusals of wrong grids are rows of tests/test_failures.py's table.)"""
     monkeypatch.chdir(world)
-    one_error_line(capsys, main(["evaluate", "brt", "run", "--grid", "follow.npz"]), fragment="follow objective")
-    g = GridSolution.load(world / "grid.npz")
-    g.values = np.full_like(g.values, np.nan)
-    g.save(tmp_path / "nan.npz")
-    one_error_line(capsys, main(["evaluate", "brt", "run", "--grid", str(tmp_path / "nan.npz")]),
-                   fragment="not finite")
     g = GridSolution.load(world / "grid.npz")
     del g.settings["game"]
     g.save(tmp_path / "old.npz")
@@ -254,14 +249,7 @@ def test_wrong_grids_are_refused_before_any_work(world, tmp_path, capsys, monkey
                  "--samples", "200", "--json"]) == 0
     out = capsys.readouterr()
     assert "records no game fingerprint" in out.err and json.loads(out.out)["iou"] > 0.5
-    with np.load(world / "grid.npz") as d:
-        arrays = {k: np.array(d[k]) for k in d.files}
-    arrays["values"] = arrays["values"].astype(str)
-    np.savez(tmp_path / "strings.npz", **arrays)
-    one_error_line(capsys, main(["evaluate", "brt", "run", "--grid", str(tmp_path / "strings.npz")]),
-                   fragment="must hold numbers")
-    # verify checks its grid before the first rollout
-    t0 = time.perf_counter()
+    t0 = time.perf_counter()  # verify refuses a wrong grid before its first rollout
     one_error_line(capsys, main(["verify", "run", "--grid", "follow.npz", "--n", "300", "--epsilon", "0.1",
                                  "--beta", "0.01", "--no-progress"]), fragment="follow objective")
     assert not (world / "run" / "verify").exists() and time.perf_counter() - t0 < 30
@@ -406,38 +394,7 @@ def test_a_signal_ends_a_command_with_one_line(world, tmp_path, sig):
         assert not list(tmp_path.rglob(".*.tmp"))
 
 
-# ----- edges: one line, not a traceback ------------------------------------------------------------------------
-EDGES = [
-    (["verify", "run", "--dt", "nan"], "--dt must be > 0"),
-    (["verify", "run", "--seed", str(2**64)], "--seed must be an integer in [0, 2**32 - 1]"),
-    (["verify", "run", "--seed", "-1"], "--seed must be an integer in [0, 2**32 - 1]"),
-    (["evaluate", "filter", "run", "--seed", "-1"], "--seed must be an integer in [0, 2**32 - 1]"),
-    (["evaluate", "filter", "run", "--rate", "nan"], "--rate must be > 0"),
-    (["evaluate", "filter", "run", "--duration", "0"], "--duration must be > 0"),
-    (["evaluate", "safety", "run", "--n", str(10**13)], "--n must be an integer <= "),
-    (["matchup", "drone20d", "--evaders", "zero", "--pursuers", "zero", "--duration", "inf"], "--duration"),
-    (["train", "integrator1d", "--out", "x", "--coordinator", "not a host", "--num-processes", "2",
-      "--process-id", "0"], "--coordinator must be HOST:PORT"),
-    (["train", "integrator1d", "--config", "dup.yaml", "--out", "x"], "duplicate key 'lr'"),
-    (["verify", "run", "--n", "ten"], "argument --n: invalid int value"),
-    (["grid", "integrator1d", "--max-hours", "nan", "--out", "g.npz"], "--max-hours must be > 0"),
-]
-
-
-@pytest.mark.parametrize("argv,fragment", EDGES, ids=[" ".join(a[:3]) for a, _ in EDGES])
-def test_edge_inputs_get_one_line(world, argv, fragment, capsys, monkeypatch):
-    monkeypatch.chdir(world)
-    (world / "dup.yaml").write_text("model: {width: 8}\ntrain:\n  lr: 1.0e-3\n  lr: 1.0e-2\n")
-    before = snapshot(world)
-    try:
-        code = main(argv)
-    except SystemExit as exc:  # argparse's own errors exit from inside parse_args
-        code = exc.code
-    one_error_line(capsys, code, fragment=fragment)
-    assert snapshot(world) == before
-    assert not (world / "x").exists() and not (world / "g.npz").exists()
-
-
+# ----- edges (the one-line table for bad numbers and flags is tests/test_failures.py's CASES) ---------------------
 def test_a_header_that_does_not_fit_its_arrays_and_odd_metrics_lines(world, tmp_path, capsys):
     import shutil
 

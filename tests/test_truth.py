@@ -1,6 +1,5 @@
 """Whole-box truth: recovery and false-safe shares are exact where the answer is known; a grid serves every system
 with its reduced game; the wall-free Dubins game has the presets of the walled one."""
-import jax.numpy as jnp
 import numpy as np
 import pytest
 

@@ -5,8 +5,8 @@ The CLI parses, calls library functions and prints. SYSTEM is a system spec
 ``package.module:factory``; for an import path typed on this command line the
 current directory is searched last for the module). Files are data: a run or
 a grid that records an import path is opened only with ``--system SPEC``
-typed by the user; nothing a file names is imported otherwise. Errors a user can fix print one line starting with ``madr: error:``: exit
-2 for a request that cannot be carried out (bad config or arguments, unknown
+typed by the user; nothing a file names is imported otherwise. Errors a user
+can fix print one line starting with ``madr: error:``: exit 2 for a request that cannot be carried out (bad config or arguments, unknown
 system, run-directory conflicts, unreadable files, games that differ), 1 for
 a run that failed (divergence, out of memory); a traceback only for bugs.
 """
@@ -226,9 +226,14 @@ def cmd_evaluate_brt(args) -> int:
 
 def cmd_plot_game(args) -> int:
     from madr.evaluate import matchup as Mt
-    from madr.plots import plot_games
+    from madr.plots import check_game_figure, plot_games
+    from madr.training import config as C
 
     system, evaders, pursuers, x0, _, duration = _matchup_setup(args)
+    try:
+        check_game_figure(system)  # before the games are played
+    except ValueError as exc:
+        raise C.ConfigError(str(exc)) from None
     _, results = Mt.play_matchups(system, evaders, pursuers, x0, duration, args.dt, progress=not args.no_progress)
     path = Path(args.out)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -240,7 +245,6 @@ def cmd_evaluate_safety(args) -> int:
     from madr.evaluate.safety import safety_metrics
     from madr.plots import plot_cost_error
     from madr.training import config as C
-    from madr.training import load_value
 
     _check_count("--n", args.n)
     _check_seconds("--dt", args.dt)
@@ -370,7 +374,6 @@ def _matchup_setup(args):
     from madr.evaluate import matchup as Mt
     from madr.evaluate.brt import check_grid_matches
     from madr.evaluate.players import PlayerError, make_players
-    from madr.grid import GridSolution
     from madr.systems import fingerprint, game_difference, make_system
     from madr.training import config as C
     from madr.training import load_value
@@ -453,7 +456,6 @@ def cmd_verify(args) -> int:
     from madr.evaluate import verify as Vf
     from madr.plots import plot_certified_volume
     from madr.training import config as C
-    from madr.training import load_value
 
     try:
         S.check_levels(args.epsilon, args.beta)
@@ -574,7 +576,6 @@ def cmd_evaluate_filter(args) -> int:
     from madr.plots import plot_filter_games
     from madr.tasks import task_for
     from madr.training import config as C
-    from madr.training import load_value
 
     _check_count("--n", args.n)
     _check_seconds("--rate", args.rate, "(1/s)")

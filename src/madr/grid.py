@@ -313,13 +313,14 @@ def solve_game(system: System, points: int | Sequence[int] = 101, taus: Sequence
         taus = np.linspace(0.0, system.horizon, 11)
     sol = solve_grid(target, points, taus, objective=objective, accuracy=accuracy, progress=progress,
                      max_seconds=max_seconds)
+    reduced_game = sol.settings["game"]  # what solve_grid recorded: the game it solved
     sol.settings["game"] = fingerprint(system)
     sol.settings["system_spec"] = spec
     sol.settings["system_params"] = dict(system_params or {})
     if red is not None:
         sol.settings["lifted_from"] = spec or system.name
         sol.settings["reduction"] = {"system": target.name, "options": options, "note": red.note,
-                                     "exact": red.exact, "game": fingerprint(target)}
+                                     "exact": red.exact, "game": reduced_game}
     return sol
 
 

@@ -85,8 +85,18 @@ def plot_heatmap(table: dict, path: Path, title: str = "") -> Path:
     return path
 
 
+def check_game_figure(system) -> None:
+    """One-line ``ValueError`` unless ``system`` is a pursuit-evasion game (an evader and a pursuer with
+    positions), the only kind whose paths ``plot_games`` can draw."""
+    if not (hasattr(system, "evader") and hasattr(system, "pursuer")):
+        raise ValueError(f"game figures need a pursuit-evasion game with an evader and a pursuer; {system.name} is "
+                         f"not one")
+
+
 def plot_games(results: dict, system, path: Path, n_show: int = 3) -> Path:
-    """Both players' paths for the first few initial states, one panel per pairing; captures marked."""
+    """Both players' paths for the first few initial states, one panel per pairing; captures marked. Needs a
+    pursuit-evasion game (``check_game_figure``)."""
+    check_game_figure(system)
     pairs = list(results)
     evs = sorted({e for e, _ in pairs}, key=[e for e, _ in pairs].index)
     pus = sorted({p for _, p in pairs}, key=[p for _, p in pairs].index)

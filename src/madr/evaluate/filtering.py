@@ -10,8 +10,8 @@ or the first failure) at which the filter changed the nominal input;
 sampling box, ``System.in_domain``) before their end, where a learned value
 is extrapolation; ``failed_outside`` = share of runs that failed after
 leaving it; ``nonfinite`` = share of runs whose state went non-finite (each
-also counted as a failure). The *strongest* adversary is the one giving the unfiltered value controller its
-lowest safety rate (ties: lowest mean over all controllers).
+also counted as a failure). The *strongest* adversary is the one giving the
+unfiltered value controller its lowest safety rate (ties: lowest mean over all controllers).
 """
 from __future__ import annotations
 

@@ -9,9 +9,9 @@ for ``tau`` seconds, and about **states drawn uniformly from S_delta**: with
 confidence ``1 - beta`` (over the draw of the samples), the probability that
 such a state reaches ``l <= 0`` at one of the steps ``t = 0, dt, ..., tau`` is
 at most ``epsilon``. A rollout whose state or ``l`` goes non-finite counts as
-a violation and is also reported on its own (``nonfinite_rollouts``). It says nothing about adversaries other than the one
-played, about states outside the sampling box, or about what happens between
-the steps.
+a violation and is also reported on its own (``nonfinite_rollouts``). It says
+nothing about adversaries other than the one played, about states outside the
+sampling box, or about what happens between the steps.
 
 Procedure (two stages, so the certifying samples are independent of the
 choice of ``delta``):

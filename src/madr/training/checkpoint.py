@@ -59,7 +59,7 @@ def _digest(arrays: dict[str, np.ndarray], header: dict | None = None) -> str:
     (without its own ``sha256`` field)."""
     h = hashlib.sha256()
     if header is not None:
-        body = {k: v for k, v in header.items() if k != "sha256"}
+        body = json.loads(json.dumps({k: v for k, v in header.items() if k != "sha256"}))  # as read back
         h.update(json.dumps(body, sort_keys=True, separators=(",", ":")).encode())
     for key in sorted(arrays):
         a = np.ascontiguousarray(arrays[key])

@@ -1,0 +1,142 @@
+"""Certified safe sets against whole-box truth: train, certify, compare with the grid; one record per run.
+
+    .venv/bin/python benchmarks/certified.py run --system dubins6d_nowalls --method vanilla --seeds 0 1 2
+    .venv/bin/python benchmarks/certified.py table          # benchmarks/results/certified.md from the records
+
+``run`` trains each seed on the ``--preset`` (default quick) into ``runs/certified/<system>-<method>-s<seed>``
+(kept, resumed if present), solves the grid once (``runs/grid_<system>_101.npz``), runs
+``madr verify RUN --grid GRID --epsilon E --beta B --json`` (gradient controller, value adversary unless
+``--adversary``) and appends a record to ``benchmarks/results/certified.json`` with the keys ``system, method,
+refined, seed, controller, adversary, epsilon, beta, delta, k, n, certified_share, uncorrected_share,
+true_safe_share, recovery, boundary_recovery, certified_false_safe, wall_s`` (``null`` where no exact truth
+exists; ``wall_s`` = training + certificate) plus the machine and the commands. ``table`` prints mean and
+standard deviation over seeds per (system, method, refined, controller, adversary, epsilon, beta).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+MADR = str(Path(sys.executable).parent / "madr")
+RESULTS = REPO / "benchmarks" / "results" / "certified.json"
+KEYS = ("system", "method", "refined", "seed", "controller", "adversary", "epsilon", "beta", "delta", "k", "n",
+        "certified_share", "uncorrected_share", "true_safe_share", "recovery", "boundary_recovery",
+        "certified_false_safe", "wall_s")
+
+
+def sh(args: list[str]) -> subprocess.CompletedProcess:
+    print("$", " ".join(args), flush=True)
+    res = subprocess.run(args, cwd=REPO, capture_output=True, text=True)
+    if res.returncode not in (0, 1):  # verify: 1 = not certified, still a result
+        sys.exit(f"failed ({res.returncode}): {' '.join(args)}\n{res.stderr[-2000:]}")
+    return res
+
+
+def run(args) -> None:
+    grid = REPO / "runs" / f"grid_{args.grid_system}_101.npz"
+    if not grid.exists():
+        sh([MADR, "grid", args.grid_system, "--grid", "101", "--out", str(grid), "--no-progress"])
+    records = json.loads(RESULTS.read_text()) if RESULTS.exists() else []
+    for seed in args.seeds:
+        run_dir = REPO / "runs" / "certified" / f"{args.system}-{args.method}-s{seed}"
+        train = [MADR, "train", args.system, "--method", args.method, "--preset", args.preset, "--seed", str(seed),
+                 "--out", str(run_dir), "--no-progress"]
+        if (run_dir / "summary.json").exists():
+            train.append("--resume")
+        sh(train)
+        summary = json.loads((run_dir / "summary.json").read_text())
+        verify = [MADR, "verify", str(run_dir), "--grid", str(grid), "--epsilon", str(args.epsilon), "--beta",
+                  str(args.beta), "--adversary", args.adversary, "--policy", args.policy, "--json", "--no-progress",
+                  "--out", str(run_dir / f"verify-{args.adversary}-{args.policy}")]
+        t0 = time.perf_counter()
+        m = json.loads(sh(verify).stdout)
+        verify_s = time.perf_counter() - t0
+        t = m.get("truth", {})
+        rec = {"system": args.system, "method": args.method, "refined": False, "seed": seed,
+               "controller": m["policy"], "adversary": m["adversary"], "epsilon": m["epsilon"], "beta": m["beta"],
+               "delta": m["delta"], "k": m["k"], "n": m["n"], "certified_share": m["certified_volume"],
+               "uncorrected_share": m["uncorrected_volume"], "true_safe_share": t.get("true_safe_share"),
+               "recovery": t.get("recovery"), "boundary_recovery": t.get("boundary_recovery"),
+               "certified_false_safe": t.get("certified_false_safe"),
+               "wall_s": round(float(summary["wall_s"]) + verify_s, 1),
+               "certified": m["certified"], "nonfinite_rollouts": m["nonfinite_rollouts"],
+               "truth_exact": t.get("exact"), "truth_samples": t.get("n"), "band_share": t.get("band_share"),
+               "uncorrected_recovery": t.get("uncorrected_recovery"),
+               "uncorrected_boundary_recovery": t.get("uncorrected_boundary_recovery"),
+               "uncorrected_false_safe": t.get("uncorrected_false_safe"), "preset": args.preset,
+               "machine": f"{platform.machine()}, {os.cpu_count()} cores", "date": time.strftime("%Y-%m-%d"),
+               "commands": [" ".join(train), " ".join(verify)]}
+        records = [r for r in records if not all(r.get(k) == rec[k] for k in
+                                                 ("system", "method", "refined", "seed", "controller", "adversary",
+                                                  "epsilon", "beta"))] + [rec]
+        RESULTS.parent.mkdir(parents=True, exist_ok=True)
+        RESULTS.write_text(json.dumps(records, indent=2) + "\n")
+        print({k: rec[k] for k in KEYS}, flush=True)
+    table(args)
+
+
+def _fmt(values, pct=True):
+    vals = [v for v in values if v is not None]
+    if not vals:
+        return "-"
+    scale = 100 if pct else 1
+    mean, sd = scale * float(np.mean(vals)), scale * float(np.std(vals, ddof=1)) if len(vals) > 1 else 0.0
+    return f"{mean:.2f} ± {sd:.2f}" if pct else f"{mean:.3g} ± {sd:.2g}"
+
+
+def table(_args=None) -> None:
+    records = json.loads(RESULTS.read_text())
+    groups: dict[tuple, list[dict]] = {}
+    for r in records:
+        groups.setdefault((r["system"], r["method"], r["refined"], r["controller"], r["adversary"], r["epsilon"],
+                           r["beta"]), []).append(r)
+    lines = ["# Certified safe sets against whole-box truth", "",
+             "Generated by `.venv/bin/python benchmarks/certified.py table` from `benchmarks/results/certified.json` "
+             "(mean ± standard deviation over seeds; shares in % of the sampling box; recovery in %).", "",
+             "| system | method | refined | seeds | epsilon | beta | delta | certified | uncorrected | truly safe | "
+             "recovery | boundary recovery | certified false-safe | wall s |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for (system, method, refined, controller, adversary, eps, beta), rs in sorted(groups.items(), key=str):
+        col = lambda k, pct=True: _fmt([r[k] for r in rs], pct)
+        lines.append(f"| {system} | {method} | {'yes' if refined else 'no'} | {len(rs)} | {eps:g} | {beta:g} | "
+                     f"{col('delta', False)} | {col('certified_share')} | {col('uncorrected_share')} | "
+                     f"{col('true_safe_share')} | {col('recovery')} | {col('boundary_recovery')} | "
+                     f"{_fmt([r['certified_false_safe'] for r in rs])} | {col('wall_s', False)} |")
+    controllers = sorted({(r["controller"], r["adversary"]) for r in records})
+    lines += ["", "Closed loops: " + "; ".join(f"controller {c} against adversary {a}" for c, a in controllers),
+              f"Machine: {records[-1]['machine']}."]
+    out = REPO / "benchmarks" / "results" / "certified.md"
+    out.write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run")
+    r.add_argument("--system", default="dubins6d_nowalls")
+    r.add_argument("--grid-system", default="dubins6d", help="the grid's system (one grid serves both Dubins games)")
+    r.add_argument("--method", default="vanilla")
+    r.add_argument("--preset", default="quick")
+    r.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    r.add_argument("--epsilon", type=float, default=1e-3)
+    r.add_argument("--beta", type=float, default=1e-10)
+    r.add_argument("--adversary", default="value")
+    r.add_argument("--policy", default="gradient")
+    r.set_defaults(func=run)
+    sub.add_parser("table").set_defaults(func=table)
+    args = ap.parse_args()
+    args.func(args)
+
+
+if __name__ == "__main__":
+    main()
