@@ -1,5 +1,5 @@
 """Bad inputs and faults through the CLI, as a user meets them: one line on stderr, the right exit code, no
-traceback, and no file outside the run's own directory changed (issue 15's table)."""
+traceback, and no file outside the run's own directory changed."""
 import os
 import shutil
 import subprocess
@@ -134,7 +134,7 @@ CASES = [
     ("safety-dt-0", ["evaluate", "safety", "run", "--dt", "0"], 2, "--dt must be > 0", None),
     ("unknown-system", ["train", "integrator7d", "--out", "new"], 2, "unknown system 'integrator7d'", None),
     ("resume-finished", ["train", "integrator1d", "--resume", "--out", "run"], 0, None, None),
-    # issue 26: numbers and flags that used to give a traceback or be accepted
+    # numbers and flags that once gave a traceback or were accepted
     ("verify-dt-nan", ["verify", "run", "--dt", "nan"], 2, "--dt must be > 0", None),
     ("verify-seed-2**64", ["verify", "run", "--seed", str(2**64)], 2, "--seed must be an integer in [0, 2**32 - 1]",
      None),

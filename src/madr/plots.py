@@ -4,13 +4,19 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle, Rectangle
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from madr.files import save_figure
+from madr.grid import GridSolution, lifted_value
 
-from madr.files import save_figure  # noqa: E402
-from madr.grid import GridSolution, lifted_value  # noqa: E402
+
+def _subplots(*args, figsize=None, **kwargs):
+    """``(Figure, axes)`` like ``pyplot.subplots``, without pyplot: no backend is chosen and no global figure
+    state is touched, so importing or using madr never changes a notebook's backend."""
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(*args, **kwargs)
 
 
 def plot_brt(trained, grid: GridSolution, out_dir: str | Path, taus=None, n: int = 161) -> list[Path]:
@@ -32,7 +38,7 @@ def plot_brt(trained, grid: GridSolution, out_dir: str | Path, taus=None, n: int
     written = []
     for tau in taus:
         k = int(np.argmin(np.abs(grid.taus - tau)))
-        fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 4.2) if len(panels) > 1 else (5, 4.5),
+        fig, axes = _subplots(1, len(panels), figsize=(4.2 * len(panels), 4.2) if len(panels) > 1 else (5, 4.5),
                                  squeeze=False)
         for ax, pn in zip(axes[0], panels):
             shape = (len(pn.xs), len(pn.ys))
@@ -44,7 +50,6 @@ def plot_brt(trained, grid: GridSolution, out_dir: str | Path, taus=None, n: int
         fig.tight_layout()
         path = out_dir / f"brt_tau{grid.taus[k]:.2f}.png"
         save_figure(fig, path, dpi=110)
-        plt.close(fig)
         written.append(path)
     return written
 
@@ -68,7 +73,7 @@ def plot_heatmap(table: dict, path: Path, title: str = "") -> Path:
     rows = list(table["capture_rate"])
     cols = list(next(iter(table["capture_rate"].values())))
     a = np.array([[table["capture_rate"][r][c] for c in cols] for r in rows])
-    fig, ax = plt.subplots(figsize=(1.3 * len(cols) + 2.5, 0.8 * len(rows) + 1.8))
+    fig, ax = _subplots(figsize=(1.3 * len(cols) + 2.5, 0.8 * len(rows) + 1.8))
     im = ax.imshow(a, cmap="coolwarm", vmin=0, vmax=100)
     for i in range(len(rows)):
         for j in range(len(cols)):
@@ -81,7 +86,6 @@ def plot_heatmap(table: dict, path: Path, title: str = "") -> Path:
     fig.colorbar(im, ax=ax, label="capture rate % (blue: evader stronger, red: pursuer stronger)")
     fig.tight_layout()
     save_figure(fig, path, dpi=110)
-    plt.close(fig)
     return path
 
 
@@ -100,8 +104,8 @@ def plot_games(results: dict, system, path: Path, n_show: int = 3) -> Path:
     pairs = list(results)
     evs = sorted({e for e, _ in pairs}, key=[e for e, _ in pairs].index)
     pus = sorted({p for _, p in pairs}, key=[p for _, p in pairs].index)
-    fig, axes = plt.subplots(len(evs), len(pus), figsize=(3.6 * len(pus), 2.8 * len(evs)), squeeze=False)
-    colors = plt.cm.tab10.colors
+    fig, axes = _subplots(len(evs), len(pus), figsize=(3.6 * len(pus), 2.8 * len(evs)), squeeze=False)
+    colors = matplotlib.colormaps["tab10"].colors
     ex, ey = system.evader.position_dims[:2]
     px, py = (system.evader.state_dim + i for i in system.pursuer.position_dims[:2])
     for (e, p), res in results.items():
@@ -118,18 +122,17 @@ def plot_games(results: dict, system, path: Path, n_show: int = 3) -> Path:
                 ax.plot(tr[-1, ex], tr[-1, ey], "x", color="k", ms=8, mew=2)
         if getattr(system, "arena", None) is not None:
             (lo, hi) = system.arena
-            ax.add_patch(plt.Rectangle(lo[:2], hi[0] - lo[0], hi[1] - lo[1], fill=False, color="0.5"))
+            ax.add_patch(Rectangle(lo[:2], hi[0] - lo[0], hi[1] - lo[1], fill=False, color="0.5"))
         ax.set_aspect("equal")
         ax.set_title(f"evader {e} vs pursuer {p}", fontsize=9)
     fig.suptitle("top view (x, y): solid evader (o start), dashed pursuer (s start), x: capture")
     fig.tight_layout()
     save_figure(fig, path, dpi=100)
-    plt.close(fig)
     return path
 
 
 def plot_cost_error(errors: np.ndarray, path: Path, title: str) -> Path:
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = _subplots(figsize=(6, 4))
     ax.hist(errors, bins=100, color="tab:blue", alpha=0.8)
     ax.axvline(0.0, color="tab:red", lw=1.5, label="actual = predicted")
     ax.set_xlabel("actual min l along the rollout - predicted V(x0, T)")
@@ -138,7 +141,6 @@ def plot_cost_error(errors: np.ndarray, path: Path, title: str) -> Path:
     ax.legend()
     fig.tight_layout()
     save_figure(fig, path, dpi=110)
-    plt.close(fig)
     return path
 
 
@@ -166,7 +168,7 @@ def plot_training(run_dir: str | Path, path: Path) -> Path:
         raise ValueError(f"{run_dir}: metrics.jsonl has no logged steps yet")
     step = np.array([r["step"] for r in rows])
     col = lambda k: np.array([r.get(k, np.nan) for r in rows], float)
-    fig, axes = plt.subplots(1, 3, figsize=(15, 3.8))
+    fig, axes = _subplots(1, 3, figsize=(15, 3.8))
     isaacs = "critic_loss" in rows[-1] or "fail_rate" in rows[-1]
     if isaacs:
         axes[0].semilogy(step, col("critic_loss"), label="critic (TD) loss")
@@ -206,7 +208,6 @@ def plot_training(run_dir: str | Path, path: Path) -> Path:
     fig.suptitle(str(run_dir))
     fig.tight_layout()
     save_figure(fig, path, dpi=100)
-    plt.close(fig)
     return path
 
 
@@ -214,7 +215,7 @@ def plot_certified_volume(result: dict, path: Path, title: str = "") -> Path:
     """Share of the sampling box with V >= delta against delta (``madr verify``), the calibration violation
     rate among states above each level, and the certified level."""
     c = result["curve"]
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    fig, ax = _subplots(figsize=(6.4, 4.2))
     ax.plot(c["delta"], 100 * np.asarray(c["volume"]), color="tab:blue", label="box share with V >= delta")
     ax.axvline(result["delta"], color="tab:green" if result["certified"] else "tab:red", lw=1.5,
                label=f"delta = {result['delta']:.4g} ({'certified' if result['certified'] else 'not certified'})")
@@ -232,15 +233,14 @@ def plot_certified_volume(result: dict, path: Path, title: str = "") -> Path:
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
     save_figure(fig, path, dpi=110)
-    plt.close(fig)
     return path
 
 
 def plot_filter_games(games: dict, task, adversary: str, path: Path, n_show: int = 4) -> Path:
     """Top view of a few games per controller against one adversary; red dots mark filter interventions."""
     ctrls = [c for (a, c) in games if a == adversary]
-    fig, axes = plt.subplots(1, len(ctrls), figsize=(4.0 * len(ctrls), 3.6), squeeze=False)
-    colors = plt.cm.tab10.colors
+    fig, axes = _subplots(1, len(ctrls), figsize=(4.0 * len(ctrls), 3.6), squeeze=False)
+    colors = matplotlib.colormaps["tab10"].colors
     for ax, c in zip(axes[0], ctrls):
         res, flags = games[(adversary, c)]
         pos = np.asarray(task.position(res.xs))
@@ -258,16 +258,15 @@ def plot_filter_games(games: dict, task, adversary: str, path: Path, n_show: int
                 ax.plot(pos[stop - 1, i, 0], pos[stop - 1, i, 1], "x", color="k", ms=8, mew=2)
         if "circle" in task.scene:
             x, y, r = task.scene["circle"]
-            ax.add_patch(plt.Circle((x, y), r, color="0.6"))
+            ax.add_patch(Circle((x, y), r, color="0.6"))
         if "rectangle" in task.scene:
             (lo, hi) = task.scene["rectangle"]
-            ax.add_patch(plt.Rectangle(lo[:2], hi[0] - lo[0], hi[1] - lo[1], fill=False, color="0.5"))
-        ax.add_patch(plt.Circle(tuple(task.goal[:2]), task.goal_radius, fill=False, color="tab:green", lw=1.5))
+            ax.add_patch(Rectangle(lo[:2], hi[0] - lo[0], hi[1] - lo[1], fill=False, color="0.5"))
+        ax.add_patch(Circle(tuple(task.goal[:2]), task.goal_radius, fill=False, color="tab:green", lw=1.5))
         ax.set_aspect("equal")
         ax.set_title(c, fontsize=9)
     fig.suptitle(f"{task.name} vs {adversary}: top view; red dots: filter intervened, x: failure, "
                  "green: goal" + (", dashed: opponent" if task.opponent_position is not None else ""), fontsize=9)
     fig.tight_layout()
     save_figure(fig, path, dpi=100)
-    plt.close(fig)
     return path

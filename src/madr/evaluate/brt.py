@@ -6,7 +6,7 @@ evaluated region; every point has equal weight (a uniform lattice or uniform
 samples), so fractions are volume fractions.
 
 * ``iou``: intersection over union of the **safe** sets (the paper's IOU
-  column; see issue 3 for why it cannot be an unsafe-set IOU);
+  column: with most of a slice safe, the safe sets are what the paper compares);
 * ``iou_unsafe``: the same for the unsafe sets;
 * ``false_safe``: fraction learned safe but unsafe on the grid (the
   dangerous error); ``false_unsafe``: learned unsafe but safe on the grid.

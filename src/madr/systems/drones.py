@@ -1,4 +1,4 @@
-"""20D drone pursuit-evasion (spec: shared/reference/systems.md section 3).
+"""20D drone pursuit-evasion (the paper's 20D drone benchmark; the model is written out below).
 
 Each drone ``s = [x, v_x, th_x, w_x, y, v_y, th_y, w_y, z, v_z]`` (m, m/s,
 rad, rad/s) with inputs ``(S_x, S_y, T_z)`` in ``[-1, 1]^2 x [0.25, 1]``:

@@ -1,4 +1,4 @@
-"""Dubins-car pursuit-evasion (spec: shared/reference/systems.md section 1).
+"""Dubins-car pursuit-evasion (the paper's 6D Dubins benchmark; the model is written out below).
 
 Units: metres, seconds, radians. Headings are wrapped to [-pi, pi).
 """

@@ -1,4 +1,4 @@
-"""13D quadrotor in wind (spec: shared/reference/systems.md section 2).
+"""13D quadrotor in wind (the paper's quadrotor benchmark; the model is written out below).
 
 State ``[p (3), q = (q_w, q_x, q_y, q_z), v (3), w (3)]``; SI units, body
 rates in rad/s. ``p' = v``, ``q' = 0.5 q (x) (0, w)``,

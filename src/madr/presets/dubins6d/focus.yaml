@@ -1,4 +1,4 @@
-# The best configuration measured by benchmarks/frontier.py (issue 11,
+# The best configuration measured by benchmarks/frontier.py (its
 # variant madr-focus-lfeat-margin-rel): the medium budget with the work put
 # near the learned zero level set, l(x) and the relative pose (the game's
 # reduction) as network inputs, and PDE times-to-go up to 1.25 T so that
