@@ -9,7 +9,9 @@
 ``--adversary``) and appends a record to ``benchmarks/results/certified.json`` with the keys ``system, method,
 refined, seed, controller, adversary, epsilon, beta, delta, k, n, certified_share, uncorrected_share,
 true_safe_share, recovery, boundary_recovery, certified_false_safe, wall_s`` (``null`` where no exact truth
-exists; ``wall_s`` = training + certificate) plus the machine and the commands. ``table`` prints mean and
+exists; ``wall_s`` = training + certificate) plus the machine and the commands. ``certified_share`` and
+``uncorrected_share`` are the certificate's own (uniform over the whole box); the truth columns are over the
+states whose reduced state lies inside the grid (``truth_region_share`` of the box; outside, the grid clamps). ``table`` prints mean and
 standard deviation over seeds per (system, method, refined, controller, adversary, epsilon, beta).
 """
 from __future__ import annotations
@@ -70,6 +72,7 @@ def run(args) -> None:
                "wall_s": round(float(summary["wall_s"]) + verify_s, 1),
                "certified": m["certified"], "nonfinite_rollouts": m["nonfinite_rollouts"],
                "truth_exact": t.get("exact"), "truth_samples": t.get("n"), "band_share": t.get("band_share"),
+               "truth_region_share": None if not t else 1.0 - t["outside_grid_share"], "truth_reason": t.get("reason"),
                "uncorrected_recovery": t.get("uncorrected_recovery"),
                "uncorrected_boundary_recovery": t.get("uncorrected_boundary_recovery"),
                "uncorrected_false_safe": t.get("uncorrected_false_safe"), "preset": args.preset,
@@ -84,13 +87,13 @@ def run(args) -> None:
     table(args)
 
 
-def _fmt(values, pct=True):
+def _fmt(values, pct=True, digits=2):
     vals = [v for v in values if v is not None]
     if not vals:
         return "-"
     scale = 100 if pct else 1
     mean, sd = scale * float(np.mean(vals)), scale * float(np.std(vals, ddof=1)) if len(vals) > 1 else 0.0
-    return f"{mean:.2f} ± {sd:.2f}" if pct else f"{mean:.3g} ± {sd:.2g}"
+    return f"{mean:.{digits}f} ± {sd:.{digits}f}" if pct else f"{mean:.3g} ± {sd:.2g}"
 
 
 def table(_args=None) -> None:
@@ -110,9 +113,15 @@ def table(_args=None) -> None:
         lines.append(f"| {system} | {method} | {'yes' if refined else 'no'} | {len(rs)} | {eps:g} | {beta:g} | "
                      f"{col('delta', False)} | {col('certified_share')} | {col('uncorrected_share')} | "
                      f"{col('true_safe_share')} | {col('recovery')} | {col('boundary_recovery')} | "
-                     f"{_fmt([r['certified_false_safe'] for r in rs])} | {col('wall_s', False)} |")
+                     f"{_fmt([r['certified_false_safe'] for r in rs], digits=4)} | {col('wall_s', False)} |")
     controllers = sorted({(r["controller"], r["adversary"]) for r in records})
-    lines += ["", "Closed loops: " + "; ".join(f"controller {c} against adversary {a}" for c, a in controllers),
+    regions = [r["truth_region_share"] for r in records if r.get("truth_region_share") is not None]
+    lines += ["", "Closed loops: " + "; ".join(f"controller {c} against adversary {a}" for c, a in controllers) + ".",
+              "Certified and uncorrected shares: the certificate's own, uniform over the whole sampling box. "
+              "Truly safe, recovery, boundary recovery (0 < V_grid <= 0.5) and certified false-safe: 10^6 uniform "
+              "box samples against the 101^3 relative grid, over the states whose relative pose lies inside the "
+              "grid" + (f" ({100 * min(regions):.1f}-{100 * max(regions):.1f}% of the box; the rest are cars "
+                        f"more than 4 m apart on an axis, where the grid clamps)" if regions else "") + ".",
               f"Machine: {records[-1]['machine']}."]
     out = REPO / "benchmarks" / "results" / "certified.md"
     out.write_text("\n".join(lines) + "\n")

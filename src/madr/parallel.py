@@ -144,10 +144,10 @@ def joined() -> bool:
 def _join(timeout_s: float, where: str, **kwargs) -> None:
     """``jax.distributed.initialize(**kwargs)``, bounded: JAX aborts the process with a C++ stack when a peer
     never comes, so a watchdog ends it first with one ``madr: error:`` line (exit code 2)."""
-    joined = threading.Event()
+    done = threading.Event()
 
     def watchdog():
-        if not joined.wait(timeout_s):
+        if not done.wait(timeout_s):
             sys.stderr.write(f"madr: error: not every process joined the job at {where} within {timeout_s:g} s "
                              f"(a peer missing, started with another --num-processes, or a duplicate "
                              f"--process-id); stopped\n")
@@ -159,7 +159,7 @@ def _join(timeout_s: float, where: str, **kwargs) -> None:
         jax.distributed.initialize(initialization_timeout=int(timeout_s) + 60, **kwargs)
         _JOINED.set()
     finally:
-        joined.set()
+        done.set()
 
 
 def check_agreement(payload: str, what: str = "config") -> None:
