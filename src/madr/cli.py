@@ -819,47 +819,42 @@ def _mpc_arguments(p):
     p.add_argument("--mpc-dt", type=float, help="mpc adversary: planning step, seconds (default: the run's mpc.dt)")
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised in the main thread like Ctrl-C so that the same cleanup runs."""
-
-
-def _on_sigterm(signum, frame):
-    raise Terminated()
-
-
-def _interrupted(args, exc) -> int:
-    """One line for Ctrl-C / SIGTERM, then leave without interpreter teardown: atomic writes and the run lock
-    have already cleaned up on the way out, and tearing down XLA's threads mid-flight is what crashed."""
+def _on_signal(signum, frame):
+    """SIGINT / SIGTERM in the ``madr`` command: one line, then leave at once. Nothing is unwound: an exception
+    raised here could land inside an import of a C extension (and become an ImportError) or in XLA's threads'
+    teardown (which segfaulted); the temporary files of writes in progress are removed (no final name is ever
+    half-written), a checkpoint is complete or absent, and the run lock dies with the process."""
     import signal
+
+    from madr.files import remove_pending_temporaries
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    what = "terminated" if isinstance(exc, Terminated) else "interrupted"
-    if args.command == "train":
-        tail = "the newest checkpoint is intact; continue with --resume"
-    else:
-        tail = "nothing was left half-written"
-    print(f"madr: error: {what}; {tail}", file=sys.stderr)
-    sys.stderr.flush()
-    sys.stdout.flush()
-    os._exit(143 if isinstance(exc, Terminated) else 130)
+    remove_pending_temporaries()
+    what = "terminated" if signum == signal.SIGTERM else "interrupted"
+    train = len(sys.argv) > 1 and sys.argv[1] == "train"
+    tail = "the newest checkpoint is intact; continue with --resume" if train else "nothing was left half-written"
+    try:
+        sys.stdout.flush()
+    except (OSError, ValueError):
+        pass
+    os.write(2, f"madr: error: {what}; {tail}\n".encode())
+    os._exit(143 if signum == signal.SIGTERM else 130)
 
 
 def main(argv: list[str] | None = None) -> int:
     import signal
     import threading
 
-    args = build_parser().parse_args(argv)
-    standalone = argv is None and threading.current_thread() is threading.main_thread()
-    if standalone:
-        signal.signal(signal.SIGTERM, _on_sigterm)
+    if argv is None and threading.current_thread() is threading.main_thread():
+        # the command itself (not a call from Python): first, since building the parser imports JAX (seconds)
+        signal.signal(signal.SIGINT, _on_signal)
+        signal.signal(signal.SIGTERM, _on_signal)
     try:
-        return _dispatch(args)
-    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM, at any point: imports, compiles, the work
-        if not standalone:  # called from Python (tests, notebooks): leave the process to its owner
-            print("madr: error: interrupted", file=sys.stderr)
-            return 130
-        return _interrupted(args, exc)
+        return _dispatch(build_parser().parse_args(argv))
+    except KeyboardInterrupt:  # called from Python (tests, notebooks): one line, the process is its owner's
+        print("madr: error: interrupted", file=sys.stderr)
+        return 130
 
 
 def _dispatch(args) -> int:

@@ -15,6 +15,19 @@ def _umask() -> int:
     return mask
 
 
+_WRITING: set[str] = set()  # temporary files being written now (see remove_pending_temporaries)
+
+
+def remove_pending_temporaries() -> None:
+    """Delete the temporary files of writes still in progress (for a signal handler that ends the process
+    without unwinding: what ``atomic_write`` would have cleaned up on its way out)."""
+    for tmp in list(_WRITING):
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+
+
 def atomic_write(path: Path, write) -> None:
     """Call ``write(fh)`` on a temporary file beside ``path``, fsync, then rename it to ``path``.
 
@@ -23,6 +36,7 @@ def atomic_write(path: Path, write) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    _WRITING.add(tmp)
     try:
         os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as fh:
@@ -34,6 +48,8 @@ def atomic_write(path: Path, write) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+    finally:
+        _WRITING.discard(tmp)
 
 
 def atomic_write_text(path: Path, text: str) -> None:
