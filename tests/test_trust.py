@@ -346,7 +346,7 @@ def _free_port() -> int:
 
 def test_processes_that_disagree_are_refused_and_a_missing_peer_fails_fast(world, tmp_path):
     (tmp_path / "tiny.yaml").write_text(yaml.safe_dump({k: v for k, v in TINY.items() if k != "system"}))
-    env = {**os.environ, "JAX_PLATFORMS": "cpu", "MADR_JOIN_TIMEOUT_S": "8"}
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "MADR_JOIN_TIMEOUT_S": "40"}  # both start: room on a loaded CI
     port = _free_port()
     base = [str(MADR), "train", "integrator1d", "--config", "tiny.yaml", "--out", "two", "--no-progress",
             "--coordinator", f"localhost:{port}", "--num-processes", "2"]
@@ -358,8 +358,8 @@ def test_processes_that_disagree_are_refused_and_a_missing_peer_fails_fast(world
         assert "madr: error: the processes of this job disagree" in err and "Traceback" not in err
     assert not (tmp_path / "two").exists()
     t0 = time.perf_counter()
-    res = subprocess.run(base + ["--process-id", "0"], cwd=tmp_path, env=env, capture_output=True, text=True,
-                         timeout=120)
+    res = subprocess.run(base + ["--process-id", "0"], cwd=tmp_path, env={**env, "MADR_JOIN_TIMEOUT_S": "8"},
+                         capture_output=True, text=True, timeout=120)
     assert res.returncode == 2 and time.perf_counter() - t0 < 60
     err = res.stderr.strip().splitlines()
     assert err[-1].startswith("madr: error: not every process joined") and not any("@" in l for l in err), err
