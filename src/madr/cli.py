@@ -491,9 +491,11 @@ def cmd_verify(args) -> int:
     tau = float(system.horizon if args.tau is None else args.tau)
     if not 0 < tau <= system.horizon + 1e-9:
         raise C.ConfigError(f"--tau must be in (0, {system.horizon:g}] seconds, got {tau}")
-    if grid is not None and not (abs(grid.taus - tau) <= 1e-6).any():
-        raise C.ConfigError(f"--grid: tau={tau:g} is not stored in the grid (stored: "
-                            f"{[round(float(t), 4) for t in grid.taus]}); pass --tau or re-solve with --times")
+    if grid is not None:
+        try:
+            grid.tau_index(tau)
+        except ValueError as exc:
+            raise C.ConfigError(f"--grid: {exc}; pass --tau or re-solve with --times") from None
     mpc_dt = float(trained.config.mpc.dt if args.mpc_dt is None else args.mpc_dt)
     try:
         _, policy_text = Vf.value_control(trained, tau, args.policy)

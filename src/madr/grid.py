@@ -76,6 +76,23 @@ class GridSolution:
         return hj.Grid.from_lattice_parameters_and_boundary_conditions(
             domain, tuple(len(a) for a in self.axes), periodic_dims=self.periodic)
 
+    def tau_index(self, tau: float) -> int:
+        """The index of the stored time-to-go ``tau`` (``ValueError`` if it is not stored, to 1e-6 s)."""
+        k = int(np.argmin(np.abs(self.taus - tau)))
+        if abs(self.taus[k] - tau) > 1e-6:
+            raise ValueError(f"tau={tau} not stored in the grid (stored: {np.round(self.taus, 4).tolist()})")
+        return k
+
+    def inside(self, states) -> np.ndarray:
+        """(B,) bool: whether each state (B, n) of this grid's own dimensions lies inside its domain on the
+        non-periodic axes (outside, ``interpolate`` clamps to the edge and is not the value)."""
+        states = np.asarray(states)
+        lo = np.array([a[0] for a in self.axes])
+        hi = np.array([a[-1] for a in self.axes])
+        free = np.ones(len(self.axes), bool)
+        free[list(self.periodic)] = False
+        return ~np.any(((states < lo - 1e-6) | (states > hi + 1e-6)) & free, axis=1)
+
     def interpolate(self, states, tau_index: int = -1):
         """Multilinear interpolation of ``V(., taus[tau_index])`` at states (B, n); periodic in angle dims.
 

@@ -85,9 +85,7 @@ def brt_metrics(trained, grid: GridSolution, tau: float | None = None, n_xy: int
     ``evader_heading``), else ``n_samples`` uniform samples of the sampling box.
     """
     tau = float(grid.taus[-1] if tau is None else tau)
-    k = int(np.argmin(np.abs(grid.taus - tau)))
-    if abs(grid.taus[k] - tau) > 1e-6:
-        raise ValueError(f"tau={tau} not stored in the grid (stored: {np.round(grid.taus, 4).tolist()})")
+    k = grid.tau_index(tau)
     system = trained.system
     if system.horizon < tau - 1e-9:
         raise ValueError(f"tau={tau} exceeds the learned value's horizon {system.horizon}")
@@ -101,15 +99,11 @@ def brt_metrics(trained, grid: GridSolution, tau: float | None = None, n_xy: int
         xs = np.asarray(system.sample_states(jax.random.PRNGKey(seed), n_samples))
         region = {"region": "uniform samples of the sampling box", "resolution": n_samples, "seed": seed}
     if not is_lifted(grid):
-        lo = np.array([a[0] for a in grid.axes])
-        hi = np.array([a[-1] for a in grid.axes])
-        free = np.ones(len(grid.axes), bool)
-        free[list(grid.periodic)] = False
-        outside = np.any(((xs < lo - 1e-6) | (xs > hi + 1e-6)) & free, axis=1)
+        outside = ~grid.inside(xs)
         if outside.any():
+            lo, hi = ([round(float(a[i]), 3) for a in grid.axes] for i in (0, -1))
             raise ValueError(f"{100 * outside.mean():.1f}% of the evaluation states lie outside the grid's domain "
-                             f"{lo.round(3).tolist()}..{hi.round(3).tolist()}; solve the grid over the run's "
-                             f"sampling box")
+                             f"{lo}..{hi}; solve the grid over the run's sampling box")
     vl = map_chunks(learned, xs)
     vg = map_chunks(lambda x: lifted_value(grid, x, k, system), xs)
     return {"tau": tau, **region, **set_metrics(vl, vg)}

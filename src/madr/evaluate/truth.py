@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from madr.batching import map_chunks
-from madr.grid import GridSolution, is_lifted, lifted_value
+from madr.grid import GridSolution, is_lifted
 
 BAND = 0.5
 
@@ -43,14 +43,6 @@ def truth_coverage(system, grid: GridSolution) -> tuple[bool, str]:
     if not red.exact:
         return False, f"the reduction is not exact for {system.name} ({red.note})"
     return True, f"exact reduction ({red.note})"
-
-
-def _inside(grid: GridSolution, states: np.ndarray) -> np.ndarray:
-    lo = np.array([a[0] for a in grid.axes])
-    hi = np.array([a[-1] for a in grid.axes])
-    free = np.ones(len(grid.axes), bool)
-    free[list(grid.periodic)] = False
-    return ~np.any(((states < lo - 1e-6) | (states > hi + 1e-6)) & free, axis=1)
 
 
 def share_metrics(v_learned: np.ndarray, v_grid: np.ndarray, delta: float, band: float = BAND) -> dict:
@@ -76,9 +68,7 @@ def whole_box(trained, grid: GridSolution, tau: float, delta: float, n: int = 1_
     """Shares of ``{V(., tau) >= delta}`` and ``{V >= 0}`` against the grid over ``n`` uniform box samples (see
     the module docstring). ``seed`` draws the samples; it is not a seed any certificate or training used."""
     system = trained.system
-    k = int(np.argmin(np.abs(grid.taus - tau)))
-    if abs(grid.taus[k] - tau) > 1e-6:
-        raise ValueError(f"tau={tau} not stored in the grid (stored: {np.round(grid.taus, 4).tolist()})")
+    k = grid.tau_index(tau)
     exact, reason = truth_coverage(system, grid)
     xs = np.asarray(system.sample_states(jax.random.fold_in(jax.random.PRNGKey(seed), 31_337), n))
     if is_lifted(grid):
@@ -87,9 +77,9 @@ def whole_box(trained, grid: GridSolution, tau: float, delta: float, n: int = 1_
         reduced = map_chunks(jax.vmap(red.lift), xs, chunk)
     else:
         reduced = xs
-    inside = _inside(grid, np.asarray(reduced))
+    inside = grid.inside(reduced)
     v_learned = map_chunks(lambda x: trained.value(x, jnp.full(x.shape[0], tau, jnp.float32)), xs, chunk)
-    v_grid = map_chunks(lambda x: lifted_value(grid, x, k, system), xs, chunk)
+    v_grid = map_chunks(lambda r: grid.interpolate(r, k), np.asarray(reduced), chunk)  # = lifted_value(grid, xs)
     keep = inside  # a non-finite learned value is never certified (-inf below), not left out
     out = {"n": int(n), "seed": int(seed), "tau": float(tau), "delta": float(delta), "band": float(band),
            "exact": bool(exact and inside.all()), "reason": reason,
