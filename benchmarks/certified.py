@@ -47,7 +47,6 @@ def run(args) -> None:
     grid = REPO / "runs" / f"grid_{args.grid_system}_101.npz"
     if not grid.exists():
         sh([MADR, "grid", args.grid_system, "--grid", "101", "--out", str(grid), "--no-progress"])
-    records = json.loads(RESULTS.read_text()) if RESULTS.exists() else []
     for seed in args.seeds:
         run_dir = REPO / "runs" / "certified" / f"{args.system}-{args.method}-s{seed}"
         train = [MADR, "train", args.system, "--method", args.method, "--preset", args.preset, "--seed", str(seed),
@@ -56,34 +55,69 @@ def run(args) -> None:
             train.append("--resume")
         sh(train)
         summary = json.loads((run_dir / "summary.json").read_text())
-        verify = [MADR, "verify", str(run_dir), "--grid", str(grid), "--epsilon", str(args.epsilon), "--beta",
-                  str(args.beta), "--adversary", args.adversary, "--policy", args.policy, "--json", "--no-progress",
-                  "--out", str(run_dir / f"verify-{args.adversary}-{args.policy}")]
-        t0 = time.perf_counter()
-        m = json.loads(sh(verify).stdout)
-        verify_s = time.perf_counter() - t0
-        t = m.get("truth", {})
-        rec = {"system": args.system, "method": args.method, "refined": False, "seed": seed,
-               "controller": m["policy"], "adversary": m["adversary"], "epsilon": m["epsilon"], "beta": m["beta"],
-               "delta": m["delta"], "k": m["k"], "n": m["n"], "certified_share": m["certified_volume"],
-               "uncorrected_share": m["uncorrected_volume"], "true_safe_share": t.get("true_safe_share"),
-               "recovery": t.get("recovery"), "boundary_recovery": t.get("boundary_recovery"),
-               "certified_false_safe": t.get("certified_false_safe"),
-               "wall_s": round(float(summary["wall_s"]) + verify_s, 1),
-               "certified": m["certified"], "nonfinite_rollouts": m["nonfinite_rollouts"],
-               "truth_exact": t.get("exact"), "truth_samples": t.get("n"), "band_share": t.get("band_share"),
-               "truth_region_share": None if not t else 1.0 - t["outside_grid_share"], "truth_reason": t.get("reason"),
-               "uncorrected_recovery": t.get("uncorrected_recovery"),
-               "uncorrected_boundary_recovery": t.get("uncorrected_boundary_recovery"),
-               "uncorrected_false_safe": t.get("uncorrected_false_safe"), "preset": args.preset,
-               "machine": f"{platform.machine()}, {os.cpu_count()} cores", "date": time.strftime("%Y-%m-%d"),
-               "commands": [" ".join(train), " ".join(verify)]}
-        records = [r for r in records if not all(r.get(k) == rec[k] for k in
-                                                 ("system", "method", "refined", "seed", "controller", "adversary",
-                                                  "epsilon", "beta"))] + [rec]
-        RESULTS.parent.mkdir(parents=True, exist_ok=True)
-        RESULTS.write_text(json.dumps(records, indent=2) + "\n")
-        print({k: rec[k] for k in KEYS}, flush=True)
+        args.seed_now = seed
+        _store(_verify_record(args, run_dir, grid, False, float(summary["wall_s"]), [" ".join(train)], {}))
+    table(args)
+
+
+def _verify_record(args, run_dir: Path, grid: Path, refined: bool, wall_before: float, commands: list[str],
+                   extra: dict) -> dict:
+    verify = [MADR, "verify", str(run_dir), "--grid", str(grid), "--epsilon", str(args.epsilon), "--beta",
+              str(args.beta), "--adversary", args.adversary, "--policy", args.policy, "--json", "--no-progress",
+              "--n", str(args.n), "--out", str(run_dir / f"verify-{args.adversary}-{args.policy}")]
+    t0 = time.perf_counter()
+    m = json.loads(sh(verify).stdout)
+    verify_s = time.perf_counter() - t0
+    t = m.get("truth", {})
+    return {"system": args.system, "method": args.method, "refined": refined, "seed": args.seed_now,
+            "controller": m["policy"], "adversary": m["adversary"], "epsilon": m["epsilon"], "beta": m["beta"],
+            "delta": m["delta"], "k": m["k"], "n": m["n"], "certified_share": m["certified_volume"],
+            "uncorrected_share": m["uncorrected_volume"], "true_safe_share": t.get("true_safe_share"),
+            "recovery": t.get("recovery"), "boundary_recovery": t.get("boundary_recovery"),
+            "certified_false_safe": t.get("certified_false_safe"), "wall_s": round(wall_before + verify_s, 1),
+            "certified": m["certified"], "nonfinite_rollouts": m["nonfinite_rollouts"], "certificate_seed": m["seed"],
+            "truth_exact": t.get("exact"), "truth_samples": t.get("n"), "band_share": t.get("band_share"),
+            "truth_region_share": None if not t else 1.0 - t["outside_grid_share"], "truth_reason": t.get("reason"),
+            "uncorrected_recovery": t.get("uncorrected_recovery"),
+            "uncorrected_boundary_recovery": t.get("uncorrected_boundary_recovery"),
+            "uncorrected_false_safe": t.get("uncorrected_false_safe"), "preset": args.preset,
+            "machine": f"{platform.machine()}, {os.cpu_count()} cores", "date": time.strftime("%Y-%m-%d"),
+            "verify_s": round(verify_s, 1), **extra, "commands": [*commands, " ".join(verify)]}
+
+
+def _store(rec: dict) -> None:
+    records = json.loads(RESULTS.read_text()) if RESULTS.exists() else []
+    records = [r for r in records if not all(r.get(k) == rec[k] for k in
+                                             ("system", "method", "refined", "seed", "controller", "adversary",
+                                              "epsilon", "beta"))] + [rec]
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text(json.dumps(records, indent=2) + "\n")
+    print({k: rec[k] for k in KEYS}, flush=True)
+
+
+def refine(args) -> None:
+    """Refine each seed's trained run (``run`` must have made it) and certify the refined value."""
+    grid = REPO / "runs" / f"grid_{args.grid_system}_101.npz"
+    for seed in args.seeds:
+        base = REPO / "runs" / "certified" / f"{args.system}-{args.method}-s{seed}"
+        out = REPO / "runs" / "certified" / f"{args.system}-{args.method}-s{seed}-refined"
+        cmd = [MADR, "refine", str(base), "--out", str(out), "--rounds", str(args.rounds), "--steps-per-round",
+               str(args.steps_per_round), "--policy", args.policy, "--adversary", args.adversary, "--epsilon",
+               str(args.epsilon), "--beta", str(args.beta), "--n", str(args.n), "--grid", str(grid), "--json",
+               "--no-progress"]
+        if args.target_share:
+            cmd += ["--target-share", str(args.target_share)]
+        if (out / "refine.json").exists() or list(out.glob("checkpoint_*.npz")):
+            cmd.append("--resume")
+        state = json.loads(sh(cmd).stdout)
+        summary = json.loads((out / "summary.json").read_text())
+        hist = state["history"]
+        extra = {"rounds": len(hist) - 1, "selected_round": state["selected_round"],
+                 "stop_reason": state["stop_reason"], "refine_wall_s": round(state["wall_s"], 1),
+                 "round_certified_share": [h["certified_share"] for h in hist],
+                 "round_delta": [h["delta"] for h in hist], "round_failures": [h["failures_by_region"] for h in hist]}
+        args.seed_now = seed
+        _store(_verify_record(args, out, grid, True, float(summary["wall_s"]), [" ".join(cmd)], extra))
     table(args)
 
 
@@ -141,7 +175,20 @@ def main() -> None:
     r.add_argument("--beta", type=float, default=1e-10)
     r.add_argument("--adversary", default="value")
     r.add_argument("--policy", default="gradient")
+    r.add_argument("--n", type=int, default=100_000)
     r.set_defaults(func=run)
+    f = sub.add_parser("refine")
+    for a, d in (("--system", "dubins6d_nowalls"), ("--grid-system", "dubins6d"), ("--method", "vanilla"),
+                 ("--preset", "quick"), ("--adversary", "value"), ("--policy", "gradient")):
+        f.add_argument(a, default=d)
+    f.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    f.add_argument("--epsilon", type=float, default=1e-3)
+    f.add_argument("--beta", type=float, default=1e-10)
+    f.add_argument("--n", type=int, default=100_000)
+    f.add_argument("--rounds", type=int, default=8)
+    f.add_argument("--steps-per-round", type=int, default=500)
+    f.add_argument("--target-share", type=float)
+    f.set_defaults(func=refine)
     sub.add_parser("table").set_defaults(func=table)
     args = ap.parse_args()
     args.func(args)

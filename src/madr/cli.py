@@ -365,7 +365,7 @@ def _check_game_args(args):
 def _check_seed(seed):
     from madr.training import config as C
 
-    if not 0 <= seed < 2**32:
+    if seed is not None and not 0 <= seed < 2**32:
         raise C.ConfigError(f"--seed must be an integer in [0, 2**32 - 1], got {seed}")
 
 
@@ -446,7 +446,10 @@ def _guarantee_text(m: dict) -> str:
             f"{m['adversary']}'. Not covered: other adversaries, other start "
             f"distributions, states outside the sampling box, times between steps."
             + (f" {m['nonfinite_rollouts']} of the {m['k']} violations are rollouts that went non-finite."
-               if m.get("nonfinite_rollouts") else ""))
+               if m.get("nonfinite_rollouts") else "")
+            + (f" The value was refined on the closed loop's counterexamples drawn with seeds "
+               f"{m['refinement']['training_seeds']}; this certificate draws with seed {m['seed']}, used by none."
+               if m.get("refinement") else ""))
 
 
 def cmd_verify(args) -> int:
@@ -477,6 +480,12 @@ def cmd_verify(args) -> int:
     if args.policy not in Vf.POLICIES:
         raise C.ConfigError(f"--policy must be one of {', '.join(Vf.POLICIES)}, got {args.policy!r}")
     trained = _load_run(args)
+    from madr.refine import check_certificate_seed, used_seeds
+
+    try:
+        args.seed = check_certificate_seed(trained.meta, args.seed)
+    except ValueError as exc:
+        raise C.ConfigError(f"--{exc}") from None
     grid = _load_grid(args.grid, args) if args.grid else None  # checked before any rollout
     if grid is not None:
         from madr.evaluate.brt import check_grid_matches
@@ -498,7 +507,9 @@ def cmd_verify(args) -> int:
             raise C.ConfigError(f"--grid: {exc}; pass --tau or re-solve with --times") from None
     mpc_dt = float(trained.config.mpc.dt if args.mpc_dt is None else args.mpc_dt)
     try:
-        _, policy_text = Vf.value_control(trained, tau, args.policy)
+        _, policy_text = Vf.value_control(trained, tau, args.policy, mpc_samples=args.mpc_samples,
+                                          mpc_iterations=args.mpc_iterations, mpc_horizon_steps=args.mpc_horizon,
+                                          mpc_dt=mpc_dt, seed=args.seed)
     except ValueError as exc:
         raise C.ConfigError(f"--policy {args.policy}: {exc}") from None
     try:
@@ -506,7 +517,7 @@ def cmd_verify(args) -> int:
                                          args.mpc_horizon, mpc_dt, args.seed, args.policy)
     except ValueError as exc:
         raise C.ConfigError(f"--adversary: {exc}") from None
-    chunk = args.chunk or (1000 if args.adversary == "mpc" else 10_000)
+    chunk = args.chunk or (1000 if "mpc" in (args.adversary, args.policy) else 10_000)
     value_batch = lambda xs: trained.model.batch_value(trained.params, xs, jnp.full(xs.shape[0], tau, xs.dtype))
     try:
         m = Vf.certify(system, value_batch, u, d, epsilon=args.epsilon, beta=args.beta, n=args.n, n_cal=args.calibration,
@@ -517,6 +528,12 @@ def cmd_verify(args) -> int:
     m["adversary"] = described
     m["policy"] = policy_text
     m["run"] = str(args.run)
+    m["seed"] = args.seed
+    if trained.meta.get("refine"):
+        ref = trained.meta["refine"]
+        m["refinement"] = {"source": ref["source"], "rounds": len(ref["history"]) - 1,
+                           "selected_round": ref.get("selected_round"), "training_seeds": used_seeds(ref),
+                           "certificate_seed": args.seed, "fresh": args.seed not in used_seeds(ref)}
     if grid is not None:
         try:
             checks = Vf.grid_check(trained, grid, tau, m["delta"])
@@ -571,6 +588,64 @@ def cmd_verify(args) -> int:
         print(m["guarantee"])
         print(f"figure {png}; details {out / 'verify.json'}" if png else f"details {out / 'verify.json'}")
     return 0 if m["certified"] else 1
+
+
+def cmd_refine(args) -> int:
+    import json
+
+    from madr import refine as Rf
+    from madr.training import config as C
+
+    if args.target_share is not None and not 0 < args.target_share <= 1:
+        raise C.ConfigError(f"--target-share must be in (0, 1], got {args.target_share}")
+    for flag in ("rounds", "steps_per_round", "patience", "calibration", "pool", "n", "attempts", "chunk"):
+        _check_count("--" + flag.replace("_", "-"), getattr(args, flag))
+    _check_seconds("--dt", args.dt)
+    _check_seconds("--lr", args.lr, "(a rate)")
+    _check_mpc_args(args)
+    if not 0 <= args.pool_share <= 1:
+        raise C.ConfigError(f"--pool-share must be in [0, 1], got {args.pool_share}")
+    st = Rf.Refinement(rounds=args.rounds, steps_per_round=args.steps_per_round, target_share=args.target_share,
+                       patience=args.patience, min_gain=args.min_gain, policy=args.policy, adversary=args.adversary,
+                       epsilon=args.epsilon, beta=args.beta, n=args.n, attempts=args.attempts,
+                       calibration=args.calibration, dt=args.dt, pool=args.pool, pool_share=args.pool_share,
+                       lr=args.lr, mpc_samples=args.mpc_samples, mpc_iterations=args.mpc_iterations,
+                       mpc_horizon=args.mpc_horizon, mpc_dt=args.mpc_dt, chunk=args.chunk)
+    try:
+        st.check()
+    except ValueError as exc:
+        raise C.ConfigError(f"--{str(exc).split(' ', 1)[0].replace('_', '-')} {str(exc).split(' ', 1)[1]}") from None
+    _check_count("--truth-samples", args.truth_samples)
+    run = Path(args.run)
+    out = Path(args.out) if args.out else run.parent / f"{(run if run.is_dir() else run.parent).name}-refined"
+    grid = _load_grid(args.grid, args) if args.grid else None
+    try:
+        res = Rf.refine(run, out, st, resume=args.resume, progress=not args.no_progress,
+                        system=getattr(args, "system_spec", None), grid=grid, truth_samples=args.truth_samples,
+                        log=None if args.json else (lambda line: print(line, file=sys.stderr)))
+    except ValueError as exc:
+        raise C.ConfigError(("--" if str(exc).startswith(("grid:", "adversary")) else "") + str(exc)) from None
+    state = json.loads((out / "refine.json").read_text())
+    if args.json:
+        print(json_text(state), end="")
+        return 0
+    if res.finished_before:
+        print(f"{out}: the refinement had already finished; nothing changed")
+    print("| round | step | delta | k / N | certified share | uncorrected share | failures by region | wall s |")
+    print("|---:|---:|---:|---:|---:|---:|---|---:|")
+    for h in state["history"]:
+        regions = ", ".join(f"{k} {v}" for k, v in h["failures_by_region"].items()) or "-"
+        print(f"| {h['round']} | {h['step']} | {h['delta']:.4g} | {h['k']} / {h['n_calibration']:,} | "
+              f"{100 * h['certified_share']:.2f}% | {100 * h['uncorrected_share']:.2f}% | {regions} | "
+              f"{h.get('wall_s', 0):.0f} |")
+    print(f"stopped: {state['stop_reason']}; kept round {state['selected_round']} (step {state['selected_step']}) "
+          f"in {out}")
+    seeds = [h["seed"] for h in state["history"]]
+    print(f"closed loop: {state['history'][-1]['controller']} vs {state['history'][-1]['adversary']}; the shares "
+          f"are estimates from the rounds' own calibration draws (seeds {seeds[0]}..{seeds[-1]}), not a certificate")
+    print(f"certify with fresh samples: madr verify {out} --policy {st.policy} --adversary {st.adversary} "
+          f"--epsilon {st.epsilon:g} --beta {st.beta:g} (seed {state['certificate_seed']}, used by no round)")
+    return 0
 
 
 def cmd_evaluate_filter(args) -> int:
@@ -737,8 +812,9 @@ def build_parser() -> argparse.ArgumentParser:
     vf.add_argument("--n", type=int, default=100_000, help="certifying samples N")
     vf.add_argument("--calibration", type=int, help="calibration samples that choose delta (default: N)")
     vf.add_argument("--adversary", default="value", help="value | mpc | RUN_DIR (another run's player II)")
-    vf.add_argument("--policy", default="gradient", help="player I: gradient (the value's u*, default) or "
-                    "lookahead (one-step minimax on the value, 0.2 s hold; Box inputs)")
+    vf.add_argument("--policy", default="gradient", help="player I: gradient (the value's u*, default), "
+                    "lookahead (one-step minimax on the value, 0.2 s hold; Box inputs) or online-mpc "
+                    "(receding-horizon sampling-based MPC over the value, the --mpc-* budget)")
     vf.add_argument("--tau", type=float, help="time-to-go and rollout length, seconds (default: the horizon)")
     vf.add_argument("--dt", type=float, default=0.05, help="rollout step, seconds")
     vf.add_argument("--attempts", type=int, default=3, help="certification attempts (beta is split over them)")
@@ -749,11 +825,45 @@ def build_parser() -> argparse.ArgumentParser:
                     help="uniform box samples for the whole-box comparison with --grid (default 1,000,000)")
     _system_argument(vf)
     _mpc_arguments(vf)
-    vf.add_argument("--seed", type=int, default=0)
+    vf.add_argument("--seed", type=int, help="the certifying draw's seed (default 0; a refined run: the smallest "
+                    "seed its refinement did not use; a used one is refused)")
     vf.add_argument("--out", help="folder for verify.json and certified_volume.png (default: RUN/verify)")
     vf.add_argument("--json", action="store_true")
     vf.add_argument("--no-progress", action="store_true")
     vf.set_defaults(func=cmd_verify)
+
+    rf = sub.add_parser("refine", help="counterexample-guided refinement of a value against a certificate's "
+                        "closed loop")
+    rf.add_argument("run", help="run directory or checkpoint file (vanilla, mpc or madr)")
+    rf.add_argument("--rounds", type=int, default=6, help="rounds of calibration + training (default 6)")
+    rf.add_argument("--steps-per-round", type=int, default=500, help="training steps per round (default 500)")
+    rf.add_argument("--target-share", type=float, help="stop when the estimated certified share of the box "
+                    "reaches this, in (0, 1]")
+    rf.add_argument("--patience", type=int, default=2, help="stop after this many rounds without growth")
+    rf.add_argument("--min-gain", type=float, default=0.002, help="growth of the share that counts (default 0.002)")
+    rf.add_argument("--policy", default="gradient", help="player I of the closed loop: gradient, lookahead or "
+                    "online-mpc (as in verify)")
+    rf.add_argument("--adversary", default="value", help="value | mpc | RUN_DIR (as in verify)")
+    rf.add_argument("--epsilon", type=float, default=1e-3, help="the certificate's epsilon (chooses delta)")
+    rf.add_argument("--beta", type=float, default=1e-10, help="the certificate's beta")
+    rf.add_argument("--n", type=int, default=100_000, help="the certificate's N (chooses delta)")
+    rf.add_argument("--attempts", type=int, default=3, help="the certificate's attempts")
+    rf.add_argument("--calibration", type=int, default=20_000, help="calibration rollouts per round")
+    rf.add_argument("--dt", type=float, default=0.05, help="rollout step, seconds")
+    rf.add_argument("--pool", type=int, default=20_000, help="counterexample states kept for training")
+    rf.add_argument("--pool-share", type=float, default=0.5, help="share of each PDE batch taken from the pool")
+    rf.add_argument("--lr", type=float, help="learning rate (default: the training's final rate)")
+    rf.add_argument("--chunk", type=int, default=10_000, help="rollouts per compiled call")
+    _mpc_arguments(rf)
+    _system_argument(rf)
+    _grid_arguments(rf, help="a `madr grid` .npz of the same game: each round also logs recovery and false-safe "
+                    "against it (logging only)")
+    rf.add_argument("--truth-samples", type=int, default=200_000, help="box samples per round for --grid")
+    rf.add_argument("--out", help="the refined run's directory (default: RUN-refined next to RUN)")
+    rf.add_argument("--resume", action="store_true", help="continue the refinement in --out")
+    rf.add_argument("--json", action="store_true")
+    rf.add_argument("--no-progress", action="store_true")
+    rf.set_defaults(func=cmd_refine)
 
     mt = sub.add_parser("matchup", help="capture-rate and time-to-capture tables for evader/pursuer pairings")
     _matchup_arguments(mt)
@@ -815,7 +925,7 @@ def _grid_arguments(p, required: bool = False, help: str = "a `madr grid` .npz")
 
 
 def _mpc_arguments(p):
-    p.add_argument("--mpc-samples", type=int, default=50, help="mpc adversary: samples N per iteration")
+    p.add_argument("--mpc-samples", type=int, default=50, help="mpc adversary or online-mpc controller: samples N per iteration")
     p.add_argument("--mpc-iterations", type=int, default=5, help="mpc adversary: iterations K")
     p.add_argument("--mpc-horizon", type=int, default=10, help="mpc adversary: horizon steps H")
     p.add_argument("--mpc-dt", type=float, help="mpc adversary: planning step, seconds (default: the run's mpc.dt)")

@@ -191,12 +191,15 @@ def certify(system: System, value_batch: Callable, control: Callable, adversary:
 
 
 # ----- building the closed loop from a run ---------------------------------------------------------------------
-POLICIES = ("gradient", "lookahead")
+POLICIES = ("gradient", "lookahead", "online-mpc")
 
 
-def value_control(trained, tau: float, policy: str = "gradient", hold: float = LOOKAHEAD_HOLD):
+def value_control(trained, tau: float, policy: str = "gradient", hold: float = LOOKAHEAD_HOLD, mpc_samples: int = 50,
+                  mpc_iterations: int = 5, mpc_horizon_steps: int = 10, mpc_dt: float = 0.05, seed: int = 0):
     """(player I, description) for a game of ``tau`` seconds: ``gradient`` = the value's optimal control
-    ``u*(x, tau - t)``; ``lookahead`` = ``policies.lookahead_policy`` on ``V(., tau - t - hold)``."""
+    ``u*(x, tau - t)``; ``lookahead`` = ``policies.lookahead_policy`` on ``V(., tau - t - hold)``;
+    ``online-mpc`` = ``policies.mpc_player`` (receding-horizon sampling-based MPC over V, re-planned at
+    every step, the value's d* as its model of player II)."""
     from madr import policies as P
 
     if policy == "gradient":
@@ -206,6 +209,11 @@ def value_control(trained, tau: float, policy: str = "gradient", hold: float = L
         value = lambda x, t: model.value(params, x, jnp.clip(tau - t - hold, 0.0, s.horizon))
         return (P.lookahead_policy(s, value, "evader", hold),
                 f"value's one-step minimax lookahead (hold {hold:g} s, remaining time-to-go)")
+    if policy == "online-mpc":
+        u = P.mpc_player(trained, "evader", samples=mpc_samples, iterations=mpc_iterations,
+                         horizon_steps=mpc_horizon_steps, dt=mpc_dt, seed=seed + 1)
+        return u, (f"online-mpc: receding-horizon sampling-based MPC over the value (N={mpc_samples}, "
+                   f"K={mpc_iterations}, H={mpc_horizon_steps} x {mpc_dt:g} s), re-planned every step")
     raise ValueError(f"policy must be one of {', '.join(POLICIES)}; got {policy!r}")
 
 
@@ -224,7 +232,8 @@ def closed_loop(trained, adversary: str, tau: float, dt: float, mpc_samples: int
     from madr import policies as P
     from madr.evaluate.players import run_pursuer
 
-    u, _ = value_control(trained, tau, policy)
+    u, _ = value_control(trained, tau, policy, mpc_samples=mpc_samples, mpc_iterations=mpc_iterations,
+                         mpc_horizon_steps=mpc_horizon_steps, mpc_dt=mpc_dt, seed=seed)
     if adversary == "value":
         return u, P.value_player(trained, "pursuer", "remaining", tau), "value: the value's own worst-case d*"
     if adversary == "mpc":
