@@ -153,6 +153,17 @@ class PursuitEvasionGame(System):
         xe, xp = self.split(x)
         return jnp.concatenate([self.evader.project(xe), self.pursuer.project(xp)])
 
+    near_wall = 0.5  # metres: the ``near_wall`` evaluation subset
+
+    def evaluation_subsets(self, xs):
+        """With an arena: ``near_wall``, the states whose evader is within ``near_wall`` m of a wall (or outside)."""
+        if self.arena is None:
+            return {}
+        import jax
+
+        d = np.asarray(jax.vmap(lambda x: self.arena_distance(self.split(x)[0]))(jnp.asarray(xs)))
+        return {"near_wall": (d <= self.near_wall, f"evader within {self.near_wall:g} m of a wall")}
+
 
 def random_initial_states(system: PursuitEvasionGame, n: int = 100, seed: int = 0, max_rounds: int = 100):
     """Uniform states of the sampling box with both players inside the arena and not captured (l > 0)."""
