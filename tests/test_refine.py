@@ -20,6 +20,7 @@ import yaml
 from madr.cli import main
 from madr.training.checkpoint import list_checkpoints, read_checkpoint
 
+SLOW = ["--lr", "2e-5", "--pool-share", "0.02"]  # a refinement that has not converged after 3 rounds
 SMALL = ["--epsilon", "0.01", "--beta", "0.001", "--n", "3000", "--calibration", "3000", "--no-progress"]
 
 
@@ -39,8 +40,8 @@ def runs(tmp_path_factory):
     return {"good": _train(d, "good", 1500, 1000), "optimistic": _train(d, "optimistic", 300, 1500), "dir": d}
 
 
-def _refine(capsys, run, out, *extra):
-    code = main(["refine", str(run), "--out", str(out), "--steps-per-round", "200", *SMALL, "--json", *extra])
+def _refine(capsys, run, out, *extra, steps="200"):
+    code = main(["refine", str(run), "--out", str(out), "--steps-per-round", steps, *SMALL, "--json", *extra])
     captured = capsys.readouterr()
     assert code == 0, captured.err
     return json.loads(captured.out)
@@ -82,32 +83,42 @@ def test_certificate_seed_is_fresh(runs, capsys):
 
 
 def test_a_killed_refinement_resumed_equals_the_uninterrupted_one(runs, capsys, tmp_path):
-    whole = _refine(capsys, runs["optimistic"], tmp_path / "whole", "--rounds", "3", "--patience", "5")
+    """Killed inside round 1 of 2, resumed, then extended to 3 rounds with --resume --rounds 3: the same
+    rounds and bit-identical parameters as one uninterrupted 3-round refinement."""
+    whole = _refine(capsys, runs["optimistic"], tmp_path / "whole", "--rounds", "3", "--patience", "5",
+                    *SLOW, steps="40")
     cut = tmp_path / "cut"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen([sys.executable, "-m", "madr.cli", "refine", str(runs["optimistic"]), "--out", str(cut),
-                             "--steps-per-round", "200", "--rounds", "3", "--patience", "5", *SMALL],
+                             "--steps-per-round", "40", "--rounds", "2", "--patience", "5", *SLOW, *SMALL],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 240
     while time.time() < deadline and proc.poll() is None:
-        if any(s > 300 for s, _ in list_checkpoints(cut)):  # round 0 trained and saved: kill inside round 1
+        if any(s > 300 for s, _ in list_checkpoints(cut)):  # round 0 trained and saved: kill in round 1
             break
         time.sleep(0.02)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     assert proc.returncode == -signal.SIGKILL, "the refinement finished before it could be killed"
     assert not (cut / "refine.json").exists()
-    resumed = _refine(capsys, runs["optimistic"], cut, "--rounds", "3", "--patience", "5", "--resume")
+    two = _refine(capsys, runs["optimistic"], cut, "--rounds", "2", "--patience", "5", *SLOW, "--resume",
+                  steps="40")
+    assert two["stop_reason"] == "2 rounds done" and len(two["history"]) == 3
+    three = _refine(capsys, runs["optimistic"], cut, "--rounds", "3", "--patience", "5", *SLOW, "--resume",
+                  steps="40")
     strip = lambda hs: [{k: v for k, v in h.items() if not k.endswith("_s")} for h in hs]
-    assert strip(resumed["history"]) == strip(whole["history"])
+    assert strip(three["history"]) == strip(whole["history"])
     a = read_checkpoint(list_checkpoints(tmp_path / "whole")[-1][1])
     b = read_checkpoint(list_checkpoints(cut)[-1][1])
     assert a["step"] == b["step"] and all(np.array_equal(x, y) for x, y in zip(a["params"], b["params"]))
-    # resuming a finished refinement changes nothing
+    # resuming a finished refinement changes nothing; other settings than the stopping rules are refused
     before = {p.name: p.stat().st_mtime_ns for p in cut.glob("checkpoint_*.npz")}
-    assert main(["refine", str(runs["optimistic"]), "--out", str(cut), "--steps-per-round", "200", "--rounds", "3",
-                 "--patience", "5", *SMALL, "--resume"]) == 0
+    assert main(["refine", str(runs["optimistic"]), "--out", str(cut), "--steps-per-round", "40", "--rounds", "3",
+                 "--patience", "5", *SLOW, *SMALL, "--resume"]) == 0
     assert "already finished" in capsys.readouterr().out
+    assert main(["refine", str(runs["optimistic"]), "--out", str(cut), "--steps-per-round", "100", *SMALL,
+                 "--resume"]) == 2
+    assert "steps_per_round: run has 40, asked 100" in capsys.readouterr().err
     assert {p.name: p.stat().st_mtime_ns for p in cut.glob("checkpoint_*.npz")} == before
 
 

@@ -609,7 +609,7 @@ def cmd_refine(args) -> int:
                        patience=args.patience, min_gain=args.min_gain, policy=args.policy, adversary=args.adversary,
                        epsilon=args.epsilon, beta=args.beta, n=args.n, attempts=args.attempts,
                        calibration=args.calibration, dt=args.dt, pool=args.pool, pool_share=args.pool_share,
-                       lr=args.lr, mpc_samples=args.mpc_samples, mpc_iterations=args.mpc_iterations,
+                       labels=args.labels, outcome_weight=args.outcome_weight, lr=args.lr, mpc_samples=args.mpc_samples, mpc_iterations=args.mpc_iterations,
                        mpc_horizon=args.mpc_horizon, mpc_dt=args.mpc_dt, chunk=args.chunk)
     try:
         st.check()
@@ -852,6 +852,10 @@ def build_parser() -> argparse.ArgumentParser:
     rf.add_argument("--dt", type=float, default=0.05, help="rollout step, seconds")
     rf.add_argument("--pool", type=int, default=20_000, help="counterexample states kept for training")
     rf.add_argument("--pool-share", type=float, default=0.5, help="share of each PDE batch taken from the pool")
+    rf.add_argument("--labels", default="method", help="method (default: the method's own MPC labels for mpc / "
+                    "madr, none for vanilla) or outcome (also: V at pool states no higher than the failing "
+                    "rollout's own outcome, min of l over the rest of the game; a hinge)")
+    rf.add_argument("--outcome-weight", type=float, default=1.0, help="weight of the outcome hinge")
     rf.add_argument("--lr", type=float, help="learning rate (default: the training's final rate)")
     rf.add_argument("--chunk", type=int, default=10_000, help="rollouts per compiled call")
     _mpc_arguments(rf)

@@ -53,6 +53,8 @@ from madr.training.method import RunDirError, TrainingDiverged
 from madr.training.trainer import DeepReach, TrainedValue, make_loss, sample_batch
 
 ROUND_SEED_BASE = 1_000_000
+LABELS = ("method", "outcome")
+STOP_RULES = ("rounds", "target_share", "patience", "min_gain")  # may change on --resume
 POOL_KEY = 9_000_011
 
 
@@ -75,6 +77,8 @@ class Refinement:
     dt: float = 0.05
     pool: int = 20_000
     pool_share: float = 0.5
+    labels: str = "method"
+    outcome_weight: float = 1.0
     lr: float | None = None
     volume_samples: int = 200_000
     mpc_samples: int = 50
@@ -102,6 +106,12 @@ class Refinement:
                 raise ValueError(f"{name} must be a finite number > 0, got {v}")
         if not (np.isfinite(self.min_gain) and self.min_gain >= 0):
             raise ValueError(f"min_gain must be a finite number >= 0, got {self.min_gain}")
+        if self.labels not in LABELS:
+            raise ValueError(f"labels must be one of {', '.join(LABELS)}, got {self.labels!r}")
+        if not (np.isfinite(self.outcome_weight) and self.outcome_weight >= 0):
+            raise ValueError(f"outcome_weight must be a finite number >= 0, got {self.outcome_weight}")
+        if self.labels == "outcome" and self.pool_share == 0:
+            raise ValueError("pool_share must be > 0 with labels 'outcome' (the outcome loss is on pool states)")
         if self.policy not in Vf.POLICIES:
             raise ValueError(f"policy must be one of {', '.join(Vf.POLICIES)}, got {self.policy!r}")
         S.check_levels(self.epsilon, self.beta)
@@ -181,6 +191,8 @@ def calibrate(trained: TrainedValue, st: Refinement, seed: int, box: np.ndarray)
     keep = steps[:, None] <= first[None, :]                                  # up to and with the first failure
     ce_x = np.swapaxes(xs, 0, 1)[keep.T]
     ce_tau = np.broadcast_to(T - steps[None, :] * st.dt, keep.T.shape)[keep.T]
+    outcome = np.minimum.accumulate(ls[::-1], axis=0)[::-1]                  # min of l from step j to the end
+    ce_o = np.maximum(outcome.T[keep.T], -1e3)                                # -inf (non-finite) as a large loss
     regions = {name: int(mask[bad].sum()) for name, (mask, _) in system.evaluation_subsets(x_cal).items()}
     stats = {
         "seed": int(seed), "controller": controller, "adversary": described,
@@ -190,20 +202,22 @@ def calibrate(trained: TrainedValue, st: Refinement, seed: int, box: np.ndarray)
         "certified_share": float(np.mean(v_box >= delta)), "uncorrected_share": float(np.mean(v_box >= 0)),
         "failures_by_region": {**regions, "total": int(bad.sum())}, "counterexample_states": int(len(ce_x)),
     }
-    return {"stats": stats, "xs": ce_x.astype(np.float32), "taus": np.clip(ce_tau, 0.0, T).astype(np.float32)}
+    return {"stats": stats, "pool": (ce_x.astype(np.float32), np.clip(ce_tau, 0.0, T).astype(np.float32),
+                                     ce_o.astype(np.float32))}
 
 
 # ----- the refinement's training step ------------------------------------------------------------
-def make_refine_step(method: DeepReach, lr: float, pool_rows: int):
-    """Compiled ``step(params, opt_state, k, pool_xs, pool_taus, pool_count, data)``: the run's PDE loss with
-    the first ``pool_rows`` collocation points replaced by pool states, plus (MPC methods, ``data`` given)
-    ``mpc.weight`` times the MPC loss, as in training; Adam at the constant rate ``lr``."""
+def make_refine_step(method: DeepReach, lr: float, pool_rows: int, outcome_weight: float = 0.0):
+    """Compiled ``step(params, opt_state, k, pool_xs, pool_taus, pool_outcomes, pool_count, data)``: the run's PDE
+    loss with the first ``pool_rows`` collocation points replaced by pool states, plus (MPC methods, ``data``
+    given) ``mpc.weight`` times the MPC loss, as in training, plus ``outcome_weight`` times the mean of
+    ``max(V - outcome, 0)`` over those pool states (``labels="outcome"``); Adam at the constant rate ``lr``."""
     cfg, model, sup = method.cfg, method.model, method.supervisor
     loss_fn = make_loss(model, cfg.objective, cfg.train.pde_loss)
     optimizer = optax.adam(optax.constant_schedule(lr))
     m = cfg.mpc
 
-    def step(params, opt_state, k, pool_xs, pool_taus, pool_count, data):
+    def step(params, opt_state, k, pool_xs, pool_taus, pool_outcomes, pool_count, data):
         xs, taus, _ = sample_batch(model.system, cfg.train, k, None, partial(model.batch_value, params))
         if pool_rows:
             key = jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(cfg.train.seed), POOL_KEY), k)
@@ -213,37 +227,51 @@ def make_refine_step(method: DeepReach, lr: float, pool_rows: int):
             taus = taus.at[:pool_rows].set(pool_taus[idx])
         l_pde, grads = jax.value_and_grad(loss_fn)(params, xs, taus)
         out = {"pde_loss": l_pde, "loss": l_pde}
+        if pool_rows and outcome_weight:
+            def hinge(p):
+                v = model.batch_value(p, pool_xs[idx], pool_taus[idx])
+                return jnp.mean(jnp.maximum(v - pool_outcomes[idx], 0.0))
+
+            l_out, g_out = jax.value_and_grad(hinge)(params)
+            grads = jax.tree_util.tree_map(lambda a, b: a + outcome_weight * b, grads, g_out)
+            out.update(loss=out["loss"] + outcome_weight * l_out, outcome_loss=l_out)
         if data is not None:
             key = jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(cfg.train.seed), 7_000_003), k)
             l_mpc, g_mpc = jax.value_and_grad(sup.loss)(params, data, key)
             norm = lambda t: jnp.sqrt(sum(jnp.sum(x**2) for x in jax.tree_util.tree_leaves(t)))
             lam = m.weight * norm(grads) / (norm(g_mpc) + 1e-12) if m.balance == "gradnorm" else m.weight
             grads = jax.tree_util.tree_map(lambda a, b: a + lam * b, grads, g_mpc)
-            out.update(loss=l_pde + lam * l_mpc, mpc_loss=l_mpc)
+            out.update(loss=out["loss"] + lam * l_mpc, mpc_loss=l_mpc)
         updates, opt_state = optimizer.update(grads, opt_state, params)
         return optax.apply_updates(params, updates), opt_state, out
 
     return jax.jit(step)
 
 
-def merge_pool(new_xs, new_taus, old_xs, old_taus, capacity: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """The newest counterexamples first (a uniform subset of them if they exceed ``capacity``), then a
-    uniform subset of the older pool in what is left."""
+POOL = ("xs", "taus", "outcomes")
+
+
+def merge_pool(new: tuple, old: tuple, capacity: int, seed: int) -> tuple:
+    """Pools are ``(states, times-to-go, outcomes)``: the newest counterexamples first (a uniform subset of them
+    if they exceed ``capacity``), then a uniform subset of the older pool in what is left."""
     rng = np.random.default_rng(seed)
-    if len(new_xs) > capacity:
-        pick = np.sort(rng.choice(len(new_xs), capacity, replace=False))
-        new_xs, new_taus = new_xs[pick], new_taus[pick]
-    room = capacity - len(new_xs)
-    if room and len(old_xs):
-        pick = np.sort(rng.choice(len(old_xs), min(room, len(old_xs)), replace=False))
-        new_xs, new_taus = np.concatenate([new_xs, old_xs[pick]]), np.concatenate([new_taus, old_taus[pick]])
-    return new_xs, new_taus
+    if len(new[0]) > capacity:
+        pick = np.sort(rng.choice(len(new[0]), capacity, replace=False))
+        new = tuple(a[pick] for a in new)
+    room = capacity - len(new[0])
+    if room and len(old[0]):
+        pick = np.sort(rng.choice(len(old[0]), min(room, len(old[0])), replace=False))
+        new = tuple(np.concatenate([a, b[pick]]) for a, b in zip(new, old))
+    return new
 
 
-def _padded(xs, taus, capacity: int, state_dim: int):
-    px, pt = np.zeros((capacity, state_dim), np.float32), np.zeros(capacity, np.float32)
-    px[:len(xs)], pt[:len(taus)] = xs, taus
-    return jnp.asarray(px), jnp.asarray(pt), jnp.asarray(max(len(xs), 1), jnp.int32)
+def _padded(pool: tuple, capacity: int):
+    out = []
+    for a in pool:
+        z = np.zeros((capacity, *a.shape[1:]), np.float32)
+        z[:len(a)] = a
+        out.append(jnp.asarray(z))
+    return (*out, jnp.asarray(max(len(pool[0]), 1), jnp.int32))
 
 
 # ----- the command --------------------------------------------------------------------------------
@@ -311,28 +339,34 @@ def refine(run: str | Path, out: str | Path, st: Refinement, resume: bool = Fals
     lr = default_lr(cfg) if st.lr is None else st.lr
     settings = {**asdict(st), "lr": lr}
     saved = _check_out(out, resume, settings, cfg)
-    if saved is not None and (out / "refine.json").is_file():
-        done = json.loads((out / "refine.json").read_text())
-        if done.get("finished"):
-            _finalize(out, done, cfg, sys_)  # idempotent: completes a finish that a kill interrupted
-            return RefineResult(out, done["history"], done["selected_round"], done["stop_reason"],
-                                float(done["wall_s"]), finished_before=True)
-    method = DeepReach(cfg, sys_)
-    method.restore(_training_state(saved if saved is not None else base_saved))
+    state = None
     if saved is not None:
         state = saved["meta"]["refine"]
-    else:
+        if (out / "refine.json").is_file():
+            done = json.loads((out / "refine.json").read_text())
+            state = done if done.get("finished") else state
+        if state.get("finished"):
+            if not _extends(state, st):
+                _finalize(out, state, cfg, sys_)  # idempotent: completes a finish that a kill interrupted
+                return RefineResult(out, state["history"], state["selected_round"], state["stop_reason"],
+                                    float(state["wall_s"]), finished_before=True)
+            state = _reopen(state, settings)  # more rounds asked of a refinement that ran out of rounds
+            (out / "refine.json").unlink(missing_ok=True)
+        state["settings"] = settings
+    method = DeepReach(cfg, sys_)
+    method.restore(_training_state(saved if saved is not None else base_saved))
+    if state is None:
         state = {"source": str(run), "source_checkpoint": str(base_ckpt), "source_step": int(base_saved["step"]),
                  "train_seed": int(cfg.train.seed), "settings": settings, "history": [], "finished": False,
                  "source_wall_s": float(base_saved["meta"].get("wall_s", 0.0)), "wall_s": 0.0}
     base_meta = {k: v for k, v in base_saved["meta"].items() if k != "refine"}
-    empty = (np.zeros((0, sys_.state_dim), np.float32), np.zeros(0, np.float32))
-    pool_x, pool_t = ((np.asarray(saved["extra"]["refine.pool_xs"], np.float32),
-                       np.asarray(saved["extra"]["refine.pool_taus"], np.float32)) if saved is not None else empty)
+    empty = (np.zeros((0, sys_.state_dim), np.float32), np.zeros(0, np.float32), np.zeros(0, np.float32))
+    pool = _stored_pool(saved) if saved is not None else empty
     r0 = len(state["history"])
     step0 = state["source_step"] + r0 * st.steps_per_round
     box = np.asarray(sys_.sample_states(jax.random.PRNGKey(ROUND_SEED_BASE - 1), st.volume_samples))
-    step_fn = make_refine_step(method, lr, int(round(st.pool_share * cfg.train.batch_size)))
+    step_fn = make_refine_step(method, lr, int(round(st.pool_share * cfg.train.batch_size)),
+                               st.outcome_weight if st.labels == "outcome" else 0.0)
     out.mkdir(parents=True, exist_ok=True)
     lock = R.RunLock(out).acquire()
     metrics_path = R.open_run_dir(cfg, out, saved is not None, step0)
@@ -342,7 +376,7 @@ def refine(run: str | Path, out: str | Path, st: Refinement, resume: bool = Fals
     stop_reason = None
     try:
         if saved is None:  # the source's value is round 0's starting point, kept for a rollback
-            _save(out, method, cfg, base_meta, state, step0, pool_x, pool_t)
+            _save(out, method, cfg, base_meta, state, step0, pool)
         with open(metrics_path, "a") as metrics:
             for r in range(r0, st.rounds + 1):
                 tr = TrainedValue(cfg, sys_, method.model, method.params, step0, base_meta)
@@ -363,20 +397,19 @@ def refine(run: str | Path, out: str | Path, st: Refinement, resume: bool = Fals
                     rec["wall_s"] = round(wall(), 2)
                     metrics.write(json.dumps({"step": step0, "event": "refine_round", **rec}) + "\n")
                     break
-                pool_x, pool_t = merge_pool(cal["xs"], cal["taus"], pool_x, pool_t, st.pool,
-                                            round_seed(cfg.train.seed, r))
+                pool = merge_pool(cal["pool"], pool, st.pool, round_seed(cfg.train.seed, r))
                 data = None
                 if method.supervisor.active:
                     bar.set_description(f"refine round {r}: MPC labels")
                     tl = time.perf_counter()
-                    data, labels = _labels(method, pool_x, pool_t, round_seed(cfg.train.seed, r))
+                    data, labels = _labels(method, pool[0], pool[1], round_seed(cfg.train.seed, r))
                     rec.update(labels=labels, labels_s=round(time.perf_counter() - tl, 2))
-                px, pt, pc = _padded(pool_x, pool_t, st.pool, sys_.state_dim)
+                padded = _padded(pool, st.pool)
                 bar.set_description(f"refine round {r}: training")
                 losses = []
                 for k in range(step0, step0 + st.steps_per_round):
                     method.params, method.opt_state, m = step_fn(method.params, method.opt_state,
-                                                                 jnp.asarray(k, jnp.int32), px, pt, pc, data)
+                                                                 jnp.asarray(k, jnp.int32), *padded, data)
                     losses.append(float(m["loss"]))
                     if not np.isfinite(losses[-1]):
                         raise TrainingDiverged(f"refinement diverged at step {k + 1} (loss {losses[-1]}); lower --lr "
@@ -385,14 +418,14 @@ def refine(run: str | Path, out: str | Path, st: Refinement, resume: bool = Fals
                     if (k + 1) % 50 == 0:
                         bar.set_postfix(loss=f"{np.mean(losses[-50:]):.3e}", share=f"{rec['certified_share']:.3f}",
                                         refresh=False)
-                rec.update(pool=int(len(pool_x)), loss=float(np.mean(losses)), wall_s=round(wall(), 2))
+                rec.update(pool=int(len(pool[0])), loss=float(np.mean(losses)), wall_s=round(wall(), 2))
                 metrics.write(json.dumps({"step": step0, "event": "refine_round", **rec}) + "\n")
                 metrics.flush()
                 if log:
                     bar.write(_round_line(rec)) if progress else log(_round_line(rec))
                 step0 += st.steps_per_round
                 state["wall_s"] = wall()
-                _save(out, method, cfg, base_meta, state, step0, pool_x, pool_t)
+                _save(out, method, cfg, base_meta, state, step0, pool)
         if log:
             log(_round_line(state["history"][-1]))
         hist = state["history"]
@@ -409,6 +442,20 @@ def refine(run: str | Path, out: str | Path, st: Refinement, resume: bool = Fals
     return RefineResult(out, state["history"], selected, stop_reason, float(state["wall_s"]))
 
 
+def _extends(state: dict, st: Refinement) -> bool:
+    """Whether a finished refinement goes on under ``st``: it stopped only for running out of rounds (its last
+    round is its value, nothing rolled back) and ``st`` asks for more."""
+    return state["stop_reason"].endswith("rounds done") and st.rounds > len(state["history"]) - 1
+
+
+def _reopen(state: dict, settings: dict) -> dict:
+    """The state of a finished refinement as it was before its last calibration (which is redone, with the same
+    seed and parameters, as the first of the new rounds)."""
+    state = {k: v for k, v in state.items() if k not in ("stop_reason", "selected_round", "selected_step",
+                                                          "certificate_seed")}
+    return {**state, "history": state["history"][:-1], "finished": False, "settings": settings}
+
+
 def _finalize(out: Path, state: dict, cfg, system) -> None:
     """Make the selected round's checkpoint the run's newest, carrying the finished record; remove the
     rolled-back rounds' checkpoints (their statistics stay in ``refine.json``). Safe to repeat."""
@@ -418,8 +465,7 @@ def _finalize(out: Path, state: dict, cfg, system) -> None:
         sel = DeepReach(cfg, system)
         sel.restore(_training_state(saved))
         base_meta = {k: v for k, v in saved["meta"].items() if k not in ("refine", "wall_s")}
-        _save(out, sel, cfg, base_meta, state, keep, saved["extra"]["refine.pool_xs"],
-              saved["extra"]["refine.pool_taus"])
+        _save(out, sel, cfg, base_meta, state, keep, _stored_pool(saved))
     for s, p in list_checkpoints(out):
         if s > keep:
             p.unlink(missing_ok=True)
@@ -470,10 +516,12 @@ def _check_out(out: Path, resume: bool, settings: dict, cfg):
         latest, saved = newest_good_checkpoint(out)
         if latest is None or "refine" not in saved["meta"]:
             raise RunDirError(f"nothing to resume: {out} holds no refinement checkpoint")
+        strip = lambda d: {k: v for k, v in d.items() if k not in STOP_RULES}
         had = saved["meta"]["refine"]["settings"]
-        if had != settings:
-            diff = R.config_diff(had, settings)
-            raise RunDirError(f"--resume continues the refinement's own settings; these differ: {diff}")
+        if strip(had) != strip(settings):
+            diff = R.config_diff(strip(had), strip(settings))
+            raise RunDirError(f"--resume continues the refinement's own settings (only its stopping rules "
+                              f"{', '.join(STOP_RULES)} may change); these differ: {diff}")
         if saved["config"] != cfg.to_dict():
             raise RunDirError(f"{out} refines another run's config: {R.config_diff(saved['config'], cfg.to_dict())}")
         return saved
@@ -495,9 +543,13 @@ def _checkpoint_at(out: Path, step: int):
     return path, read_checkpoint(path)
 
 
-def _save(out, method, cfg, base_meta, state, step, pool_x, pool_t):
+def _stored_pool(saved: dict) -> tuple:
+    return tuple(np.asarray(saved["extra"][f"refine.pool_{k}"], np.float32) for k in POOL)
+
+
+def _save(out, method, cfg, base_meta, state, step, pool):
     meta = {**base_meta, "refine": _public(state), "wall_s": float(state["source_wall_s"] + state["wall_s"])}
-    extra = {"refine.pool_xs": np.asarray(pool_x, np.float32), "refine.pool_taus": np.asarray(pool_t, np.float32)}
+    extra = {f"refine.pool_{k}": np.asarray(a, np.float32) for k, a in zip(POOL, pool)}
     save_checkpoint(out, step, method.params, method.opt_state, cfg.to_dict(), meta, keep=None, extra=extra)
 
 
