@@ -59,6 +59,9 @@ def test_refinement_raises_an_optimistic_values_certified_share(runs, capsys):
     ckpt = read_checkpoint(list_checkpoints(runs["dir"] / "opt-refined")[-1][1])
     xs, taus = ckpt["extra"]["refine.pool_xs"], ckpt["extra"]["refine.pool_taus"]
     assert len(xs) > 0 and np.all((taus >= 0) & (taus <= 1.0)) and np.all(np.abs(xs[:, 0]) <= 2.0 + 1e-6)
+    outcomes = ckpt["extra"]["refine.pool_outcomes"]
+    assert np.all(outcomes <= 1e-6)  # every pool state lies on a failing rollout before its failure: outcome <= 0
+    assert (runs["dir"] / "opt-refined" / "refine.png").stat().st_size > 0
 
 
 def test_refinement_leaves_a_correct_values_certified_share(runs, capsys):

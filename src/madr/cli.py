@@ -626,6 +626,10 @@ def cmd_refine(args) -> int:
     except ValueError as exc:
         raise C.ConfigError(("--" if str(exc).startswith(("grid:", "adversary")) else "") + str(exc)) from None
     state = json.loads((out / "refine.json").read_text())
+    from madr.plots import plot_refinement
+
+    png = _figure(plot_refinement, state, out / "refine.png",
+                  f"{res.history[-1]['controller']} vs {res.history[-1]['adversary']}"[:110])
     if args.json:
         print(json_text(state), end="")
         return 0
@@ -639,7 +643,7 @@ def cmd_refine(args) -> int:
               f"{100 * h['certified_share']:.2f}% | {100 * h['uncorrected_share']:.2f}% | {regions} | "
               f"{h.get('wall_s', 0):.0f} |")
     print(f"stopped: {state['stop_reason']}; kept round {state['selected_round']} (step {state['selected_step']}) "
-          f"in {out}")
+          f"in {out}" + (f"; figure {png}" if png else ""))
     seeds = [h["seed"] for h in state["history"]]
     print(f"closed loop: {state['history'][-1]['controller']} vs {state['history'][-1]['adversary']}; the shares "
           f"are estimates from the rounds' own calibration draws (seeds {seeds[0]}..{seeds[-1]}), not a certificate")

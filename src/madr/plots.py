@@ -236,6 +236,41 @@ def plot_certified_volume(result: dict, path: Path, title: str = "") -> Path:
     return path
 
 
+def plot_refinement(state: dict, path: Path, title: str = "") -> Path:
+    """Per refinement round (``madr refine``'s ``refine.json``): the estimated certified and uncorrected shares
+    of the box, the calibration failure rate, and, where a grid was given, boundary recovery and false-safe."""
+    h = state["history"]
+    r = np.arange(len(h))
+    fig, (a, b) = _subplots(1, 2, figsize=(10, 3.8))
+    a.plot(r, [100 * x["certified_share"] for x in h], "o-", color="tab:green", label="certified share (estimate)")
+    a.plot(r, [100 * x["uncorrected_share"] for x in h], "s--", color="tab:blue", label="uncorrected share (V >= 0)")
+    truth = [x.get("truth") or {} for x in h]
+    if any(t.get("boundary_recovery") is not None for t in truth):
+        a.plot(r, [100 * t["boundary_recovery"] if t.get("boundary_recovery") is not None else np.nan
+                   for t in truth], "^-", color="tab:purple", label="boundary recovery vs grid")
+    sel = state.get("selected_round")
+    if sel is not None:
+        a.axvline(sel, color="0.5", lw=0.8, ls=":", label=f"kept: round {sel}")
+    a.set_xlabel("round")
+    a.set_ylabel("% of the sampling box")
+    a.legend(fontsize=8)
+    b.semilogy(r, [max(x["failure_rate"], 1e-6) for x in h], "o-", color="tab:orange",
+               label="calibration failure rate (floor 1e-6)")
+    if any(t.get("certified_false_safe") is not None for t in truth):
+        b.semilogy(r, [max(t["certified_false_safe"], 1e-7) if t.get("certified_false_safe") is not None else np.nan
+                       for t in truth], "^-", color="tab:red", label="certified false-safe vs grid (floor 1e-7)")
+    b.set_xlabel("round")
+    b.legend(fontsize=8)
+    from matplotlib.ticker import MaxNLocator
+
+    for ax in (a, b):
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=110)
+    return path
+
+
 def plot_filter_games(games: dict, task, adversary: str, path: Path, n_show: int = 4) -> Path:
     """Top view of a few games per controller against one adversary; red dots mark filter interventions."""
     ctrls = [c for (a, c) in games if a == adversary]
