@@ -46,26 +46,35 @@ def main() -> None:
     ap.add_argument("--epsilon", type=float, default=0.01)
     ap.add_argument("--beta", type=float, default=1e-6)
     ap.add_argument("--n", type=int, default=3000)
-    ap.add_argument("--seed", type=int, default=0, help="certificate seed (a refined run: must be fresh)")
+    ap.add_argument("--seed", type=int, help="certificate seed (default: verify's, fresh for a refined run)")
+    ap.add_argument("--mpc-samples", type=int, default=50)
+    ap.add_argument("--mpc-iterations", type=int, default=5)
+    ap.add_argument("--mpc-horizon", type=int, default=10)
     args = ap.parse_args()
     path = OUT / "controllers.json"
     records = json.loads(path.read_text()) if path.exists() else []
     for run in args.runs:
         trained = load_value(run)
+        from madr.refine import check_certificate_seed
+
+        seed = check_certificate_seed(trained.meta, args.seed)
+        mpc = dict(mpc_samples=args.mpc_samples, mpc_iterations=args.mpc_iterations,
+                   mpc_horizon_steps=args.mpc_horizon)
         T = float(trained.system.horizon)
         xs = trained.system.sample_states(jax.random.PRNGKey(5), 1000)
         value_T = lambda x: trained.model.batch_value(trained.params, x, jnp.full(x.shape[0], T, x.dtype))
         for name in args.controllers.split(","):
-            u, text = Vf.value_control(trained, T, name)
+            u, text = Vf.value_control(trained, T, name, seed=seed, **mpc)
             batch_s, one_s = per_decision(u, xs), per_decision(u, xs[:1])
-            _, d, adv = Vf.closed_loop(trained, "value", T, 0.05, policy=name)
+            _, d, adv = Vf.closed_loop(trained, "value", T, 0.05, args.mpc_samples, args.mpc_iterations,
+                                       args.mpc_horizon, seed=seed, policy=name)
             chunk = 500 if name == "online-mpc" else 10_000
             t0 = time.perf_counter()
             m = Vf.certify(trained.system, value_T, u, d, epsilon=args.epsilon, beta=args.beta, n=args.n,
-                           tau=T, chunk=chunk, seed=args.seed, progress=False)
+                           tau=T, chunk=chunk, seed=seed, progress=False)
             rec = {"run": str(run), "system": trained.system.name, "method": trained.config.method,
                    "refined": bool(trained.meta.get("refine")), "controller": name, "description": text,
-                   "adversary": adv, "epsilon": args.epsilon, "beta": args.beta, "n": args.n, "seed": args.seed,
+                   "adversary": adv, "epsilon": args.epsilon, "beta": args.beta, "n": args.n, "seed": seed,
                    "delta": m["delta"], "k": m["k"], "certified": m["certified"],
                    "certified_share": m["certified_volume"], "uncorrected_share": m["uncorrected_volume"],
                    "decision_batch1000_ms": round(1e3 * batch_s, 3), "decision_one_ms": round(1e3 * one_s, 3),
