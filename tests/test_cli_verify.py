@@ -73,8 +73,35 @@ def test_evaluate_filter_table_and_figure(tiny_run, capsys):
     assert (tiny_run / "f" / "filter_games.png").stat().st_size > 0
 
 
+def test_filter_with_the_lookahead_fallback(tiny_run, capsys):
+    """--fallback names what the filter plays where it intervenes; with the gradient fallback the filter's
+    decision at a state is the nominal input or u*, with lookahead it is the lookahead's input there."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from madr import filters as F
+    from madr import policies as P
+    from madr.training import load_value
+
+    code = main(["evaluate", "filter", str(tiny_run), "--n", "2", "--adversary", "value", "--duration", "0.3",
+                 "--fallback", "lookahead", "--json", "--no-progress", "--out", str(tiny_run / "fl")])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0 and out["meta"]["fallback"] == "lookahead"
+    assert "lookahead where it intervenes" in out["meta"]["filters"]["least-restrictive"]
+    tr = load_value(tiny_run)
+    s = tr.system
+    xs = s.sample_states(jax.random.PRNGKey(3), 64)
+    nominal = lambda x, t: jnp.zeros((x.shape[0], s.control_dim))
+    look = P.value_lookahead_player(tr, "evader")
+    flt = F.least_restrictive(s, F.value_of_run(tr), nominal, threshold=1e9, fallback=look, fallback_name="lookahead")
+    u, hit = flt.decide(xs, 0.0)
+    assert bool(np.all(hit)) and np.allclose(u, look(xs, 0.0))  # threshold above every V: always the fallback
+
+
 @pytest.mark.parametrize("argv,msg", [(["--lookahead", "soon"], "--lookahead must be 'dt' or seconds >= 0"),
-                                      (["--trust", "anywhere"], "--trust")])
+                                      (["--trust", "anywhere"], "--trust"),
+                                      (["--fallback", "pray"], "--fallback must be one of gradient, lookahead")])
 def test_evaluate_filter_bad_arguments(tiny_run, capsys, argv, msg):
     code = main(["evaluate", "filter", str(tiny_run), *argv, "--no-progress"])
     err = capsys.readouterr().err.strip()

@@ -673,6 +673,8 @@ def cmd_evaluate_filter(args) -> int:
         raise C.ConfigError(f"--lookahead must be 'dt' or seconds >= 0, got {args.lookahead}") from None
     if args.trust not in Fe.TRUST:
         raise C.ConfigError(f"--trust must be one of {', '.join(Fe.TRUST)}, got {args.trust!r}")
+    if args.fallback not in Fe.FALLBACKS:
+        raise C.ConfigError(f"--fallback must be one of {', '.join(Fe.FALLBACKS)}, got {args.fallback!r}")
     trained = _load_run(args)
     if not hasattr(trained, "model"):
         raise C.ConfigError(f"a safety filter needs a learned value; {args.run} is a {trained.config.method} run")
@@ -686,7 +688,10 @@ def cmd_evaluate_filter(args) -> int:
         raise C.ConfigError(str(exc)) from None
     result, games = Fe.evaluate_filters(trained, task, advs, n=args.n, seed=args.seed, threshold=args.threshold,
                                         rate=args.rate, duration=args.duration, dt=args.dt,
-                                        progress=not args.no_progress, lookahead=lookahead, trust=args.trust)
+                                        progress=not args.no_progress, lookahead=lookahead, trust=args.trust,
+                                        fallback=args.fallback, mpc_samples=args.mpc_samples,
+                                        mpc_iterations=args.mpc_iterations, mpc_horizon_steps=args.mpc_horizon,
+                                        mpc_dt=args.mpc_dt, mpc_seed=args.seed)
     out = Path(args.out) if args.out else Path(args.run) / "filter"
     out.mkdir(parents=True, exist_ok=True)
     strongest = result["meta"]["strongest_adversary"]
@@ -802,6 +807,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "box it was trained on (outside it they play the value's u*)")
     ef.add_argument("--duration", type=float, help="seconds (default: the task's)")
     ef.add_argument("--dt", type=float, help="seconds (default: the task's)")
+    ef.add_argument("--fallback", default="gradient", help="player I where the least-restrictive filter "
+                    "intervenes, and the unfiltered value controller: gradient (u*, default), lookahead or online-mpc")
     _mpc_arguments(ef)
     ef.add_argument("--out", help="folder (default: RUN/filter)")
     ef.add_argument("--json", action="store_true")

@@ -121,30 +121,35 @@ def _domain_note(domain) -> str:
 
 def least_restrictive(system: System, value: Callable, nominal: Callable, threshold: float = 0.0,
                       tau: float | None = None, lookahead: float = 0.0,
-                      domain: Callable | None = None) -> SafetyFilter:
+                      domain: Callable | None = None, fallback: Callable | None = None,
+                      fallback_name: str = "u*") -> SafetyFilter:
     """Nominal input where ``V(x, tau) > threshold`` (and, if ``lookahead`` > 0 s, where V stays above it after
-    holding the nominal input that long against ``d*(x)``) and ``domain(x)`` holds, the value's optimal input u*
-    elsewhere."""
+    holding the nominal input that long against ``d*(x)``) and ``domain(x)`` holds; elsewhere the value's
+    optimal input u*, or ``fallback(xs, t)`` (a policy, e.g. the value's lookahead or online MPC) if given."""
     if not lookahead >= 0:
         raise ValueError(f"lookahead must be >= 0 (seconds), got {lookahead}")
     tau = float(system.horizon if tau is None else tau)
     vg = jax.value_and_grad(value)
 
-    def one(x, u_nom):
+    def one(x, u_nom, u_fb):
         tt = jnp.asarray(tau, x.dtype)
         v, p = vg(x, tt)
         keep = (v > threshold) & _trusted(domain, x)
         if lookahead > 0:
             ahead = integrate(system, x, u_nom, system.optimal_disturbance(x, p), lookahead)
             keep = keep & (value(ahead, tt) > threshold)
-        return jnp.where(keep, u_nom, system.optimal_control(x, p)), ~keep
+        safe = system.optimal_control(x, p) if fallback is None else u_fb
+        return jnp.where(keep, u_nom, safe), ~keep
 
     def decide(xs, t):
-        return jax.vmap(one)(xs, _clip_nominal(system, nominal(xs, t)))
+        u_nom = _clip_nominal(system, nominal(xs, t))
+        return jax.vmap(one)(xs, u_nom, u_nom if fallback is None else fallback(xs, t))
 
     ahead = f", {lookahead:g} s ahead" if lookahead > 0 else ""
+    note = _domain_note(domain).replace("u*", fallback_name) if fallback is not None else _domain_note(domain)
     return SafetyFilter(decide, "least-restrictive",
-                        f"least-restrictive, V(x, {tau:g}) > {threshold:g}{ahead}{_domain_note(domain)}")
+                        f"least-restrictive, V(x, {tau:g}) > {threshold:g}{ahead}{note}"
+                        + (f"; {fallback_name} where it intervenes" if fallback is not None else ""))
 
 
 def minimal_change(system: System, value: Callable, nominal: Callable, rate: float = 1.0, threshold: float = 0.0,

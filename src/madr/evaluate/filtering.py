@@ -29,6 +29,22 @@ from madr.tasks import Task
 
 CONTROLLERS = ("nominal", "least-restrictive", "minimal-change", "value")
 TRUST = ("everywhere", "box")
+FALLBACKS = ("gradient", "lookahead", "online-mpc")
+
+
+def fallback_player(trained, name: str, mpc_samples: int = 50, mpc_iterations: int = 5, mpc_horizon_steps: int = 10,
+                    mpc_dt: float | None = None, mpc_seed: int = 0):
+    """Player I when a filter intervenes and the unfiltered value controller, by name, at the full horizon
+    (stationary): ``gradient`` (the value's u*), ``lookahead`` (one-step minimax on V), ``online-mpc``."""
+    if name == "gradient":
+        return P.value_player(trained, "evader")
+    if name == "lookahead":
+        return P.value_lookahead_player(trained, "evader")
+    if name == "online-mpc":
+        return P.mpc_player(trained, "evader", samples=mpc_samples, iterations=mpc_iterations,
+                            horizon_steps=mpc_horizon_steps,
+                            dt=float(trained.config.mpc.dt if mpc_dt is None else mpc_dt), seed=mpc_seed + 1)
+    raise ValueError(f"fallback must be one of {', '.join(FALLBACKS)}; got {name!r}")
 
 
 def adversary_players(trained, names, mpc_samples: int = 50, mpc_iterations: int = 5, mpc_horizon_steps: int = 10,
@@ -55,19 +71,23 @@ def adversary_players(trained, names, mpc_samples: int = 50, mpc_iterations: int
 
 
 def controllers(trained, task: Task, threshold: float = 0.0, rate: float = 1.0, lookahead: float = 0.0,
-                trust: str = "everywhere") -> dict:
+                trust: str = "everywhere", fallback: str = "gradient", **fallback_options) -> dict:
     """The four players I. ``trust``: ``everywhere``, or ``box``, where the filters play u* wherever the state
-    is outside the value's domain (``System.in_domain``)."""
+    is outside the value's domain (``System.in_domain``). ``fallback`` (``fallback_player``): what the
+    least-restrictive filter plays where it intervenes, and the ``value`` row's controller."""
     if trust not in TRUST:
         raise ValueError(f"trust must be one of {', '.join(TRUST)}; got {trust!r}")
     value = F.value_of_run(trained)
     s = trained.system
     domain = s.in_domain if trust == "box" else None
+    safe = fallback_player(trained, fallback, **fallback_options)
     return {"nominal": task.nominal,
             "least-restrictive": F.least_restrictive(s, value, task.nominal, threshold, lookahead=lookahead,
-                                                     domain=domain),
+                                                     domain=domain,
+                                                     fallback=None if fallback == "gradient" else safe,
+                                                     fallback_name=fallback),
             "minimal-change": F.minimal_change(s, value, task.nominal, rate, threshold, domain=domain),
-            "value": P.value_player(trained, "evader")}
+            "value": safe}
 
 
 def last_steps(failure_time: np.ndarray, dt: float, steps: int) -> np.ndarray:
@@ -95,7 +115,8 @@ def intervention_flags(flt: F.SafetyFilter, xs: np.ndarray, dt: float) -> np.nda
 
 def evaluate_filters(trained, task: Task, adversaries: dict, n: int = 100, seed: int = 0, threshold: float = 0.0,
                      rate: float = 1.0, duration: float | None = None, dt: float | None = None,
-                     progress: bool = True, lookahead: float = 0.0, trust: str = "everywhere") -> tuple[dict, dict]:
+                     progress: bool = True, lookahead: float = 0.0, trust: str = "everywhere",
+                     fallback: str = "gradient", **fallback_options) -> tuple[dict, dict]:
     """Table (nested dicts keyed adversary -> controller -> metric) and the recorded games. ``lookahead``
     (s): the least-restrictive filter's check of the held step (pass the game's dt for a sampled loop);
     ``trust``: where the filters believe the value (``controllers``)."""
@@ -104,7 +125,7 @@ def evaluate_filters(trained, task: Task, adversaries: dict, n: int = 100, seed:
     duration = float(task.duration if duration is None else duration)
     dt = float(task.dt if dt is None else dt)
     x0 = task.start_states(n, seed)
-    ctrls = controllers(trained, task, threshold, rate, lookahead, trust)
+    ctrls = controllers(trained, task, threshold, rate, lookahead, trust, fallback, **fallback_options)
     pairs = [(a, c) for a in adversaries for c in ctrls]
     table, games = {a: {} for a in adversaries}, {}
     bar = tqdm(pairs, disable=not progress, desc="filter games", unit="pair")
@@ -133,7 +154,7 @@ def evaluate_filters(trained, task: Task, adversaries: dict, n: int = 100, seed:
     strongest = min(adversaries, key=lambda a: (table[a]["value"]["safety_rate"],
                                                 np.mean([r["safety_rate"] for r in table[a].values()])))
     meta = {"n": n, "seed": seed, "duration": duration, "dt": dt, "threshold": threshold, "rate": rate,
-            "lookahead": lookahead, "trust": trust,
+            "lookahead": lookahead, "trust": trust, "fallback": fallback,
             "task": task.name, "task_description": task.description, "strongest_adversary": strongest,
             "filters": {c: ctrls[c].description for c in ctrls if isinstance(ctrls[c], F.SafetyFilter)}}
     return {"meta": meta, "table": table}, games
