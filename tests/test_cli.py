@@ -155,3 +155,14 @@ def test_method_unset_means_the_configs_method(tmp_path, capsys):
     code, _, err = run_cli(capsys, "train", "integrator1d", "--resume", "--method", "vanilla", "--out",
                            str(tmp_path / "run"), "--no-progress")
     assert code == 2 and "method: run has 'madr', asked 'vanilla'" in err, err
+
+
+def test_systems_card_lists_parameters_presets_and_hooks(capsys):
+    assert main(["systems", "dubins6d"]) == 0
+    out = capsys.readouterr().out
+    assert "capture_radius=0.36" in out and "presets: focus, medium, paper, quick" in out
+    assert "reduction -> dubins_relative3d" in out and "task (evaluate filter)" in out
+    assert main(["systems", "dubins6d_nowalls"]) == 0
+    out = capsys.readouterr().out
+    assert "arena" not in out.split("parameters")[1].split("\n")[0] and "(exact)" in out
+    assert main(["systems", "nosuch"]) == 2 and "unknown system 'nosuch'" in capsys.readouterr().err

@@ -32,3 +32,14 @@ def test_wheel_ships_and_finds_every_preset(tmp_path):
     for p in shipped:
         system, preset = Path(p).parts[-2], Path(p).stem
         assert f"'{preset}'" in res.stdout and system in res.stdout
+
+
+def test_public_api_is_importable_and_light():
+    """``from madr import ...`` reaches the documented names; ``import madr`` alone does not load JAX."""
+    import subprocess
+    import sys
+
+    code = ("import sys, madr; assert 'jax' not in sys.modules; "
+            "[getattr(madr, n) for n in madr.__all__]; "
+            "from madr import System, Box, Ball, train, load_value, solve_grid, certify, refine, simulate")
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).returncode == 0

@@ -50,10 +50,61 @@ def _figure(make, *a, **kw):
         return None
 
 
+def _system_card(name: str, preset_dirs) -> list[str]:
+    """``madr systems SYSTEM``: the game, its parameters with defaults, presets and the hooks it declares."""
+    import inspect
+
+    import numpy as np
+
+    from madr.systems import make_system
+    from madr.systems.base import System
+    from madr.systems.registry import factory_parameters, resolve_factory
+    from madr.tasks import task_for
+    from madr.training.config import available_presets
+
+    factory = resolve_factory(name)
+    sy = make_system(name)
+    target = factory.__init__ if inspect.isclass(factory) else factory
+    sig = inspect.signature(target).parameters
+    if not inspect.isclass(factory) and getattr(factory, "system_parameters", None):  # e.g. a **kwargs wrapper
+        sig = inspect.signature(type(sy).__init__).parameters
+    params = []
+    for p in factory_parameters(factory) or []:
+        d = sig[p].default if p in sig else inspect.Parameter.empty
+        params.append(f"{p}={d!r}" if d is not inspect.Parameter.empty else p)
+    box = sy.sampling_box
+    lines = [sy.describe(), f"state: {', '.join(sy.state_names)}",
+             f"sampling box: lo {np.round(box.lo, 4).tolist()}, hi {np.round(box.hi, 4).tolist()}",
+             f"parameters (--set system_params.NAME=V, madr grid --param NAME=V): {', '.join(params) or 'none'}",
+             f"presets: {', '.join(available_presets(name, preset_dirs or ())) or 'none'}"]
+    hooks = []
+    red = sy.reduction() if type(sy).reduction is not System.reduction else None
+    if red is not None:
+        hooks.append(f"reduction -> {red.system.name} ({red.note})")
+    if type(sy).evaluation_slice is not System.evaluation_slice:
+        hooks.append("evaluation_slice (the BRT comparison's states)")
+    if type(sy).brt_panels is not System.brt_panels or sy.state_dim == 2:
+        hooks.append("brt_panels (plot brt)")
+    if sy.initial_state_protocols:
+        hooks.append(f"initial_states: {', '.join(sy.initial_state_protocols)} (matchup --initial)")
+    if type(sy).evaluation_subsets is not System.evaluation_subsets:
+        hooks.append("evaluation_subsets (safety rates by subset, refine's failures by region)")
+    try:
+        task_for(sy)
+        hooks.append("task (evaluate filter)")
+    except (ValueError, TypeError, AttributeError):  # no task, or the class's task does not fit these parameters
+        pass
+    lines.append(f"hooks: {'; '.join(hooks) or 'none'}")
+    return lines
+
+
 def cmd_systems(args) -> int:
     from madr.systems import known_names, make_system
     from madr.training.config import available_presets
 
+    if args.name:
+        print("\n".join(_system_card(args.name, args.preset_dir)))
+        return 0
     rows = []
     for name in known_names():
         try:
@@ -730,7 +781,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="madr", description="MPC-guided adversarial DeepReach (HJI reachability).")
     sub = p.add_subparsers(dest="command", required=True)
 
-    s = sub.add_parser("systems", help="list systems with dimensions, horizons and presets")
+    s = sub.add_parser("systems", help="list systems with dimensions, horizons and presets; one system's "
+                       "parameters, presets and hooks")
+    s.add_argument("name", nargs="?", help="one system: its parameters with defaults, presets and hooks")
     s.add_argument("--preset-dir", action="append", metavar="DIR", help="also list presets in DIR")
     s.set_defaults(func=cmd_systems)
 
