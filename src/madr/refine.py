@@ -21,8 +21,9 @@ Round ``r`` (``r = 0, 1, ..``):
    keys continuing the run's (``fold_in(PRNGKey(train.seed), k)``).
 
 It stops when the estimated certified share reaches ``target_share``, when it has not grown by more than
-``min_gain`` for ``patience`` rounds (the best round's value is kept: later checkpoints are removed and
-``refine.json`` says so), when a calibration finds no counterexample, or after ``rounds`` rounds. Every round
+``min_gain`` for ``patience`` rounds, when a calibration finds no counterexample, or after ``rounds`` rounds.
+The refined run keeps the latest round whose share is within ``min_gain`` of the best (``select_round``; later
+checkpoints are removed and ``refine.json`` says so). Every round
 ends with a checkpoint, so a killed refinement resumed with ``resume=True`` equals the uninterrupted one.
 
 **The final certificate's samples are never used for training**: rounds draw from ``round_seed``; ``madr verify``
@@ -428,9 +429,7 @@ def refine(run: str | Path, out: str | Path, st: Refinement, resume: bool = Fals
                 _save(out, method, cfg, base_meta, state, step0, pool)
         if log:
             log(_round_line(state["history"][-1]))
-        hist = state["history"]
-        best = max(range(len(hist)), key=lambda i: (hist[i]["certified_share"], -i))
-        selected = best if stop_reason.startswith("no growth") else len(hist) - 1
+        selected = select_round(state["history"], st.min_gain)
         state.update(finished=True, stop_reason=stop_reason, selected_round=selected, wall_s=wall(),
                      selected_step=state["source_step"] + selected * st.steps_per_round)
         state["certificate_seed"] = certificate_seed(state)
@@ -445,7 +444,8 @@ def refine(run: str | Path, out: str | Path, st: Refinement, resume: bool = Fals
 def _extends(state: dict, st: Refinement) -> bool:
     """Whether a finished refinement goes on under ``st``: it stopped only for running out of rounds (its last
     round is its value, nothing rolled back) and ``st`` asks for more."""
-    return state["stop_reason"].endswith("rounds done") and st.rounds > len(state["history"]) - 1
+    last = len(state["history"]) - 1
+    return state["stop_reason"].endswith("rounds done") and state["selected_round"] == last and st.rounds > last
 
 
 def _reopen(state: dict, settings: dict) -> dict:
@@ -474,6 +474,13 @@ def _finalize(out: Path, state: dict, cfg, system) -> None:
         "stop_reason": state["stop_reason"], "steps": keep,
         "wall_s": round(state["source_wall_s"] + state["wall_s"], 2), "refine_wall_s": round(state["wall_s"], 2),
         "certificate_seed": state["certificate_seed"], "method": cfg.method, "system": system.name}))
+
+
+def select_round(history: list[dict], min_gain: float) -> int:
+    """The round whose value the refined run keeps: the latest whose estimated certified share is within
+    ``min_gain`` of the best (shares closer than that are ties, and a tie goes to the more refined value)."""
+    best = max(h["certified_share"] for h in history)
+    return max(i for i, h in enumerate(history) if h["certified_share"] >= best - min_gain)
 
 
 def _stop(history: list[dict], st: Refinement) -> str | None:
