@@ -41,5 +41,6 @@ def test_public_api_is_importable_and_light():
 
     code = ("import sys, madr; assert 'jax' not in sys.modules; "
             "[getattr(madr, n) for n in madr.__all__]; "
-            "from madr import System, Box, Ball, train, load_value, solve_grid, certify, refine, simulate")
+            "from madr import System, Box, Ball, train, load_value, solve_grid, certify, simulate; "
+            "from madr.refine import Refinement, refine; assert callable(refine)")
     assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).returncode == 0

@@ -3,7 +3,8 @@
 The public API, imported on first use (``import madr`` stays light, so the command line can install its
 signal handlers before JAX loads)::
 
-    from madr import System, Box, Ball, make_system, train, load_value, solve_grid, certify, refine, simulate
+    from madr import System, Box, Ball, make_system, train, load_value, solve_grid, certify, simulate
+    from madr.refine import Refinement, refine     # the module madr.refine holds the function refine
 """
 
 __version__ = "0.1.0"
@@ -13,7 +14,7 @@ _API = {
     "register_system": "madr.systems", "Box": "madr.sets", "Ball": "madr.sets",
     "RunConfig": "madr.training.config", "load_preset": "madr.training.config", "train": "madr.training.run",
     "load_value": "madr.training.run", "GridSolution": "madr.grid", "solve_grid": "madr.grid",
-    "certify": "madr.evaluate.verify", "Refinement": "madr.refine", "refine": "madr.refine",
+    "certify": "madr.evaluate.verify", "Refinement": "madr.refine",
     "simulate": "madr.simulate", "least_restrictive": "madr.filters", "minimal_change": "madr.filters",
 }
 __all__ = ["__version__", *_API]
