@@ -33,8 +33,9 @@ of a refined run refuses those seeds and the run's training seed, and by default
 from __future__ import annotations
 
 import json
+import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from functools import partial
 from pathlib import Path
 
@@ -284,7 +285,6 @@ class RefineResult:
     stop_reason: str
     wall_s: float
     finished_before: bool = False
-    record: dict = field(default_factory=dict)
 
 
 def default_lr(cfg) -> float:
@@ -536,8 +536,6 @@ def _check_out(out: Path, resume: bool, settings: dict, cfg):
         raise RunDirError(f"--out {out} is not empty; pass --resume to continue a refinement there or choose a "
                           f"new --out")
     parent = next((p for p in [out, *out.parents] if p.exists()), Path("."))
-    import os
-
     if not os.access(parent, os.W_OK | os.X_OK):
         raise RunDirError(f"--out {out}: {parent} is not writable")
     return None
