@@ -52,7 +52,7 @@ from madr.systems import System
 from madr.training import run as R
 from madr.training.checkpoint import list_checkpoints, newest_good_checkpoint, save_checkpoint
 from madr.training.method import RunDirError, TrainingDiverged
-from madr.training.trainer import DeepReach, TrainedValue, make_loss, sample_batch
+from madr.training.trainer import DeepReach, TrainedValue, global_norm, make_loss, mpc_loss_key, sample_batch
 
 ROUND_SEED_BASE = 1_000_000
 LABELS = ("method", "outcome")
@@ -238,10 +238,9 @@ def make_refine_step(method: DeepReach, lr: float, pool_rows: int, outcome_weigh
             grads = jax.tree_util.tree_map(lambda a, b: a + outcome_weight * b, grads, g_out)
             out.update(loss=out["loss"] + outcome_weight * l_out, outcome_loss=l_out)
         if data is not None:
-            key = jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(cfg.train.seed), 7_000_003), k)
-            l_mpc, g_mpc = jax.value_and_grad(sup.loss)(params, data, key)
-            norm = lambda t: jnp.sqrt(sum(jnp.sum(x**2) for x in jax.tree_util.tree_leaves(t)))
-            lam = m.weight * norm(grads) / (norm(g_mpc) + 1e-12) if m.balance == "gradnorm" else m.weight
+            l_mpc, g_mpc = jax.value_and_grad(sup.loss)(params, data, mpc_loss_key(cfg.train.seed, k))
+            lam = (m.weight * global_norm(grads) / (global_norm(g_mpc) + 1e-12) if m.balance == "gradnorm"
+                   else m.weight)
             grads = jax.tree_util.tree_map(lambda a, b: a + lam * b, grads, g_mpc)
             out.update(loss=out["loss"] + lam * l_mpc, mpc_loss=l_mpc)
         updates, opt_state = optimizer.update(grads, opt_state, params)
@@ -413,8 +412,8 @@ def refine(run: str | Path, out: str | Path, st: Refinement, resume: bool = Fals
                                                                  jnp.asarray(k, jnp.int32), *padded, data)
                     losses.append(float(m["loss"]))
                     if not np.isfinite(losses[-1]):
-                        raise TrainingDiverged(f"refinement diverged at step {k + 1} (loss {losses[-1]}); lower --lr "
-                                           f"(now {lr:g}); the last round's checkpoint is kept")
+                        raise TrainingDiverged(f"refinement diverged at step {k + 1} (loss {losses[-1]}); lower "
+                                               f"--lr (now {lr:g}); the last round's checkpoint is kept")
                     bar.update(1)
                     if (k + 1) % 50 == 0:
                         bar.set_postfix(loss=f"{np.mean(losses[-50:]):.3e}", share=f"{rec['certified_share']:.3f}",

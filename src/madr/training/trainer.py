@@ -124,8 +124,13 @@ def make_train_step(cfg: RunConfig, model: ValueModel, optimizer: optax.Gradient
     return par.jit(step, mesh, 3)
 
 
-def _global_norm(tree):
+def global_norm(tree):
     return jnp.sqrt(sum(jnp.sum(x**2) for x in jax.tree_util.tree_leaves(tree)))
+
+
+def mpc_loss_key(seed: int, k):
+    """The key of step ``k``'s MPC-label batch (training and refinement draw it the same way)."""
+    return jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(seed), 7_000_003), k)
 
 
 def make_supervised_step(cfg: RunConfig, model: ValueModel, optimizer: optax.GradientTransformation, supervisor,
@@ -143,10 +148,9 @@ def make_supervised_step(cfg: RunConfig, model: ValueModel, optimizer: optax.Gra
     def step(params, opt_state, k, data):
         xs, taus, tau_max = sample_batch(model.system, cfg.train, k, mesh, partial(model.batch_value, params))
         l_pde, g_pde = jax.value_and_grad(loss_fn)(params, xs, taus)
-        key = jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(cfg.train.seed), 7_000_003), k)
-        l_mpc, g_mpc = jax.value_and_grad(supervisor.loss)(params, data, key)
+        l_mpc, g_mpc = jax.value_and_grad(supervisor.loss)(params, data, mpc_loss_key(cfg.train.seed, k))
         if m.balance == "gradnorm":
-            lam = m.weight * _global_norm(g_pde) / (_global_norm(g_mpc) + 1e-12)
+            lam = m.weight * global_norm(g_pde) / (global_norm(g_mpc) + 1e-12)
         else:
             lam = jnp.asarray(m.weight, l_pde.dtype)
         grads = jax.tree_util.tree_map(lambda a, b: a + lam * b, g_pde, g_mpc)
