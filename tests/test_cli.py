@@ -95,8 +95,11 @@ def test_cli_train_writes_run_directory_and_resumes(capsys, tmp_path):
     code, stdout, _ = run_cli(capsys, "train", "point2d", "--config", str(cfg), "--out", str(out), "--no-progress")
     assert code == 0 and "done: 12 steps" in stdout
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["checkpoint_00000006.npz", "checkpoint_00000012.npz", "config.yaml", "metrics.jsonl", "summary.json"]
+    assert names == ["checkpoint_00000006.npz", "checkpoint_00000012.npz", "commands.jsonl", "config.yaml",
+                     "metrics.jsonl", "summary.json"]
     assert [json.loads(l)["step"] for l in (out / "metrics.jsonl").read_text().splitlines()] == [3, 6, 9, 12]
+    (cmd,) = [json.loads(l) for l in (out / "commands.jsonl").read_text().splitlines()]
+    assert cmd["command"].startswith("madr train point2d --config ") and cmd["exit_code"] == 0
     code, _, err = run_cli(capsys, "train", "point2d", "--config", str(cfg), "--out", str(out), "--no-progress")
     assert code == 2 and "already holds a run" in err
     # Resuming a finished run says so and changes nothing (summary.json keeps its final loss).

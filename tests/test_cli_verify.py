@@ -106,3 +106,50 @@ def test_evaluate_filter_bad_arguments(tiny_run, capsys, argv, msg):
     code = main(["evaluate", "filter", str(tiny_run), *argv, "--no-progress"])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and msg in err
+
+
+def test_certificate_travels_into_the_export_and_the_report_shows_every_result(tiny_run, tmp_path, capsys):
+    """A verify of this checkpoint goes into the export's manifest; another step's is refused; the report is one
+    page with every figure embedded (each decodes as a PNG), no address outside it, and the commands listed."""
+    import base64
+    import io
+    import re
+
+    from matplotlib.image import imread
+
+    assert main(["verify", str(tiny_run), "--epsilon", "0.05", "--beta", "0.01", "--n", "300", "--calibration",
+                 "100", "--tau", "0.5", "--dt", "0.1", "--json", "--no-progress", "--out", str(tiny_run / "vr")]) in (0, 1)
+    cert = json.loads(capsys.readouterr().out)
+    assert cert["step"] == 6
+    assert main(["export", str(tiny_run), "--out", str(tiny_run / "exp"), "--format", "jax", "--certificate",
+                 str(tiny_run / "vr" / "verify.json"), "--json"]) == 0
+    man = json.loads(capsys.readouterr().out)
+    assert man["certificate"]["delta"] == cert["delta"] and man["certificate"]["epsilon"] == 0.05
+    assert man["certificate"]["controller"] == cert["policy"] and "V(x, 0.5) >=" in man["certificate"]["covers"]
+    stale = tmp_path / "verify.json"
+    stale.write_text(json.dumps({**cert, "step": 3}))
+    assert main(["export", str(tiny_run), "--out", str(tmp_path / "e2"), "--format", "jax",
+                 "--certificate", str(stale)]) == 2
+    assert "certifies step 3" in capsys.readouterr().err and not (tmp_path / "e2").exists()
+    assert main(["evaluate", "safety", str(tiny_run), "--n", "50", "--dt", "0.05", "--json"]) == 0
+    capsys.readouterr()
+
+    out = tmp_path / "report.html"
+    assert main(["report", str(tiny_run), "--out", str(out)]) == 0
+    page = out.read_text()
+    for section in ("id=run", "id=commands", "id=config", "id=training", "id=certificates", "id=safety",
+                    "id=exports"):
+        assert section in page, section
+    assert "madr verify " in page and "madr export " in page  # the commands that made the results
+    srcs = re.findall(r'src="([^"]*)"', page)
+    assert srcs and all(s.startswith("data:image/png;base64,") for s in srcs)
+    assert not re.search(r'(href|src)="(https?:)?//', page)
+    for s in srcs:
+        img = imread(io.BytesIO(base64.b64decode(s.split(",", 1)[1])), format="png")
+        assert img.ndim == 3 and img.shape[0] > 50 and img.shape[1] > 50
+    assert len(srcs) >= 3  # training curves, certified volume, cost-error histogram
+    before = out.read_bytes()
+    assert main(["report", str(tiny_run), "--out", str(out)]) == 2  # never overwritten without --force
+    assert "--force" in capsys.readouterr().err and out.read_bytes() == before
+    assert main(["report", str(tmp_path), "--out", str(tmp_path / "r2.html")]) == 2
+    assert capsys.readouterr().err.count("\n") == 1 and not (tmp_path / "r2.html").exists()

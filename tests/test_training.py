@@ -139,3 +139,40 @@ def test_checkpoint_records_config_objective_and_is_atomic(tmp_path):
     assert not list((tmp_path / "f").glob("*.tmp"))
     tv = load_value(ckpts[0][1])
     assert tv.step == 10 and tv.config.objective == "follow"
+
+
+def test_tensorboard_scalars_of_a_run_and_of_a_resumed_run_have_no_duplicate_step(tmp_path):
+    """TensorBoard's own reader finds the JSONL scalars; a run killed after logging past its last checkpoint,
+    resumed, has each step once, with the values of the uninterrupted run."""
+    import json
+
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    def scalars(run):
+        ea = EventAccumulator(str(run / "tensorboard"), size_guidance={"scalars": 0})
+        ea.Reload()
+        return {tag: [(e.step, e.value) for e in ea.Scalars(tag)] for tag in ea.Tags()["scalars"]}
+
+    cfg = tiny(steps=20, checkpoint_every=10, log_every=5)
+    train(cfg, tmp_path / "a", progress=False, tensorboard=True)
+    whole = scalars(tmp_path / "a")
+    jsonl = [json.loads(line) for line in (tmp_path / "a" / "metrics.jsonl").read_text().splitlines()]
+    assert [s for s, _ in whole["train/loss"]] == [r["step"] for r in jsonl if "event" not in r] == [5, 10, 15, 20]
+    assert {"train/loss", "train/tau_max", "train/lr", "train/wall_s"} <= set(whole)
+    assert np.allclose([v for _, v in whole["train/loss"]], [r["loss"] for r in jsonl if "event" not in r])
+
+    # Killed after logging step 15 but before the checkpoint at 20: remove what the kill would not have written.
+    train(cfg, tmp_path / "b", progress=False, tensorboard=True)
+    b = tmp_path / "b"
+    (b / "checkpoint_00000020.npz").unlink()
+    (b / "summary.json").unlink()
+    lines = (b / "metrics.jsonl").read_text().splitlines()
+    (b / "metrics.jsonl").write_text("\n".join(lines[:3]) + "\n")  # steps 5, 10, 15 were logged
+    train(cfg, b, resume=True, progress=False)  # no flag: the run's tensorboard directory goes on
+    resumed = scalars(b)
+    assert set(resumed) == set(whole)
+    for tag, points in resumed.items():
+        steps = [s for s, _ in points]
+        assert steps == sorted(set(steps)), tag  # every step once
+        if not tag.endswith("wall_s"):
+            assert points == whole[tag], tag

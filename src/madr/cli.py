@@ -158,10 +158,19 @@ def cmd_train(args) -> int:
         print(f"madr train {cfg.system} method={cfg.method} objective={cfg.objective} "
               f"net={m.depth}x{m.width} batch={t.batch_size} steps={t.steps} lr={t.lr:g} seed={t.seed} -> {out}",
               file=sys.stderr)
-    result = train(cfg, out, resume=args.resume, progress=not args.no_progress)
+    if args.tensorboard:
+        from madr.training.writers import require_tensorboard
+
+        try:
+            require_tensorboard()
+        except ImportError as exc:
+            raise C.ConfigError(f"--tensorboard: {exc}") from None
+    result = train(cfg, out, resume=args.resume, progress=not args.no_progress,
+                   tensorboard=True if args.tensorboard else None)
     if not main_process:
         return 0
     if result.finished:
+        args.record = False  # nothing changed: commands.jsonl neither
         from madr.training.method import method_class
 
         print(f"{out} is already finished ({result.steps} {method_class(cfg.method).unit}s, "
@@ -310,6 +319,7 @@ def cmd_evaluate_safety(args) -> int:
     png = _figure(plot_cost_error, errors, run_dir / "cost_error.png",
                   f"{trained.system.name}: safe rate {100 * m['safe_rate']:.1f}% of {m['n']:,}")
     m["histogram"] = None if png is None else str(png)
+    write_json(run_dir / "safety.json", m)
     if args.json:
         print(json_text(m), end="")
         return 0
@@ -340,6 +350,7 @@ def cmd_plot_training(args) -> int:
     if not (run / "metrics.jsonl").is_file():
         raise C.ConfigError(f"{run} has no metrics.jsonl (a run directory from `madr train`)")
     out = Path(args.out) if args.out else run / "training.png"
+    args.out = str(out)  # what this command writes (commands.jsonl)
     out.parent.mkdir(parents=True, exist_ok=True)
     try:
         print(plot_training(run, out))
@@ -355,6 +366,7 @@ def cmd_plot_brt(args) -> int:
 
     trained, grid = _load_run_and_grid(args)
     out = Path(args.out) if args.out else Path(args.run) / "plots"
+    args.out = str(out)  # what this command writes (commands.jsonl)
     try:
         paths = plot_brt(trained, grid, out)
     except ValueError as exc:
@@ -599,8 +611,10 @@ def cmd_verify(args) -> int:
         except ValueError as exc:
             raise C.ConfigError(f"--grid: {exc}") from None
     out = Path(args.out) if args.out else (Path(args.run) if Path(args.run).is_dir() else Path(args.run).parent) / "verify"
+    args.out = str(out)  # what this command writes (commands.jsonl)
     out.mkdir(parents=True, exist_ok=True)
     m["guarantee"] = _guarantee_text(m)
+    m["step"] = int(trained.step)  # the checkpoint certified: madr export includes the certificate only for it
     m["figure"] = str(out / "certified_volume.png")
     write_json(out / "verify.json", m)  # the result first: a figure that fails loses nothing
     png = _figure(plot_certified_volume, m, out / "certified_volume.png",
@@ -669,6 +683,7 @@ def cmd_refine(args) -> int:
     _check_count("--truth-samples", args.truth_samples)
     run = Path(args.run)
     out = Path(args.out) if args.out else run.parent / f"{(run if run.is_dir() else run.parent).name}-refined"
+    args.out = str(out)  # what this command writes (commands.jsonl)
     grid = _load_grid(args.grid, args) if args.grid else None
     try:
         res = Rf.refine(run, out, st, resume=args.resume, progress=not args.no_progress,
@@ -744,6 +759,7 @@ def cmd_evaluate_filter(args) -> int:
                                         mpc_iterations=args.mpc_iterations, mpc_horizon_steps=args.mpc_horizon,
                                         mpc_dt=args.mpc_dt, mpc_seed=args.seed)
     out = Path(args.out) if args.out else Path(args.run) / "filter"
+    args.out = str(out)  # what this command writes (commands.jsonl)
     out.mkdir(parents=True, exist_ok=True)
     strongest = result["meta"]["strongest_adversary"]
     result["meta"]["figure"] = str(out / "filter_games.png")
@@ -763,6 +779,61 @@ def cmd_evaluate_filter(args) -> int:
         print(f"  {c}: {d}")
     print(Fe.table_markdown(result))
     print(f"trajectories (vs {strongest}) {png}; table {out / 'filter.md'}")
+    return 0
+
+
+def cmd_export(args) -> int:
+    from madr.export import ExportError, export_run
+    from madr.training import config as C
+
+    try:
+        trained = _load_run(args)
+        res = export_run(trained, Path(args.out), run_dir=Path(args.run) if Path(args.run).is_dir() else None,
+                         formats=_names(args.format), threshold=args.threshold, lookahead=args.lookahead,
+                         trust=args.trust, platforms=_names(args.platforms),
+                         certificate=Path(args.certificate) if args.certificate else None,
+                         progress=None if args.json else lambda m: print(m, file=sys.stderr))
+    except ExportError as exc:
+        raise C.ConfigError(str(exc).replace("trust must", "--trust must").replace("format must", "--format must")
+                            .replace("threshold must", "--threshold must").replace("platforms must", "--platforms must")) from None
+    if args.json:
+        print(res.to_json(), end="")
+        return 0
+    cert = res.manifest["certificate"]
+    print(res.to_markdown())
+    print(f"{res.out}: {len(res.manifest['files'])} files; certificate: "
+          + (f"delta {cert['delta']:.4g} at epsilon {cert['epsilon']:g}, beta {cert['beta']:g}" if cert else "none"))
+    return 0
+
+
+def _names(text: str) -> tuple[str, ...]:
+    return tuple(t.strip() for t in text.split(",") if t.strip())
+
+
+def cmd_report(args) -> int:
+    from madr.files import atomic_write_text
+    from madr.report import build_report
+    from madr.training import config as C
+
+    run = Path(args.run)
+    if not run.is_dir():
+        raise C.ConfigError(f"madr report takes a run directory, got {run}")
+    out = Path(args.out) if args.out else run / "report.html"
+    args.out = str(out)  # what this command writes (commands.jsonl)
+    if out.exists() and not args.force:
+        raise C.ConfigError(f"--out {out} exists: pass --force to replace it, or choose another --out")
+    trained = _load_run(args)
+    grid = _load_grid(args.grid, args) if args.grid else None
+    if grid is not None:
+        from madr.evaluate.brt import check_grid_matches
+
+        try:
+            check_grid_matches(trained.system, grid, trained.config.objective)
+        except ValueError as exc:
+            raise C.ConfigError(f"--grid: {exc}") from None
+    page = build_report(run, trained, grid, warn=lambda m: print(f"madr: warning: {m}", file=sys.stderr))
+    atomic_write_text(out, page)
+    print(out)
     return 0
 
 
@@ -801,6 +872,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--objective", choices=("avoid", "follow"))
     t.add_argument("--set", action="append", metavar="FIELD=VALUE", help="override a config field, e.g. train.lr=1e-4")
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its newest checkpoint")
+    t.add_argument("--tensorboard", action="store_true", help="also write TensorBoard scalars to OUT/tensorboard "
+                   "(pip install 'madr[tensorboard]'); a resumed run that has them goes on writing them")
     t.add_argument("--no-progress", action="store_true")
     t.add_argument("--quiet", action="store_true")
     t.add_argument("--coordinator", metavar="HOST:PORT", help="jax.distributed coordinator (process 0's address); "
@@ -895,6 +968,32 @@ def build_parser() -> argparse.ArgumentParser:
     vf.add_argument("--json", action="store_true")
     vf.add_argument("--no-progress", action="store_true")
     vf.set_defaults(func=cmd_verify)
+
+    ex = sub.add_parser("export", help="the value, its gradient, u*, d* and the safety filter as jax.export and "
+                        "ONNX artefacts with a manifest (madr.deploy.load reads them)")
+    ex.add_argument("run", help="run directory or checkpoint file (a finished vanilla, mpc or madr run)")
+    ex.add_argument("--out", required=True, help="new (or empty) directory for the artefacts and manifest.json")
+    ex.add_argument("--format", default="jax,onnx", help="jax, onnx or both (default jax,onnx)")
+    ex.add_argument("--threshold", type=float, default=0.0, help="the filter acts where V <= threshold")
+    ex.add_argument("--lookahead", type=float, default=0.0, help="the filter also requires V > threshold after "
+                    "holding the nominal input this many seconds against d* (default 0)")
+    ex.add_argument("--trust", default="box", help="box (default: outside the sampling box the filter plays u*) "
+                    "or everywhere")
+    ex.add_argument("--certificate", help="a verify.json of this checkpoint to include (default: RUN/verify/verify.json "
+                    "if it certifies this checkpoint)")
+    ex.add_argument("--platforms", default="cpu", help="jax.export lowering platforms, e.g. cpu,cuda (default cpu)")
+    _system_argument(ex)
+    ex.add_argument("--json", action="store_true")
+    ex.set_defaults(func=cmd_export)
+
+    rp = sub.add_parser("report", help="one self-contained HTML page about a run: config, curves, BRT against a "
+                        "grid, certificates, refinement, filters, safety, matchups, exports, and the commands")
+    rp.add_argument("run", help="run directory")
+    _grid_arguments(rp, help="a `madr grid` .npz: add the BRT panels and metrics against it")
+    rp.add_argument("--out", help="the HTML file (default: RUN/report.html)")
+    rp.add_argument("--force", action="store_true", help="replace an existing --out")
+    _system_argument(rp)
+    rp.set_defaults(func=cmd_report)
 
     rf = sub.add_parser("refine", help="counterexample-guided refinement of a value against a certificate's "
                         "closed loop")
@@ -1031,10 +1130,42 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGINT, _on_signal)
         signal.signal(signal.SIGTERM, _on_signal)
     try:
-        return _dispatch(build_parser().parse_args(argv))
+        args = build_parser().parse_args(argv)
+        code = _dispatch(args)
+        _record(args, sys.argv[1:] if argv is None else list(argv), code)
+        return code
     except KeyboardInterrupt:  # called from Python (tests, notebooks): one line, the process is its owner's
         print("madr: error: interrupted", file=sys.stderr)
         return 130
+
+
+def _record(args, argv: list[str], code: int) -> None:
+    """Append the command to the ``commands.jsonl`` of the run directory it wrote into (train and refine: their
+    run; the others: when their output lies inside the run they read), when it ran (exit 0, or 1: a result
+    that says no). A command whose output went elsewhere leaves the run it read untouched."""
+    from madr.training.run import is_run_dir
+
+    parallel = sys.modules.get("madr.parallel")
+    if code not in (0, 1) or not getattr(args, "record", True) or (
+            parallel is not None and not parallel.is_main_process()):
+        return
+    out = getattr(args, "out", None)
+    if args.command in ("train", "refine"):
+        run = out
+    elif args.command == "evaluate" and getattr(args, "what", None) == "safety":
+        run = args.run  # safety.json and cost_error.png go beside the checkpoints
+    else:
+        run = getattr(args, "run", None)
+        if not run or not out or not Path(out).resolve().is_relative_to(Path(run).resolve()):
+            return
+    if not run or not Path(run).is_dir() or not is_run_dir(Path(run)):
+        return
+    try:
+        from madr.report import record_command
+
+        record_command(Path(run), argv, code)
+    except OSError:
+        pass
 
 
 def _dispatch(args) -> int:

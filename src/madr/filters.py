@@ -119,31 +119,48 @@ def _domain_note(domain) -> str:
     return "" if domain is None else "; u* outside the value's domain"
 
 
-def least_restrictive(system: System, value: Callable, nominal: Callable, threshold: float = 0.0,
-                      tau: float | None = None, lookahead: float = 0.0,
-                      domain: Callable | None = None, fallback: Callable | None = None,
-                      fallback_name: str = "u*") -> SafetyFilter:
-    """Nominal input where ``V(x, tau) > threshold`` (and, if ``lookahead`` > 0 s, where V stays above it after
-    holding the nominal input that long against ``d*(x)``) and ``domain(x)`` holds; elsewhere the value's
-    optimal input u*, or ``fallback(xs, t)`` (a policy, e.g. the value's lookahead or online MPC) if given."""
+def least_restrictive_rule(system: System, value: Callable, threshold: float = 0.0, lookahead: float = 0.0,
+                           domain: Callable | None = None) -> Callable:
+    """The least-restrictive filter's decision for one state, a pure function
+    ``rule(x, u_nominal, tau, u_fallback=None) -> (u, intervened)``: ``u_nominal`` clipped to the control set
+    where ``V(x, tau) > threshold`` (with ``lookahead`` > 0 s also after holding it that long against ``d*(x)``)
+    and ``domain(x)`` holds; elsewhere ``u_fallback`` if given, else the value's optimal input
+    ``u* = argmax_u grad V . g u``. ``madr export`` serialises this function, so the deployed filter is this one."""
     if not lookahead >= 0:
         raise ValueError(f"lookahead must be >= 0 (seconds), got {lookahead}")
-    tau = float(system.horizon if tau is None else tau)
     vg = jax.value_and_grad(value)
 
-    def one(x, u_nom, u_fb):
+    def rule(x, u_nominal, tau, u_fallback=None):
+        u_nom = _clip_nominal(system, u_nominal)
         tt = jnp.asarray(tau, x.dtype)
         v, p = vg(x, tt)
         keep = (v > threshold) & _trusted(domain, x)
         if lookahead > 0:
             ahead = integrate(system, x, u_nom, system.optimal_disturbance(x, p), lookahead)
             keep = keep & (value(ahead, tt) > threshold)
-        safe = system.optimal_control(x, p) if fallback is None else u_fb
+        safe = system.optimal_control(x, p) if u_fallback is None else u_fallback
         return jnp.where(keep, u_nom, safe), ~keep
 
+    return rule
+
+
+def least_restrictive(system: System, value: Callable, nominal: Callable, threshold: float = 0.0,
+                      tau: float | None = None, lookahead: float = 0.0,
+                      domain: Callable | None = None, fallback: Callable | None = None,
+                      fallback_name: str = "u*") -> SafetyFilter:
+    """Nominal input where ``V(x, tau) > threshold`` (and, if ``lookahead`` > 0 s, where V stays above it after
+    holding the nominal input that long against ``d*(x)``) and ``domain(x)`` holds; elsewhere the value's
+    optimal input u*, or ``fallback(xs, t)`` (a policy, e.g. the value's lookahead or online MPC) if given.
+    The per-state decision is ``least_restrictive_rule``."""
+    rule = least_restrictive_rule(system, value, threshold, lookahead, domain)
+    tau = float(system.horizon if tau is None else tau)
+
     def decide(xs, t):
-        u_nom = _clip_nominal(system, nominal(xs, t))
-        return jax.vmap(one)(xs, u_nom, u_nom if fallback is None else fallback(xs, t))
+        u_nom = nominal(xs, t)
+        taus = jnp.full(xs.shape[0], tau, xs.dtype)
+        if fallback is None:
+            return jax.vmap(rule)(xs, u_nom, taus)
+        return jax.vmap(rule)(xs, u_nom, taus, fallback(xs, t))
 
     ahead = f", {lookahead:g} s ahead" if lookahead > 0 else ""
     note = _domain_note(domain).replace("u*", fallback_name) if fallback is not None else _domain_note(domain)

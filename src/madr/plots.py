@@ -146,15 +146,11 @@ def plot_cost_error(errors: np.ndarray, path: Path, title: str) -> Path:
 
 def read_metrics(run_dir: Path) -> tuple[list[dict], list[dict]]:
     """A run's ``metrics.jsonl`` as (logged rows, events); lines cut short by a kill are skipped."""
-    import json
+    from madr.training.writers import read_records
 
     rows, events = [], []
-    for line in (Path(run_dir) / "metrics.jsonl").read_text(errors="replace").splitlines():
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
-            continue
-        if not isinstance(rec, dict) or not isinstance(rec.get("step"), (int, float)):
+    for rec in read_records(Path(run_dir) / "metrics.jsonl"):
+        if not isinstance(rec.get("step"), (int, float)):
             continue  # not a metrics record (edited by hand)
         (events if "event" in rec else rows).append(rec)
     return rows, events

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from madr.game_identity import game_difference  # noqa: F401  (re-exported)
 from madr.systems.base import System
 
 _PROBES = 4
@@ -51,24 +52,3 @@ def fingerprint(system: System) -> dict:
         "disturbance_set": _set_summary(system.disturbance_set),
         "probe": np.asarray(probe, float).round(7).tolist(),
     }
-
-
-def game_difference(a: dict | None, b: dict | None, what=("run", "grid")) -> str | None:
-    """How fingerprints ``a`` and ``b`` differ, in one line; ``None`` if they describe the same game.
-
-    A missing fingerprint (files written before madr recorded them) compares equal.
-    """
-    if not a or not b:
-        return None
-    wa, wb = what
-    for key in ("state_dim", "control_dim", "disturbance_dim"):
-        if a.get(key) != b.get(key):
-            return f"{key}: {wa} has {a.get(key)}, {wb} has {b.get(key)}"
-    for key in ("control_set", "disturbance_set"):
-        if a.get(key) != b.get(key):
-            return f"{key}: {wa} has {a.get(key)}, {wb} has {b.get(key)}"
-    pa, pb = np.asarray(a["probe"]), np.asarray(b["probe"])
-    if pa.shape != pb.shape or not np.allclose(pa, pb, rtol=1e-4, atol=1e-5):
-        return (f"dynamics or failure set differ ({wa}: {a.get('class')} {a.get('name')}, {wb}: {b.get('class')} "
-                f"{b.get('name')}; l, f, g, w disagree at the probe states)")
-    return None

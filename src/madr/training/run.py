@@ -37,6 +37,7 @@ from madr.training.checkpoint import (
 from madr.files import atomic_write_text, json_text
 from madr.training.config import ConfigError, RunConfig, check_model_for_system, config_from_dict, save_config
 from madr.training.method import OutOfMemory, RunDirError, TrainingDiverged, method_class
+from madr.training.writers import TENSORBOARD_DIR, open_writers, require_tensorboard
 
 
 @dataclass
@@ -255,16 +256,23 @@ def _is_out_of_memory(exc: BaseException) -> bool:
 
 
 def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: bool = True,
-          system: System | None = None) -> TrainResult:
+          system: System | None = None, tensorboard: bool | None = None) -> TrainResult:
     """Train (or resume) ``cfg`` in ``out_dir`` with the method ``cfg.method``; returns the final checkpoint.
 
     ``system``: a ``System`` object to train instead of building ``cfg.system``
     (see ``system_for_run`` for what the run directory records). Before anything is
     written: the directory rules (``check_run_dir``), the same game on resume, and the
     method's memory estimate against the machine's free memory. A fresh run that fails
-    for lack of memory before its first checkpoint leaves nothing behind.
+    for lack of memory before its first checkpoint leaves nothing behind. ``tensorboard``:
+    also write TensorBoard scalars to ``out/tensorboard`` (``madr.training.writers``); None
+    keeps what the run did (a resumed run with that directory goes on writing it).
     """
     out = Path(out_dir)
+    if tensorboard:
+        try:
+            require_tensorboard()
+        except ImportError as exc:
+            raise ConfigError(f"config error: {exc}") from None
     cfg, system = system_for_run(cfg, system)
     check_model_for_system(cfg, system)
     if not par.is_main_process():  # several processes: process 0 owns the directory, the others only read
@@ -290,7 +298,9 @@ def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: b
     lock = RunLock(out).acquire()
     try:
         remove_stale_temporaries(out)
-        return _run(method, cfg, system, out, resume, progress, saved, latest)
+        if tensorboard is None:
+            tensorboard = resume and (out / TENSORBOARD_DIR).is_dir()
+        return _run(method, cfg, system, out, resume, progress, saved, latest, tensorboard=tensorboard)
     except Exception as exc:
         if not _is_out_of_memory(exc):
             raise
@@ -319,7 +329,8 @@ def _follower(cfg, system, out, resume, progress) -> TrainResult:
 WINDOW = "loop.window."
 
 
-def _run(method, cfg, system, out, resume, progress, saved, latest, write: bool = True) -> TrainResult:
+def _run(method, cfg, system, out, resume, progress, saved, latest, write: bool = True,
+         tensorboard: bool = False) -> TrainResult:
     start, prior_wall = 0, 0.0
     window: dict[str, list[float]] = {}
     if saved is not None:
@@ -340,15 +351,15 @@ def _run(method, cfg, system, out, resume, progress, saved, latest, write: bool 
     loss = float(saved["meta"].get("loss", float("nan"))) if saved is not None else float("nan")
     m: dict = {}
     try:
-        with open(metrics_path, "a") as metrics:
+        with open_writers(out, metrics_path, tensorboard and write) as metrics:
             for k in range(start, method.total):
                 for event in method.before(k, bar):
-                    metrics.write(json.dumps(event) + "\n")
+                    metrics.write(event)
                 m = method.step(k)
                 done = k + 1
                 problem = method.divergence(m, done)
                 if problem:
-                    metrics.write(json.dumps({"step": done, "event": "diverged", "loss": str(m.get("loss"))}) + "\n")
+                    metrics.write({"step": done, "event": "diverged", "loss": str(m.get("loss"))})
                     where = last_ckpt.name if last_ckpt else "none written yet"
                     raise TrainingDiverged(f"{problem}; stopped without saving. Last good checkpoint: {where}. "
                                            f"{method.hint()}".rstrip())
@@ -356,13 +367,13 @@ def _run(method, cfg, system, out, resume, progress, saved, latest, write: bool 
                 for key, v in m.items():
                     window.setdefault(key, []).append(v)
                 for event in method.after(done):
-                    metrics.write(json.dumps(event) + "\n")
+                    metrics.write(event)
                 bar.update(1)
                 bar.set_postfix(method.postfix(m), refresh=False)
                 wall = prior_wall + time.perf_counter() - t0
                 if done % method.log_every == 0 or done == method.total:
                     rec = {"step": done, **method.record(done, window, m), "wall_s": round(wall, 3)}
-                    metrics.write(json.dumps(rec) + "\n")
+                    metrics.write(rec)
                     metrics.flush()
                     window = {}
                 if done % method.checkpoint_every == 0 or done == method.total:
