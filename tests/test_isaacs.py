@@ -317,3 +317,27 @@ def test_environment_transitions_are_the_systems_rk4_steps():
         cont = l[s * E:(s + 1) * E] > 0
         np.testing.assert_array_equal(x[(s + 1) * E:(s + 2) * E][cont], x2[s * E:(s + 1) * E][cont])
         assert not np.any(np.all(x[(s + 1) * E:(s + 2) * E][~cont] == x2[s * E:(s + 1) * E][~cont], axis=1))
+
+
+def test_export_of_an_isaacs_run_names_what_is_undefined(tiny_run, tmp_path, capsys):
+    from madr.cli import main
+
+    out, _ = tiny_run
+    assert main(["export", str(out), "--out", str(tmp_path / "exp")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no value function V(x, tau)" in err and "critic is Q(x, u, d)" in err
+    assert "u*, d*" in err and not (tmp_path / "exp").exists()
+
+
+def test_exploitability_of_the_isaacs_actors(tiny_run, tmp_path, capsys):
+    """ISAACS's frozen actors (no value gradient) are searched against like a value's players; the prediction
+    is the critic's safety value."""
+    from madr.cli import main
+
+    out, _ = tiny_run
+    assert main(["evaluate", "exploitability", str(out), "--n", "8", "--mpc-samples", "8", "--mpc-iterations", "2",
+                 "--dt", "0.1", "--side", "control", "--out", str(tmp_path / "ex"), "--json"]) == 0
+    rec = json.loads(capsys.readouterr().out)
+    assert rec["method"] == "isaacs" and "actors" in rec["players"]
+    (r,) = rec["results"]
+    assert r["side"] == "control" and r["n"] == 8 and math.isfinite(r["mean_gap"])

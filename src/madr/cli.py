@@ -718,6 +718,44 @@ def cmd_refine(args) -> int:
     return 0
 
 
+def cmd_evaluate_exploitability(args) -> int:
+    from madr.evaluate import exploitability as Ex
+    from madr.training import config as C
+
+    _check_count("--n", args.n)
+    _check_seconds("--dt", args.dt)
+    _check_seed(args.seed)
+    _check_count("--mpc-samples", args.mpc_samples)
+    _check_count("--mpc-iterations", args.mpc_iterations)
+    sides = Ex.SIDES if args.side == "both" else (args.side,)
+    if args.side not in (*Ex.SIDES, "both"):
+        raise C.ConfigError(f"--side must be control, disturbance or both, got {args.side!r}")
+    trained = _load_run(args)
+    try:
+        players = Ex.run_players(trained)
+        x0 = Ex.starts(trained.system, players, args.n, args.starts, args.band, args.seed, args.tau)
+        results = [Ex.exploitability(trained.system, players, side, x0, args.tau, args.dt, args.mpc_samples,
+                                     args.mpc_iterations, args.tolerance, args.seed) for side in sides]
+    except (ValueError, RuntimeError) as exc:
+        raise C.ConfigError(str(exc).replace("starts must", "--starts must").replace("tau must", "--tau must")) from None
+    out = Path(args.out) if args.out else Path(args.run if Path(args.run).is_dir() else Path(args.run).parent) / "exploitability"
+    args.out = str(out)  # what this command writes (commands.jsonl)
+    record = {"system": trained.config.system, "method": trained.config.method, "seed": int(trained.config.train.seed),
+              "players": players.description, "starts": args.starts, "band": args.band if args.starts == "band" else None,
+              "search": f"sampling-based MPC, {args.mpc_samples} samples x {args.mpc_iterations} iterations, warm "
+                        f"started from the frozen player's counterpart and constant extreme inputs",
+              "results": [r.summary() for r in results]}
+    write_json(out / "exploitability.json", record)
+    if args.json:
+        print(json_text(record), end="")
+        return 0
+    print(f"{trained.system.name} ({trained.config.method}): {players.description}; {args.n} {args.starts} starts; "
+          f"a lower bound on exploitability (the search finds a response, not always the best)")
+    print(Ex.table_markdown(results))
+    print(f"details {out / 'exploitability.json'}")
+    return 0
+
+
 def cmd_evaluate_filter(args) -> int:
     from madr.evaluate import filtering as Fe
     from madr.plots import plot_filter_games
@@ -917,6 +955,24 @@ def build_parser() -> argparse.ArgumentParser:
     es.add_argument("--json", action="store_true")
     _system_argument(es)
     es.set_defaults(func=cmd_evaluate_safety)
+
+    ee = esub.add_parser("exploitability", help="how much a searched best response beats what a run's own players "
+                         "predict (MPC over the whole game against the frozen player)")
+    ee.add_argument("run", help="run directory or checkpoint file")
+    ee.add_argument("--side", default="both", help="control (freeze player I, search d), disturbance, or both")
+    ee.add_argument("--n", type=int, default=100, help="start states")
+    ee.add_argument("--starts", default="uniform", help="uniform (the sampling box) or band (|V(x, tau)| <= --band)")
+    ee.add_argument("--band", type=float, default=0.5)
+    ee.add_argument("--tau", type=float, help="game length, seconds (default: the horizon)")
+    ee.add_argument("--dt", type=float, default=0.05, help="input hold and step, seconds (tau must be a multiple)")
+    ee.add_argument("--mpc-samples", type=int, default=100, help="sampled sequences per iteration")
+    ee.add_argument("--mpc-iterations", type=int, default=10)
+    ee.add_argument("--tolerance", type=float, help="a start is beaten when its gap exceeds this (default: dt)")
+    ee.add_argument("--seed", type=int, default=0)
+    ee.add_argument("--out", help="folder for exploitability.json (default: RUN/exploitability)")
+    _system_argument(ee)
+    ee.add_argument("--json", action="store_true")
+    ee.set_defaults(func=cmd_evaluate_exploitability)
 
     ef = esub.add_parser("filter", help="a nominal task controller with and without safety filters vs adversaries")
     ef.add_argument("run", help="run directory or checkpoint file (a learned value)")

@@ -65,6 +65,9 @@ class MPC:
 
     ``value(params, x, tau)`` is the current value (a ``ValueModel.value``, or
     any function of that signature, e.g. a closed-form value in tests).
+    ``opponent(x, tau) -> input`` (one state), if given, plays the non-optimising
+    player instead of the value's gradient policy (e.g. a frozen actor whose
+    exploitability is measured).
     """
 
     system: System
@@ -81,6 +84,7 @@ class MPC:
     std_decay: float = 0.7
     opponent_time: str = "curriculum"
     trajectory_labels: bool = True
+    opponent: Callable | None = None
 
     def __post_init__(self):
         checks = [
@@ -109,6 +113,9 @@ class MPC:
         return a > b if self.perspective == "control" else a < b
 
     def _inputs(self, params, x, a, tau_opp):
+        if self.opponent is not None:
+            o = self.opponent(x, tau_opp)
+            return (a, o) if self.perspective == "control" else (o, a)
         p = jax.grad(self.value, argnums=1)(params, x, tau_opp)
         if self.perspective == "control":
             return a, self.system.optimal_disturbance(x, p)
@@ -153,12 +160,14 @@ class MPC:
         return J, Labels(xs_all, taus, suffix, valid)
 
     # ----- Algorithm 1 -----------------------------------------------------
-    def solve(self, params, key, x0s, tau0s, tau_opp, noise_rows: int | None = None):
+    def solve(self, params, key, x0s, tau0s, tau_opp, noise_rows: int | None = None, init=None):
         """Best sequences and their J for a batch of start states: (M, H, m), (M,).
 
         ``noise_rows`` (default M): draw the sampling noise for the first ``noise_rows``
         starts only and give the rest zeros, so rows padded on for an even split across
-        devices leave the real rows' noise, hence their labels, unchanged.
+        devices leave the real rows' noise, hence their labels, unchanged. ``init`` (M, H, m):
+        the first nominal and incumbent sequences (default: the input set's centre), e.g. a
+        warm start the search must then beat.
         """
         M = x0s.shape[0]
         rows = M if noise_rows is None else noise_rows
@@ -195,9 +204,9 @@ class MPC:
                 mu = jax.vmap(own.clip)(jnp.einsum("mn,mnhk->mhk", w, cand).reshape(-1, m)).reshape(M, H, m)
             return (mu, best_seq, best_J, sigma * self.std_decay), None
 
-        mu0 = jnp.broadcast_to(centre, (M, H, m))
-        init = (mu0, mu0, jnp.full((M,), worst, x0s.dtype), spread)
-        (mu, best_seq, best_J, _), _ = jax.lax.scan(iteration, init, jax.random.split(key, self.iterations))
+        mu0 = jnp.broadcast_to(centre, (M, H, m)) if init is None else jax.vmap(jax.vmap(own.clip))(init)
+        carry0 = (mu0, mu0, jnp.full((M,), worst, x0s.dtype), spread)
+        (mu, best_seq, best_J, _), _ = jax.lax.scan(iteration, carry0, jax.random.split(key, self.iterations))
         return best_seq, best_J
 
     @cached_property

@@ -130,6 +130,19 @@ def grid_value(system: System, grid: GridSolution, tau_index: int = -1, walls: b
     return value
 
 
+def grid_time_value(system: System, grid: GridSolution) -> Callable:
+    """``value(x, tau)`` of one state at any time-to-go within the grid's stored times: the (lifted)
+    multilinear grid value, linear in tau between stored times (clipped to the first and last)."""
+    taus = jnp.asarray(grid.taus, jnp.float32)
+    per_time = [grid_value(system, grid, k) for k in range(len(grid.taus))]
+
+    def value(x, tau):
+        vs = jnp.stack([v(x) for v in per_time])
+        return jnp.interp(tau, taus, vs)
+
+    return value
+
+
 def grid_lookahead_player(system: System, grid: GridSolution, side: str, hold: float = LOOKAHEAD_HOLD,
                           tau_index: int = -1, walls: bool = False, levels: int = 3):
     """``lookahead_policy`` on ``grid_value`` (a stored time-to-go, stationary)."""

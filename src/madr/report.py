@@ -105,19 +105,12 @@ def _facts(run_dir: Path, trained) -> str:
 
 
 def _commands(run_dir: Path) -> str:
-    path = run_dir / COMMANDS
-    rows = []
-    if path.is_file():
-        for line in path.read_text(errors="replace").splitlines():
-            try:
-                rec = json.loads(line)
-            except json.JSONDecodeError:
-                continue
-            if isinstance(rec, dict):
-                rows.append([rec.get("time", ""), rec.get("command", ""), rec.get("exit_code", "")])
+    from madr.training.writers import read_records
+
+    rows = [[r.get("time", ""), r.get("command", ""), r.get("exit_code", "")] for r in read_records(run_dir / COMMANDS)]
     body = (_table(rows, ["time", "command", "exit code"]) if rows else
-            "<p class=muted>No commands recorded (the run was made from Python, or by a madr before 0.1.0's "
-            "commands.jsonl).</p>")
+            "<p class=muted>No commands recorded: the run was made from Python, or by a madr that did not yet keep "
+            "commands.jsonl.</p>")
     return "<h2 id=commands>Commands</h2>" + body
 
 
@@ -129,6 +122,10 @@ def _config(run_dir: Path) -> str:
 def _training(run_dir: Path, tmp: Path, warn) -> str:
     from madr.plots import plot_training
 
+    refined = _read_json(run_dir / "refine.json")
+    if isinstance(refined, dict) and refined.get("source"):
+        return (f"<h2 id=training>Training</h2><p class=muted>A refinement of {_e(refined['source'])}: its rounds "
+                f"are under Refinement; the training curves are the source run's (madr report on it).</p>")
     try:
         png = plot_training(run_dir, tmp / "training.png")
     except (OSError, ValueError, KeyError) as exc:
