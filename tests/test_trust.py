@@ -286,7 +286,11 @@ def test_a_kill_while_trimming_metrics_loses_no_line(tmp_path):
         proc.kill()
         proc.wait()
         assert path.read_text().splitlines() == lines
-    assert not list(tmp_path.glob(".*.tmp"))
+    # A SIGKILL that lands inside a write leaves its temporary (no handler runs); the next run removes it.
+    from madr.training.checkpoint import remove_stale_temporaries
+
+    left = set(tmp_path.glob(".*.tmp"))
+    assert set(remove_stale_temporaries(tmp_path)) == left and not list(tmp_path.glob(".*.tmp"))
     trim_metrics(path, 10)  # and the trim itself keeps steps < 10 plus the record at 10
     assert [json.loads(l)["step"] for l in path.read_text().splitlines()] == list(range(1, 11))
 

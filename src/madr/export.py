@@ -189,6 +189,15 @@ def _set_spec(s) -> dict:
     return out
 
 
+def _version(package: str) -> str | None:
+    from importlib import metadata
+
+    try:
+        return f"{package} {metadata.version(package)}"
+    except metadata.PackageNotFoundError:
+        return None
+
+
 def _sha256(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as fh:
@@ -250,7 +259,8 @@ def manifest(trained, run_dir, specs: dict, files: dict, threshold, lookahead, t
                             + (" and x is in the sampling box" if trust == "box" else "") + "; else u*")},
         "certificate": certificate,
         "conventions": CONVENTIONS,
-        "jax_platforms": list(platforms),
+        "jax_platforms": list(platforms), "jax_version": jax.__version__,
+        "onnx_producer": _version("jax2onnx"),
         "functions": {name: {"inputs": [{"name": a, "shape": list(sh), "dtype": "float32"} for a, sh in ins],
                              "outputs": [{"name": a, "shape": list(sh),
                                           "dtype": "bool" if a == "intervened" else "float32"} for a, sh in outs],
