@@ -235,6 +235,11 @@ def cmd_grid(args) -> int:
     return 0
 
 
+def _run_dir(run) -> Path:
+    """The run directory of RUN (a directory, or a checkpoint file in one)."""
+    return Path(run) if Path(run).is_dir() else Path(run).parent
+
+
 def _load_run(args, path=None):
     """The run at ``path`` (default ``args.run``), its system built from a name or from the ``--system`` the
     user typed (``load_value``: nothing the run records is imported)."""
@@ -315,7 +320,7 @@ def cmd_evaluate_safety(args) -> int:
     except ValueError as exc:
         raise C.ConfigError(str(exc)) from None
     errors = m.pop("_errors")
-    run_dir = Path(args.run) if Path(args.run).is_dir() else Path(args.run).parent
+    run_dir = _run_dir(args.run)
     png = _figure(plot_cost_error, errors, run_dir / "cost_error.png",
                   f"{trained.system.name}: safe rate {100 * m['safe_rate']:.1f}% of {m['n']:,}")
     m["histogram"] = None if png is None else str(png)
@@ -610,7 +615,7 @@ def cmd_verify(args) -> int:
             m["truth"] = whole_box(trained, grid, tau, m["delta"], n=args.truth_samples, seed=args.seed)
         except ValueError as exc:
             raise C.ConfigError(f"--grid: {exc}") from None
-    out = Path(args.out) if args.out else (Path(args.run) if Path(args.run).is_dir() else Path(args.run).parent) / "verify"
+    out = Path(args.out) if args.out else _run_dir(args.run) / "verify"
     args.out = str(out)  # what this command writes (commands.jsonl)
     out.mkdir(parents=True, exist_ok=True)
     m["guarantee"] = _guarantee_text(m)
@@ -738,7 +743,7 @@ def cmd_evaluate_exploitability(args) -> int:
                                      args.mpc_iterations, args.tolerance, args.seed) for side in sides]
     except (ValueError, RuntimeError) as exc:
         raise C.ConfigError(str(exc).replace("starts must", "--starts must").replace("tau must", "--tau must")) from None
-    out = Path(args.out) if args.out else Path(args.run if Path(args.run).is_dir() else Path(args.run).parent) / "exploitability"
+    out = Path(args.out) if args.out else _run_dir(args.run) / "exploitability"
     args.out = str(out)  # what this command writes (commands.jsonl)
     record = {"system": trained.config.system, "method": trained.config.method, "seed": int(trained.config.train.seed),
               "players": players.description, "starts": args.starts, "band": args.band if args.starts == "band" else None,
