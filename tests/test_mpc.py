@@ -175,3 +175,37 @@ def test_mpc_method_uses_the_control_perspective_only(tmp_path):
     ck = read_checkpoint(list_checkpoints(tmp_path / "m")[-1][1])
     assert any(k.startswith("control.") for k in ck["extra"])
     assert not any(k.startswith("disturbance.") for k in ck["extra"])
+
+
+def test_an_mpc_schedule_left_out_is_sized_from_the_run_and_labelling_shows_progress(tmp_path, capsys):
+    """A config with no mpc: section (the tutorial's) gets the presets' proportions, not the paper's 20,000
+    starts at step 1,000: a 60-step madr run labels 16 starts per perspective from step 5 and finishes in
+    seconds; the progress bar names the labels as they come; --steps re-sizes them; a field set by hand and
+    the presets' own numbers are kept."""
+    import time
+
+    import yaml
+
+    from madr.cli import main
+    from madr.training.config import load_preset, run_config
+
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(yaml.safe_dump({"model": {"width": 16, "depth": 2, "omega0": 10.0},
+                                   "train": {"steps": 60, "batch_size": 128, "curriculum_steps": 40,
+                                             "checkpoint_every": 60, "log_every": 20}}))
+    t0 = time.perf_counter()
+    assert main(["train", "integrator1d", "--method", "madr", "--config", str(cfg), "--out", str(tmp_path / "r")]) == 0
+    wall = time.perf_counter() - t0
+    err = capsys.readouterr().err
+    saved = yaml.safe_load((tmp_path / "r" / "config.yaml").read_text())["mpc"]
+    assert (saved["start_step"], saved["dataset_size"], saved["auto"]) == (5, 16, ["start_step", "dataset_size"])
+    events = [json.loads(l) for l in (tmp_path / "r" / "metrics.jsonl").read_text().splitlines() if '"event"' in l]
+    assert events and events[0]["step"] == 5 and all(e["labels"]["control"] > 0 for e in events)
+    assert "MPC control labels 16/16" in err and "MPC disturbance labels 16/16" in err
+    assert wall < 90, wall
+    longer = run_config("integrator1d", "madr", config_file=cfg, steps=600)
+    assert (longer.mpc.start_step, longer.mpc.dataset_size, longer.train.curriculum_steps) == (50, 40, 400)
+    hand = run_config("integrator1d", "madr", config_file=cfg, steps=600, overrides={"mpc.dataset_size": 7})
+    assert (hand.mpc.start_step, hand.mpc.dataset_size, hand.mpc.auto) == (50, 7, ["start_step"])
+    quick = load_preset("dubins6d", "quick")
+    assert (quick.mpc.start_step, quick.mpc.dataset_size, quick.mpc.auto) == (500, 400, [])

@@ -244,8 +244,9 @@ def uniform_starts(system, keys, n: int, tau_max: float, dt: float):
 
 
 def generate_dataset(mpc: MPC, params, key, n_starts: int, tau_max: float, tau_opp: float,
-                     chunk: int = 500, mesh=None, starts=None) -> dict[str, np.ndarray]:
-    """Labels from ``n_starts`` start states: ``starts = (x0, tau0)`` if given, else ``uniform_starts``.
+                     chunk: int = 500, mesh=None, starts=None, progress=None) -> dict[str, np.ndarray]:
+    """Labels from ``n_starts`` start states: ``starts = (x0, tau0)`` if given, else ``uniform_starts``;
+    ``progress(done)`` is called after each chunk with the number of start states labelled so far.
 
     Runs the compiled MPC on fixed-size chunks (the last padded); returns the
     valid labels as numpy arrays ``xs``, ``taus``, ``values``. With a ``mesh``
@@ -295,4 +296,6 @@ def generate_dataset(mpc: MPC, params, key, n_starts: int, tau_max: float, tau_o
         out["xs"].append(np.asarray(lab.xs)[valid])
         out["taus"].append(np.asarray(lab.taus)[valid])
         out["values"].append(np.asarray(lab.values)[valid])
+        if progress is not None:
+            progress(min(i + chunk, n_starts))
     return {k: np.concatenate(v) for k, v in out.items()}

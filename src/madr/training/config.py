@@ -32,6 +32,14 @@ LABEL_LOSSES = ("regression", "hinge")
 LR_DECAYS = ("none", "cosine", "linear")
 PDE_LOSSES = ("l1", "l2")
 SINE_IMPLS = ("auto", "poly", "builtin")
+MPC_AUTO = ("start_step", "dataset_size")
+
+
+def mpc_auto_values(steps: int) -> dict:
+    """MPC schedule sized from a run's length, as the shipped presets size it: the first dataset after a
+    twelfth of the steps (quick: 500 of 6,000), ``steps / 15`` start states a dataset, 16 to 20,000 (quick:
+    400). A config that leaves these out gets them, so a short run does not pay the paper's 20,000 starts."""
+    return {"start_step": steps // 12, "dataset_size": min(20_000, max(16, steps // 15))}
 
 
 class ConfigError(ValueError):
@@ -65,6 +73,20 @@ def parse_number(raw: str):
         return float(text)
     except ValueError:
         return raw
+
+
+def _int_or_auto(lo):
+    check_int = _int_at_least(lo)
+
+    def check(name, v):
+        if v is not None and check_int(name, v):
+            return f"{name} must be an integer >= {lo}, or left out (sized from train.steps), got {v!r}"
+    return check
+
+
+def _auto_fields(name, v):
+    if not isinstance(v, list) or any(f not in MPC_AUTO for f in v):
+        return f"{name} must be a list of fields sized from train.steps ({', '.join(MPC_AUTO)}), got {v!r}"
 
 
 def _positive_float(name, v):
@@ -165,10 +187,11 @@ class MPCConfig:
     std_decay: float = field(default=0.7, metadata={"check": _decay})
     opponent_time: str = field(default="curriculum", metadata={"check": _one_of(("curriculum", "remaining"))})
     trajectory_labels: bool = field(default=True, metadata={"check": _boolean})
-    dataset_size: int = field(default=20_000, metadata={"check": _int_at_least(1)})
+    # Left out (None): sized from train.steps like the presets (see mpc_auto_values), and named in ``auto``.
+    dataset_size: int | None = field(default=None, metadata={"check": _int_or_auto(1)})
     chunk: int = field(default=500, metadata={"check": _int_at_least(1)})
     refresh_tau: float = field(default=0.2, metadata={"check": _positive_float})
-    start_step: int = field(default=1000, metadata={"check": _int_at_least(0)})
+    start_step: int | None = field(default=None, metadata={"check": _int_or_auto(0)})
     finetune_refresh_every: int = field(default=0, metadata={"check": _int_at_least(0)})
     batch_size: int = field(default=8192, metadata={"check": _int_at_least(1)})
     loss: str = field(default="l1", metadata={"check": _one_of(PDE_LOSSES)})
@@ -184,6 +207,8 @@ class MPCConfig:
     # label is an upper bound on V (it best-responds to a fixed pursuer), a disturbance-perspective
     # label a lower bound, so only V > label (control) and V < label (disturbance) are penalised.
     label_loss: str = field(default="regression", metadata={"check": _one_of(LABEL_LOSSES)})
+    # The fields above that were left out and are sized from train.steps (re-sized when --steps changes it).
+    auto: list = field(default_factory=list, metadata={"check": _auto_fields})
 
 
 @dataclass
@@ -288,6 +313,10 @@ def _build(cls, data: Any, prefix: str):
 def config_from_dict(data: dict) -> RunConfig:
     """Validate a nested dict into a RunConfig (raises ConfigError with a one-line message)."""
     cfg = _build(RunConfig, data, "")
+    auto = [f for f in MPC_AUTO if getattr(cfg.mpc, f) is None or f in cfg.mpc.auto]
+    if auto:  # sized from train.steps (a field named in mpc.auto is re-sized: train.steps may have changed)
+        sized = mpc_auto_values(cfg.train.steps)
+        cfg = dataclasses.replace(cfg, mpc=dataclasses.replace(cfg.mpc, auto=auto, **{f: sized[f] for f in auto}))
     if not isinstance(cfg.system_params, dict):
         raise ConfigError("config error: system_params must be a mapping of constructor arguments")
     i = cfg.isaacs
@@ -452,6 +481,8 @@ def apply_overrides(cfg: RunConfig, overrides: dict[str, Any]) -> RunConfig:
                 raise ConfigError(f"config error: unknown field {dotted!r}")
             node = node[part]
         node[parts[-1]] = value
+        if parts[0] == "mpc" and parts[-1] in data["mpc"].get("auto", []):  # set by hand: no longer sized
+            data["mpc"]["auto"] = [f for f in data["mpc"]["auto"] if f != parts[-1]]
     return config_from_dict(data)
 
 
@@ -463,7 +494,8 @@ def save_config(cfg: RunConfig, path: Path) -> None:
 
 def steps_overrides(cfg: RunConfig, method: str, steps: int, overrides: dict | None = None) -> dict:
     """Overrides that set a run's length to ``steps`` (ISAACS: rounds), keeping the preset's curriculum shape:
-    tau_max reaches the horizon at the same fraction of the run (unless ``train.curriculum_steps`` is given)."""
+    tau_max reaches the horizon at the same fraction of the run (unless ``train.curriculum_steps`` is given).
+    MPC fields sized from train.steps (``mpc.auto``) are re-sized with it; a preset's own numbers are kept."""
     overrides = dict(overrides or {})
     if method == "isaacs":
         overrides["isaacs.rounds"] = steps

@@ -90,14 +90,17 @@ class MPCSupervisor:
     def active(self) -> bool:
         return bool(self.perspectives)
 
-    def generate(self, params, step: int, tau_c: float) -> dict:
-        """Fresh datasets from the current network; returns a summary for the metrics log."""
+    def generate(self, params, step: int, tau_c: float, progress=None) -> dict:
+        """Fresh datasets from the current network; returns a summary for the metrics log.
+        ``progress(perspective, done, total)`` follows the labelling, chunk by chunk."""
         t0 = time.perf_counter()
         data, counts = {}, {}
         for i, (p, mpc) in enumerate(self.mpcs.items()):
             key = jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(self.cfg.train.seed), 1_000_003), step * 8 + i)
-            d = generate_dataset(mpc, params, key, self.cfg.mpc.dataset_size, tau_c, tau_c, self.cfg.mpc.chunk,
-                                 mesh=self.mesh, starts=self.starts(params, key, tau_c))
+            n = self.cfg.mpc.dataset_size
+            d = generate_dataset(mpc, params, key, n, tau_c, tau_c, self.cfg.mpc.chunk, mesh=self.mesh,
+                                 starts=self.starts(params, key, tau_c),
+                                 progress=None if progress is None else lambda done, p=p, n=n: progress(p, done, n))
             data[p] = self._pad(d)
             counts[p] = int(d["values"].size)
         jax.block_until_ready(data)

@@ -234,8 +234,10 @@ class DeepReach(Method):
         sup = self.supervisor
         if k not in sup.schedule:
             return []
-        bar.set_description(f"train (MPC data at tau={sup.schedule[k]:.2f}s)")
-        event = sup.generate(self.params, k, sup.schedule[k])
+        tau = sup.schedule[k]
+        bar.set_description(f"train (MPC data at tau={tau:.2f}s)")
+        event = sup.generate(self.params, k, tau, progress=lambda p, done, n: bar.set_description(
+            f"train (MPC {p} labels {done}/{n} at tau={tau:.2f}s)"))
         self.datasets += 1
         bar.set_description("train")
         return [event]
