@@ -88,22 +88,10 @@ def _verify_record(args, run_dir: Path, grid: Path, refined: bool, wall_before: 
 
 def _store(rec: dict) -> None:
     """Add or replace ``rec`` in the results file (under a lock: several benchmark processes may share it)."""
-    import fcntl
+    from results_store import store
 
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    with open(RESULTS.with_suffix(".lock"), "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        _store_locked(rec)
-
-
-def _store_locked(rec: dict) -> None:
-    records = json.loads(RESULTS.read_text()) if RESULTS.exists() else []
-    records = [r for r in records if not all(r.get(k) == rec.get(k) for k in
-                                             ("system", "method", "refined", "refine_labels", "refine_policy", "seed",
-                                              "controller", "adversary", "epsilon", "beta"))] + [rec]
-    tmp = RESULTS.with_suffix(".tmp")
-    tmp.write_text(json.dumps(records, indent=2) + "\n")
-    tmp.replace(RESULTS)
+    store(RESULTS, rec, ("system", "method", "refined", "refine_labels", "refine_policy", "seed", "controller",
+                         "adversary", "epsilon", "beta"))
     print({k: rec[k] for k in KEYS}, flush=True)
 
 
