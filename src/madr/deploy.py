@@ -28,8 +28,13 @@ class DeployError(ValueError):
     """An export directory that cannot be used as asked; the message is one line."""
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+def file_sha256(path: Path) -> str:
+    """SHA-256 of a file's bytes, read in blocks (the manifest's checksum; ``madr export`` writes it)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def read_manifest(directory) -> dict:
@@ -153,7 +158,7 @@ def load(directory, runtime: str = "onnx", system=None, fingerprint: dict | None
         path = d / name
         if not path.is_file():
             raise DeployError(f"{d}: {name} is missing (the manifest lists it)")
-        if _sha256(path) != digest:
+        if file_sha256(path) != digest:
             raise DeployError(f"{d}: {name} does not match its SHA-256 in the manifest (changed after export)")
     if system is not None:
         from madr.systems import fingerprint as game_fingerprint

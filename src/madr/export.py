@@ -23,7 +23,6 @@ checkpoint, every file's SHA-256, and the conventions; ``madr.deploy.load`` read
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
@@ -37,7 +36,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from madr import __version__
+from madr.deploy import file_sha256
 from madr.files import _umask, atomic_write_text, json_text
+from madr.systems.provenance import _set_summary
 
 FORMAT = "madr-export"
 FORMAT_VERSION = 1
@@ -181,14 +182,6 @@ def _onnx_batch(single, inputs, outputs):
 
 
 # ----- the manifest -------------------------------------------------------------------------------
-def _set_spec(s) -> dict:
-    out = {"type": type(s).__name__}
-    for attr in ("lo", "hi", "center", "radius"):
-        if hasattr(s, attr):
-            out[attr] = np.asarray(getattr(s, attr), float).tolist()
-    return out
-
-
 def _version(package: str) -> str | None:
     from importlib import metadata
 
@@ -196,14 +189,6 @@ def _version(package: str) -> str | None:
         return f"{package} {metadata.version(package)}"
     except metadata.PackageNotFoundError:
         return None
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def certificate_for(trained, path: Path) -> dict:
@@ -245,8 +230,8 @@ def manifest(trained, run_dir, specs: dict, files: dict, threshold, lookahead, t
         "state": {"dim": s.state_dim, "names": list(s.state_names), "angle_dims": list(s.angle_dims),
                   "sampling_box": {"lo": np.asarray(s.sampling_box.lo, float).tolist(),
                                    "hi": np.asarray(s.sampling_box.hi, float).tolist()}},
-        "control": {"dim": s.control_dim, "set": _set_spec(s.control_set)},
-        "disturbance": {"dim": s.disturbance_dim, "set": _set_spec(s.disturbance_set)},
+        "control": {"dim": s.control_dim, "set": _set_summary(s.control_set)},
+        "disturbance": {"dim": s.disturbance_dim, "set": _set_summary(s.disturbance_set)},
         "horizon": float(s.horizon),
         "network": {"width": net.width, "depth": net.depth, "omega0": net.omega0,
                     "boundary_feature": trained.model.boundary_feature,
@@ -323,7 +308,7 @@ def export_run(trained, out, run_dir=None, formats=FORMATS, threshold: float = 0
                 ext = "jaxexport" if fmt == "jax" else "onnx"
                 files[name][fmt] = {kind: f"{name}.{kind}.{ext}" for kind in ("single", "batch")}
         man = manifest(trained, run_dir, specs, files, threshold, lookahead, trust, platforms, cert)
-        man["files"] = {p.name: _sha256(p) for p in sorted(tmp.iterdir())}
+        man["files"] = {p.name: file_sha256(p) for p in sorted(tmp.iterdir())}
         atomic_write_text(tmp / "manifest.json", json_text(man))
         os.chmod(tmp, 0o777 & ~_umask())
         if out.exists():
