@@ -34,7 +34,7 @@ def test_systems_lists_dimensions_and_horizons(capsys):
     ({"system": "dubins7d"}, "system must be one of"),
     ({"train": {"lr": "fast"}}, "train.lr must be a positive number"),
     ({"train": {"lr_decay": "step"}}, "train.lr_decay must be one of none, cosine, linear"),
-    ({"objective": "reach"}, "objective must be one of avoid, follow"),
+    ({"objective": "reach-around"}, "objective must be one of avoid, follow, reach, reach_avoid"),
     ({"system_params": {"sped": 1.0}}, "unknown field 'system_params.sped' for dubins6d (allowed: speed"),
     ({"learning_rate": 1}, "unknown field 'learning_rate'"),
 ])

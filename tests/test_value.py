@@ -179,5 +179,7 @@ def test_residual_signs_on_analytic_values(u_max, d_max):
 
 def test_residual_rejects_unknown_objective():
     system, xs, taus, avoid, _ = _analytic_case(0.5, 1.0)
-    with pytest.raises(ValueError, match="objective must be one of avoid, follow"):
+    with pytest.raises(ValueError, match="objective must be one of avoid, follow, reach, reach_avoid"):
+        _residual(system, "reach-around", avoid, xs, taus)
+    with pytest.raises(ValueError, match="needs a target"):  # integrator1d declares no target
         _residual(system, "reach", avoid, xs, taus)

@@ -21,6 +21,8 @@ import yaml
 
 from madr.files import atomic_write_text, json_text, write_json
 
+OBJECTIVE_NAMES = ("avoid", "follow", "reach", "reach_avoid")  # madr.objectives.OBJECTIVES (tested equal)
+
 
 def _parse_set(items: list[str]) -> dict:
     """``FIELD=VALUE`` items as YAML values, numbers as a user writes them (``1e-4`` is a number)."""
@@ -200,6 +202,12 @@ def cmd_grid(args) -> int:
     _check_seconds("--horizon", horizon)
     red = system.reduction(**options)
     target = red.system if red is not None else system
+    from madr.objectives import check_objective_for_system
+
+    try:
+        check_objective_for_system(args.objective, target)
+    except ValueError as exc:
+        raise C.ConfigError(f"--objective: {exc}") from None
     if target.state_dim > MAX_GRID_DIMS:
         raise C.ConfigError(f"grid solving supports at most {MAX_GRID_DIMS} state dims; {target.name} has "
                             f"{target.state_dim} (a system can declare an exact reduction())")
@@ -330,12 +338,20 @@ def cmd_evaluate_safety(args) -> int:
         return 0
     print(f"{trained.system.name} ({trained.config.method}), {m['n']:,} rollouts from V > 0, dt {m['dt']} s, "
           f"disturbance = {m['disturbance']}")
+    avoid = m["objective"] == "avoid"
     print("| metric | value |")
     print("|---|---:|")
-    print(f"| sampling box the value calls safe (V > 0) | {100 * m['claimed_safe_fraction']:.2f}% |")
-    print(f"| safe rate | {100 * m['safe_rate']:.2f}% |")
-    print(f"| non-finite rollouts (counted unsafe) | {m['nonfinite']:,} |")
-    print(f"| safety overestimated (min l < V) | {100 * m['overestimated']:.2f}% |")
+    print(f"| sampling box the value calls {'safe' if avoid else 'winnable'} (V > 0) | "
+          f"{100 * m['claimed_safe_fraction']:.2f}% |")
+    if avoid:
+        print(f"| safe rate | {100 * m['safe_rate']:.2f}% |")
+    else:
+        from madr.objectives import get_objective
+
+        print(f"| success rate ({m['objective']}: {get_objective(m['objective']).event}) | "
+              f"{100 * m['success_rate']:.2f}% |")
+    print(f"| non-finite rollouts (counted {'unsafe' if avoid else 'failed'}) | {m['nonfinite']:,} |")
+    print(f"| value overestimated ({'min l' if avoid else 'payoff'} < V) | {100 * m['overestimated']:.2f}% |")
     print(f"| cost error mean / median / 5th pct | {m['cost_error_mean']:+.3f} / {m['cost_error_median']:+.3f} / "
           f"{m['cost_error_p05']:+.3f} |")
     for name, description in m.get("subsets", {}).items():
@@ -506,10 +522,14 @@ def cmd_matchup(args) -> int:
 
 
 def _guarantee_text(m: dict) -> str:
+    if m.get("objective", "avoid") == "avoid":
+        fails = f"fails (l <= 0, or a non-finite state, at a step of {m['dt']:g} s within {m['tau']:g} s)"
+    else:
+        fails = (f"does not succeed ({m['objective']} success: {m['event']}, in steps of {m['dt']:g} s within "
+                 f"{m['tau']:g} s; a non-finite state is a failure)")
     return (f"guarantee: with confidence 1 - {m['beta']:g} (over the {m['n']:,} certifying samples), a state drawn "
             f"uniformly from the certified set {{x in the sampling box : V(x, {m['tau']:g}) >= {m['delta']:.4g}}} "
-            f"fails (l <= 0, or a non-finite state, at a step of {m['dt']:g} s within {m['tau']:g} s) with "
-            f"probability at most "
+            f"{fails} with probability at most "
             f"{m['epsilon_hat']:.3g}, in the closed loop '{m['policy']} (zero-order hold, RK4) vs "
             f"{m['adversary']}'. Not covered: other adversaries, other start "
             f"distributions, states outside the sampling box, times between steps."
@@ -590,7 +610,7 @@ def cmd_verify(args) -> int:
     try:
         m = Vf.certify(system, value_batch, u, d, epsilon=args.epsilon, beta=args.beta, n=args.n, n_cal=args.calibration,
                        tau=tau, dt=args.dt, chunk=chunk, attempts=args.attempts, seed=args.seed,
-                       progress=not args.no_progress)
+                       progress=not args.no_progress, objective=trained.config.objective)
     except ValueError as exc:
         raise C.ConfigError(str(exc)) from None
     m["adversary"] = described
@@ -912,7 +932,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--out", required=True, help="run directory (config.yaml, metrics.jsonl, checkpoint_*.npz)")
     t.add_argument("--steps", type=int, help="total steps (isaacs: rounds); the curriculum keeps its share of the run")
     t.add_argument("--seed", type=int)
-    t.add_argument("--objective", choices=("avoid", "follow"))
+    t.add_argument("--objective", choices=OBJECTIVE_NAMES)
     t.add_argument("--set", action="append", metavar="FIELD=VALUE", help="override a config field, e.g. train.lr=1e-4")
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its newest checkpoint")
     t.add_argument("--tensorboard", action="store_true", help="also write TensorBoard scalars to OUT/tensorboard "
@@ -929,7 +949,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("system")
     g.add_argument("--grid", type=int, default=101, help="points per state dimension")
     g.add_argument("--out", required=True, help="output .npz (axes, taus, values, settings)")
-    g.add_argument("--objective", default="avoid", choices=("avoid", "follow"))
+    g.add_argument("--objective", default="avoid", choices=OBJECTIVE_NAMES)
     g.add_argument("--times", type=int, default=11, help="stored times-to-go, evenly spaced from 0 to the horizon")
     g.add_argument("--horizon", type=float, help="seconds (default: the system's)")
     g.add_argument("--accuracy", default="very_high", choices=("low", "medium", "high", "very_high"))

@@ -25,4 +25,10 @@ def game_difference(a: dict | None, b: dict | None, what=("run", "grid")) -> str
     if pa.shape != pb.shape or not np.allclose(pa, pb, rtol=1e-4, atol=1e-5):
         return (f"dynamics or failure set differ ({wa}: {a.get('class')} {a.get('name')}, {wb}: {b.get('class')} "
                 f"{b.get('name')}; l, f, g, w disagree at the probe states)")
+    ta, tb = a.get("target_probe"), b.get("target_probe")
+    if (ta is None) != (tb is None):
+        return (f"target: {wa} {'has' if ta is not None else 'has no'} target g(x), {wb} "
+                f"{'has' if tb is not None else 'has no'} target")
+    if ta is not None and (np.shape(ta) != np.shape(tb) or not np.allclose(ta, tb, rtol=1e-4, atol=1e-5)):
+        return f"target sets differ ({wa}: {a.get('name')}, {wb}: {b.get('name')}; g disagrees at the probe states)"
     return None

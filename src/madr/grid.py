@@ -7,8 +7,11 @@ dimensions periodic. Time: hj_reachability integrates from ``t = 0`` to
 negative times; we store values by time-to-go ``tau = -t``, so
 ``values[k]`` is ``V(., taus[k])`` and ``values[0] = l``.
 
-Objectives, as value postprocessors after every time step:
-avoid ``V <- min(V, l)`` (running minimum of l), follow ``V <- max(V, l)``.
+Objectives (``madr.objectives``), as value postprocessors after every time
+step, ``V <- backward(l, h, V)``: avoid ``V <- min(V, l)`` (running minimum of
+l), follow ``V <- max(V, l)``, reach ``V <- max(V, h)`` with ``h = -g`` the
+target margin, reach-avoid ``V <- min(l, max(h, V))``; ``values[0]`` is the
+terminal value ``backward(l, h, neutral)``.
 Control maximises and disturbance minimises (``control_mode="max"``,
 ``disturbance_mode="min"``), matching ``System.hamiltonian``.
 """
@@ -25,6 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from madr.objectives import OBJECTIVES, check_objective_for_system
 from madr.sets import Ball, Box
 from madr.systems.base import System
 
@@ -155,8 +159,8 @@ class GridSolution:
             if bad:
                 raise ValueError(f"{path}: {bad:,} of {np.size(a):,} entries of {name} are not finite (NaN or "
                                  f"inf); a grid with non-finite values is no ground truth")
-        if sol.objective not in ("avoid", "follow"):
-            raise ValueError(f"{path}: objective must be avoid or follow, got {sol.objective!r}")
+        if sol.objective not in OBJECTIVES:
+            raise ValueError(f"{path}: objective must be one of {', '.join(OBJECTIVES)}, got {sol.objective!r}")
         if not sol.settings.get("game"):
             if not allow_unrecorded:
                 raise ValueError(f"{path} does not record the game it solves (no fingerprint: written by an older "
@@ -256,7 +260,7 @@ def check_grid_dynamics(system: System, states, max_states: int = 2_000_000) -> 
 def solve_grid(system: System, points: int | Sequence[int] = 101, taus: Sequence[float] | None = None,
                objective: str = "avoid", accuracy: str = "very_high", domain: Box | None = None,
                progress: bool = True, max_seconds: float | None = None) -> GridSolution:
-    """Solve the avoid (or follow) game on a grid over ``domain`` (default: the sampling box).
+    """Solve the game of ``objective`` (``madr.objectives``) on a grid over ``domain`` (default: the sampling box).
 
     Refused (``GridSolveError``) before solving where the dynamics or ``l`` are not finite on the grid, and
     after it where any value is not finite; ``max_seconds`` stops a solve that runs longer (checked at every
@@ -264,8 +268,7 @@ def solve_grid(system: System, points: int | Sequence[int] = 101, taus: Sequence
     n = system.state_dim
     if n > MAX_GRID_DIMS:
         raise ValueError(f"grid solving supports at most {MAX_GRID_DIMS} state dims; {system.name} has {n}")
-    if objective not in ("avoid", "follow"):
-        raise ValueError(f"objective must be one of avoid, follow; got {objective!r}")
+    obj = check_objective_for_system(objective, system)
     if accuracy not in ACCURACIES:
         raise ValueError(f"accuracy must be one of {', '.join(ACCURACIES)}; got {accuracy!r}")
     shape = (points,) * n if isinstance(points, int) else tuple(points)
@@ -284,14 +287,14 @@ def solve_grid(system: System, points: int | Sequence[int] = 101, taus: Sequence
     grid = hj.Grid.from_lattice_parameters_and_boundary_conditions(
         hj.sets.Box(jnp.asarray(lo, jnp.float32), jnp.asarray(hi, jnp.float32)), shape, periodic_dims=periodic)
     check_grid_dynamics(system, grid.states)
-    l = jax.vmap(system.boundary)(grid.states.reshape(-1, n)).reshape(grid.shape)
-    post = (lambda t, v: jnp.minimum(v, l)) if objective == "avoid" else (lambda t, v: jnp.maximum(v, l))
+    l, h = (a.reshape(grid.shape) for a in jax.vmap(lambda x: obj.margins(system, x))(grid.states.reshape(-1, n)))
+    post = lambda t, v: obj.backward(l, h, v)
     settings = hj.SolverSettings.with_accuracy(accuracy, value_postprocessor=post)
     t0 = time.perf_counter()
     with _Watch(taus[-1], max_seconds, progress) as watch:
         try:
-            values = hj.solve(settings, GridDynamics(system), grid, jnp.asarray(-taus, jnp.float32), l,
-                              progress_bar=watch)
+            values = hj.solve(settings, GridDynamics(system), grid, jnp.asarray(-taus, jnp.float32),
+                              obj.terminal(l, h), progress_bar=watch)
             values = np.asarray(jax.block_until_ready(values))
         except Exception:
             if not watch.tripped:

@@ -9,9 +9,11 @@ opponent plays the current network's value-gradient policy at every step:
 * control perspective: u sampled, ``d = argmin_d grad V . w(x) d``; label = highest J;
 * disturbance perspective: d sampled, ``u = argmax_u grad V . g(x) u``; label = lowest J.
 
-``J = min_h l(x_h)`` (avoid; ``max`` for the follow objective) over the
-rollout, combined the same way with ``V_theta(x_H, tau0 - H dt)`` when the
-rollout ends before the remaining horizon (cost to go). ``K`` refinement
+``J`` = the objective's payoff of the rollout (``madr.objectives``: ``min_h
+l(x_h)`` for avoid, ``max`` for follow, ``max_h min(h(x_h), min_{r <= h}
+l(x_r))`` for reach-avoid), with ``V_theta(x_H, tau0 - H dt)`` as the payoff
+after the last step when the rollout ends before the remaining horizon (cost
+to go). ``K`` refinement
 iterations are elitist: the best sequence so far is sample 0 of every
 iteration, so the best J never gets worse and is always a value some rollout
 achieved. ``mode='mppi'`` moves the nominal to the softmax-weighted mean
@@ -36,6 +38,7 @@ import numpy as np
 
 from madr.sets import Ball, Box
 from madr.integrate import INTEGRATORS, integrate  # noqa: F401 (integrate: re-exported)
+from madr.objectives import OBJECTIVES, get_objective
 from madr.systems.base import System
 
 PERSPECTIVES = ("control", "disturbance")
@@ -89,7 +92,7 @@ class MPC:
     def __post_init__(self):
         checks = [
             (self.perspective in PERSPECTIVES, f"perspective must be one of {', '.join(PERSPECTIVES)}"),
-            (self.objective in ("avoid", "follow"), "objective must be one of avoid, follow"),
+            (self.objective in OBJECTIVES, f"objective must be one of {', '.join(OBJECTIVES)}"),
             (self.mode in MODES, f"mode must be one of {', '.join(MODES)}"),
             (self.integrator in INTEGRATORS, f"integrator must be one of {', '.join(INTEGRATORS)}"),
             (self.opponent_time in ("curriculum", "remaining"), "opponent_time must be curriculum or remaining"),
@@ -105,8 +108,9 @@ class MPC:
     def _own_set(self):
         return self.system.control_set if self.perspective == "control" else self.system.disturbance_set
 
-    def _reduce(self, a, b):
-        return jnp.minimum(a, b) if self.objective == "avoid" else jnp.maximum(a, b)
+    @property
+    def _objective(self):
+        return get_objective(self.objective)
 
     def _better(self, a, b):
         """a is a better J than b for the optimising player."""
@@ -124,40 +128,29 @@ class MPC:
     def rollout(self, params, x0, tau0, seq, tau_opp, record: bool = False):
         """J of one input sequence ``seq`` (H, m) from ``x0``; with ``record`` also the suffix labels."""
         H, dt = self.horizon_steps, self.dt
+        obj = self._objective
         n_steps = jnp.round(tau0 / dt).astype(jnp.int32)  # steps left to the horizon
 
-        def body(carry, inp):
-            x, J = carry
+        def body(x, inp):
             h, a = inp
             t_opp = tau_opp if self.opponent_time == "curriculum" else tau0 - h * dt
             u, d = self._inputs(params, x, a, t_opp)
-            active = h < n_steps
-            x_next = jnp.where(active, integrate(self.system, x, u, d, dt, self.integrator), x)
-            l_next = self.system.boundary(x_next)
-            J = jnp.where(active, self._reduce(J, l_next), J)
-            return (x_next, J), (x_next, l_next)
+            x_next = jnp.where(h < n_steps, integrate(self.system, x, u, d, dt, self.integrator), x)
+            return x_next, x_next
 
-        l0 = self.system.boundary(x0)
-        (x_end, J), (xs, ls) = jax.lax.scan(body, (x0, l0), (jnp.arange(H), seq))
+        x_end, xs = jax.lax.scan(body, x0, (jnp.arange(H), seq))
+        xs_all = jnp.concatenate([x0[None], xs])
+        ls_all, hs_all = jax.vmap(lambda x: obj.margins(self.system, x))(xs_all)
+        steps = jnp.arange(H + 1)
+        valid = steps <= jnp.minimum(n_steps, H)  # state h is in the game while h dt <= tau0
         cut = n_steps > H  # rollout ends before the remaining horizon: add the cost to go
         v_end = self.value(params, x_end, jnp.maximum(tau0 - H * dt, 0.0))
-        J = jnp.where(cut, self._reduce(J, v_end), J)
+        later = jnp.where(cut, v_end, jnp.asarray(obj.neutral, v_end.dtype))
+        # Labels along the rollout: state h has time-to-go tau0 - h dt and the payoff of its own suffix.
+        suffix = obj.trajectory_payoff(ls_all, hs_all, later, valid)
         if not record:
-            return J
-        # Labels along the rollout: state h has time-to-go tau0 - h dt and value reduce(l(x_h..x_end), V togo).
-        xs_all = jnp.concatenate([x0[None], xs])
-        ls_all = jnp.concatenate([l0[None], ls])
-        steps = jnp.arange(H + 1)
-        valid = steps <= jnp.minimum(n_steps, H)
-        neutral = jnp.inf if self.objective == "avoid" else -jnp.inf
-        ls_masked = jnp.where(valid, ls_all, neutral)
-        if self.objective == "avoid":
-            suffix = jax.lax.cummin(ls_masked, reverse=True)
-        else:
-            suffix = jax.lax.cummax(ls_masked, reverse=True)
-        suffix = jnp.where(cut, self._reduce(suffix, v_end), suffix)
-        taus = tau0 - steps * dt
-        return J, Labels(xs_all, taus, suffix, valid)
+            return suffix[0]
+        return suffix[0], Labels(xs_all, tau0 - steps * dt, suffix, valid)
 
     # ----- Algorithm 1 -----------------------------------------------------
     def solve(self, params, key, x0s, tau0s, tau_opp, noise_rows: int | None = None, init=None):

@@ -204,8 +204,8 @@ def mpc_player(trained, side: str, samples: int = 50, iterations: int = 5, horiz
     if not hasattr(trained, "model"):
         raise ValueError(f"online MPC needs a learned value function; a {trained.config.method} run has none")
     perspective = "control" if side == "evader" else "disturbance"
-    mpc = MPC(trained.system, trained.model.value, perspective=perspective, samples=samples, iterations=iterations,
-              horizon_steps=horizon_steps, dt=dt)
+    mpc = MPC(trained.system, trained.model.value, perspective=perspective, objective=trained.config.objective,
+              samples=samples, iterations=iterations, horizon_steps=horizon_steps, dt=dt)
     T = trained.system.horizon
     base = jax.random.PRNGKey(seed)
 

@@ -294,6 +294,10 @@ class ISAACS(Method):
 
     def __init__(self, cfg: RunConfig, system: System):
         super().__init__(cfg, system)
+        if cfg.objective != "avoid":
+            raise ConfigError(f"config error: method isaacs solves the avoid objective only (its critic's discounted "
+                              f"safety Bellman equation has no target term); objective {cfg.objective} is not "
+                              f"supported (allowed: avoid; use vanilla, mpc or madr)")
         if jax.process_count() > 1:
             raise ConfigError("config error: method isaacs runs in one process on one device (no jax.distributed)")
         ic, seed = cfg.isaacs, cfg.train.seed

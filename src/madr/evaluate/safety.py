@@ -11,7 +11,11 @@ rate on a small set: read the two together). ``safe_rate`` = share whose
 ``min_t l(x(t)) > 0``; the cost error is ``min_t l - V(x0, T)``: negative
 means the value overestimated safety. Subsets a system declares
 (``evaluation_subsets``, e.g. the quadrotor's high-speed states) get their
-own ``<name>_n`` and ``<name>_safe_rate``. A rollout that goes non-finite
+own ``<name>_n`` and ``<name>_safe_rate``. For another objective than avoid
+(``madr.objectives``) the rollout's payoff replaces ``min_t l``: ``success_rate``
+(also written as ``safe_rate``) is the share whose payoff is positive (for
+reach-avoid: the target entered with ``l > 0`` up to then), from states with
+``V > 0`` (those the value calls winnable). A rollout that goes non-finite
 is unsafe (``simulate``) and counted in ``nonfinite``; the cost error figures
 are over the finite rollouts.
 """
@@ -53,13 +57,20 @@ def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, 
         d_pol = P.mpc_player(trained, "pursuer", dt=dt)
     else:
         raise ValueError(f"disturbance must be value or mpc; got {disturbance!r}")
-    min_l = map_chunks(lambda part: simulate(system, u_pol, d_pol, part, T, dt, record=False).ls.min(axis=0), x0,
-                       chunk, jit=False)
+    objective = trained.config.objective
+    if objective == "avoid":
+        roll = lambda part: simulate(system, u_pol, d_pol, part, T, dt, record=False).ls.min(axis=0)
+    else:
+        from madr.evaluate.verify import rollout_payoff
+
+        run = rollout_payoff(system, u_pol, d_pol, T, dt, objective)
+        roll = lambda part: np.asarray(run(jnp.asarray(part, jnp.float32)))
+    min_l = map_chunks(roll, x0, chunk, jit=False)  # the closed loop's payoff (avoid: min_t l)
     err = min_l - v0
     finite = np.isfinite(err)
     fin = err[finite] if finite.any() else np.array([np.nan])
-    out = {"n": int(n), "dt": dt, "disturbance": disturbance, "claimed_safe_fraction": claimed,
-           "safe_rate": float(np.mean(min_l > 0)), "nonfinite": int((~finite).sum()),
+    out = {"n": int(n), "dt": dt, "disturbance": disturbance, "objective": objective, "claimed_safe_fraction": claimed,
+           "safe_rate": float(np.mean(min_l > 0)), "success_rate": float(np.mean(min_l > 0)), "nonfinite": int((~finite).sum()),
            "overestimated": float(np.mean(err < 0)), "cost_error_mean": float(fin.mean()),
            "cost_error_p05": float(np.quantile(fin, 0.05)), "cost_error_median": float(np.median(fin))}
     subsets = {}

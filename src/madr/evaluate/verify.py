@@ -8,7 +8,10 @@ hold over ``dt``, RK4), player II plays the named adversary", run
 for ``tau`` seconds, and about **states drawn uniformly from S_delta**: with
 confidence ``1 - beta`` (over the draw of the samples), the probability that
 such a state reaches ``l <= 0`` at one of the steps ``t = 0, dt, ..., tau`` is
-at most ``epsilon``. A rollout whose state or ``l`` goes non-finite counts as
+at most ``epsilon`` (for the avoid objective; for another, a violation is a
+rollout whose payoff is not positive, ``Objective.event`` says what success is:
+for reach-avoid, entering the target ``g < 0`` at some step with ``l > 0`` at
+every step up to it). A rollout whose state or ``l`` goes non-finite counts as
 a violation and is also reported on its own (``nonfinite_rollouts``). It says
 nothing about adversaries other than the one played, about states outside the
 sampling box, or about what happens between the steps.
@@ -41,6 +44,7 @@ import numpy as np
 from madr.batching import map_chunks
 from madr.evaluate import scenario as S
 from madr.integrate import integrate
+from madr.objectives import get_objective
 from madr.policies import LOOKAHEAD_HOLD
 from madr.simulate import batch_failure_margin
 from madr.systems.base import System
@@ -48,12 +52,43 @@ from madr.systems.base import System
 ADVERSARIES = ("value", "mpc")
 
 
-def rollout_min_l(system: System, control: Callable, adversary: Callable, duration: float, dt: float):
-    """Compiled ``x0 (B, n) -> min over steps t = 0, dt, .., duration of l(x(t))`` (B,); ``-inf`` for a
-    rollout whose state or ``l`` went non-finite (``simulate.failure_margin``: a violation, never a pass)."""
+def rollout_payoff(system: System, control: Callable, adversary: Callable, duration: float, dt: float,
+                   objective: str = "avoid"):
+    """Compiled ``x0 (B, n) -> payoff`` (B,) of the closed loop over the steps ``t = 0, dt, .., duration``:
+    the objective's payoff of the trajectory's margins (``madr.objectives``; ``min_t l(x(t))`` for avoid),
+    positive iff the rollout did what the objective asks. ``-inf`` for a rollout whose state, ``l`` or
+    target margin went non-finite at any step (a violation, never a pass)."""
     steps = int(round(duration / dt))
     if steps < 1:
         raise ValueError(f"duration must be at least one step of dt={dt}, got {duration}")
+    obj = get_objective(objective)
+    if objective == "avoid":
+        return _rollout_min_l(system, control, adversary, steps, dt)
+    step = jax.vmap(lambda s, a, b: integrate(system, s, a, b, dt))
+    margins = jax.vmap(lambda x: obj.margins(system, x))
+
+    def finite_margins(x):
+        l, h = margins(x)
+        ok = jnp.isfinite(l) & jnp.isfinite(h) & jnp.all(jnp.isfinite(x), axis=1)
+        return l, h, ok
+
+    @jax.jit
+    def run(x0):
+        def body(x, k):
+            t = k * dt
+            nxt = step(x, control(x, t), adversary(x, t))
+            return nxt, finite_margins(nxt)
+
+        _, (ls, hs, oks) = jax.lax.scan(body, x0, jnp.arange(steps))
+        l0, h0, ok0 = finite_margins(x0)
+        ls, hs = jnp.concatenate([l0[None], ls]), jnp.concatenate([h0[None], hs])
+        payoff = obj.trajectory_payoff(ls, hs)[0]
+        return jnp.where(ok0 & jnp.all(oks, axis=0), payoff, -jnp.inf)
+
+    return run
+
+
+def _rollout_min_l(system: System, control: Callable, adversary: Callable, steps: int, dt: float):
     step = jax.vmap(lambda s, a, b: integrate(system, s, a, b, dt))
 
     @jax.jit
@@ -68,6 +103,12 @@ def rollout_min_l(system: System, control: Callable, adversary: Callable, durati
         return low
 
     return run
+
+
+def rollout_min_l(system: System, control: Callable, adversary: Callable, duration: float, dt: float):
+    """``rollout_payoff`` of the avoid objective: ``x0 (B, n) -> min over steps of l(x(t))`` (B,), ``-inf`` for
+    a rollout whose state or ``l`` went non-finite (``simulate.failure_margin``)."""
+    return rollout_payoff(system, control, adversary, duration, dt, "avoid")
 
 
 def sample_level_set(system: System, value_batch: Callable, delta: float, n: int, key, batch: int = 50_000,
@@ -112,7 +153,7 @@ def choose_level(values: np.ndarray, violated: np.ndarray, floor: float, n: int,
 def certify(system: System, value_batch: Callable, control: Callable, adversary: Callable, *, epsilon: float = 1e-3,
             beta: float = 1e-10, n: int = 100_000, n_cal: int | None = None, tau: float | None = None,
             dt: float = 0.05, chunk: int = 10_000, attempts: int = 3, volume_samples: int = 200_000, seed: int = 0,
-            progress: bool = True) -> dict:
+            progress: bool = True, objective: str = "avoid") -> dict:
     """Two-stage scenario certificate of ``{V(x, tau) >= delta}``; see the module docstring.
 
     ``value_batch(xs) -> V(xs, tau)`` (B,); ``control`` / ``adversary`` are policies ``(xs, t) -> inputs``.
@@ -139,7 +180,7 @@ def certify(system: System, value_batch: Callable, control: Callable, adversary:
     chunk = max(1, chunk)
     box = np.asarray(system.sample_states(jax.random.fold_in(key, 10_001), volume_samples))
     v_box = map_chunks(value_batch, box, 50_000, jit=False)
-    run = rollout_min_l(system, control, adversary, tau, dt)
+    run = rollout_payoff(system, control, adversary, tau, dt, objective)
     bar = tqdm(total=n_cal + n, disable=not progress, desc="verify rollouts", unit="state", smoothing=0.1)
 
     x_cal, v_cal = sample_level_set(system, value_batch, 0.0, n_cal, jax.random.fold_in(key, 1))
@@ -179,6 +220,7 @@ def certify(system: System, value_batch: Callable, control: Callable, adversary:
     cal_above = np.array([max(int((v_cal >= c).sum()), 1) for c in levels])
     cal_rate = np.array([int((bad_cal & (v_cal >= c)).sum()) for c in levels]) / cal_above
     return {
+        "objective": objective, "event": get_objective(objective).event,
         "certified": certified, "delta": last["delta"], "k": last["k"], "n": n, "epsilon": epsilon, "beta": beta,
         "epsilon_hat": last["epsilon_hat"], "beta_per_test": beta_test, "attempts": records, "k_allowed": k_allowed,
         "n_calibration": n_cal, "calibration_violations": int(bad_cal.sum()), "tau": tau, "dt": dt,

@@ -6,6 +6,8 @@ Conventions (see ``docs/conventions.md``):
 * ``u`` (player I, the controller / evader) **maximises** the value,
   ``d`` (player II, the disturbance / pursuer) **minimises** it;
 * ``boundary(x) = l(x)``, with the failure set ``{l <= 0}``;
+* optionally ``target(x) = g(x)``, with the target set ``{g <= 0}`` (reach and
+  reach-avoid games, ``madr.objectives``);
 * ``hamiltonian(x, p) = max_u min_d p . (f + g u + w d)``, with ``p = grad_x V``.
 
 Every method acts on a single state ``x`` of shape ``(n,)``; batch with
@@ -146,6 +148,16 @@ class System:
         """l(x): positive outside the failure set, <= 0 inside it."""
         raise NotImplementedError
 
+    def target(self, x):
+        """g(x): <= 0 inside the target set, positive outside it. Only systems for reach and reach-avoid games
+        define it (``has_target``)."""
+        raise NotImplementedError(f"{self.name} declares no target g(x)")
+
+    @property
+    def has_target(self) -> bool:
+        """Whether the system defines ``target`` (a reach or reach-avoid objective needs it)."""
+        return type(self).target is not System.target
+
     # ----- derived once -------------------------------------------------------
     def dynamics(self, x, u, d):
         """dx/dt = f(x) + g(x) u + w(x) d."""
@@ -206,10 +218,15 @@ class System:
     def batch_boundary(self, xs):
         return jax.vmap(self.boundary)(xs)
 
+    def batch_target(self, xs):
+        return jax.vmap(self.target)(xs)
+
     def batch_finite(self, xs):
-        """(B,) bool: whether ``l``, ``f``, ``g`` and ``w`` are all finite at each state of ``xs`` (B, n)."""
-        rows = jax.vmap(lambda x: jnp.concatenate([self.boundary(x)[None], self.f(x), self.g(x).ravel(),
-                                                   self.w(x).ravel()]))(xs)
+        """(B,) bool: whether ``l``, ``f``, ``g``, ``w`` (and the target, where there is one) are all finite at each
+        state of ``xs`` (B, n)."""
+        target = (lambda x: self.target(x)[None]) if self.has_target else (lambda x: x[:0])
+        rows = jax.vmap(lambda x: jnp.concatenate([self.boundary(x)[None], target(x), self.f(x),
+                                                   self.g(x).ravel(), self.w(x).ravel()]))(xs)
         return jnp.all(jnp.isfinite(rows), axis=1)
 
     def batch_hamiltonian(self, xs, ps):

@@ -5,7 +5,9 @@ box, input sets and the system's own numbers (``l``, ``f``, ``g``, ``w``) at
 a few fixed probe states (standard normal, the same for every system of a
 dimension); ``game_difference(a, b)`` says how two fingerprints differ
 (``None``: the same game up to float rounding). The game is the dimensions,
-the input sets, the dynamics and the failure set: the horizon and the
+the input sets, the dynamics, the failure set and, where the system declares
+one, the target (``target_probe``; absent for systems without, so their
+fingerprints are unchanged): the horizon and the
 sampling box are recorded but do not make another game (``V(x, tau)`` does
 not depend on ``T``, and the box is only where a network learns).
 A fingerprint is plain JSON, stored in checkpoint metadata and grid headers.
@@ -40,7 +42,7 @@ def fingerprint(system: System) -> dict:
     ones_d = jnp.ones(system.disturbance_dim, jnp.float32)
     probe = jax.vmap(lambda x: jnp.concatenate([
         system.boundary(x)[None], system.f(x), system.g(x) @ ones_u, system.w(x) @ ones_d]))(xs)
-    return {
+    out = {
         "class": f"{type(system).__module__}:{type(system).__qualname__}",
         "name": system.name,
         "state_dim": system.state_dim,
@@ -52,3 +54,6 @@ def fingerprint(system: System) -> dict:
         "disturbance_set": _set_summary(system.disturbance_set),
         "probe": np.asarray(probe, float).round(7).tolist(),
     }
+    if system.has_target:
+        out["target_probe"] = np.asarray(jax.vmap(system.target)(xs), float).round(7).tolist()
+    return out

@@ -333,8 +333,14 @@ def config_from_dict(data: dict) -> RunConfig:
 
 
 def check_model_for_system(cfg: RunConfig, system) -> None:
-    """The ``model`` fields that depend on the system (one-line ``ConfigError``): ``reduction_feature``
-    needs the system's ``reduction()`` hook."""
+    """The fields that depend on the system (one-line ``ConfigError``): ``objective`` reach and reach_avoid
+    need the system's ``target(x)``, ``model.reduction_feature`` its ``reduction()`` hook."""
+    from madr.objectives import check_objective_for_system
+
+    try:
+        check_objective_for_system(cfg.objective, system)
+    except ValueError as exc:
+        raise ConfigError(f"config error: {exc}") from None
     if cfg.model.reduction_feature:
         from madr.value.model import feature_reduction
 

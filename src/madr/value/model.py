@@ -1,9 +1,11 @@
 """Value function with the exact boundary condition.
 
-``V(x, tau) = l(x) + bc_scale * tau * NN(tau / T, encode(x))``, with
-``tau = T - t`` the time-to-go in seconds, so ``V(x, 0) = l(x)`` exactly.
-With ``boundary_feature`` the network also reads ``l(x)`` itself,
-``NN(tau / T, encode(x), l(x))``: a failure set that is a minimum of several
+``V(x, tau) = V0(x) + bc_scale * tau * NN(tau / T, encode(x))``, with
+``tau = T - t`` the time-to-go in seconds and ``V0`` the objective's terminal
+value (``madr.objectives``: ``l`` for avoid and follow, ``h = -g`` for reach,
+``min(l, h)`` for reach-avoid), so ``V(x, 0) = V0(x)`` exactly.
+With ``boundary_feature`` the network also reads ``V0(x)`` itself,
+``NN(tau / T, encode(x), V0(x))``: a failure set that is a minimum of several
 parts (a capture disc and arena walls) puts the kinks of ``l`` into
 ``(V - l) / tau``, and a smooth network of a kinked input represents them
 where one of ``x`` alone has to build them from sines. With
@@ -21,6 +23,7 @@ from dataclasses import dataclass
 import jax
 import jax.numpy as jnp
 
+from madr.objectives import check_objective_for_system, get_objective
 from madr.systems.base import Reduction, System
 from madr.value.network import SineNetwork
 
@@ -32,19 +35,24 @@ class ValueModel:
     bc_scale: float = 1.0
     boundary_feature: bool = False
     reduction: Reduction | None = None
+    objective: str = "avoid"
+
+    def __post_init__(self):
+        check_objective_for_system(self.objective, self.system)
 
     @classmethod
     def build(cls, system: System, width: int = 512, depth: int = 3, omega0: float = 30.0,
               bc_scale: float = 1.0, sine_impl: str = "auto", boundary_feature: bool = False,
-              reduction_feature: bool = False) -> "ValueModel":
+              reduction_feature: bool = False, objective: str = "avoid") -> "ValueModel":
+        check_objective_for_system(objective, system)
         reduction = feature_reduction(system) if reduction_feature else None
         net = SineNetwork(cls.input_dim(system, boundary_feature, reduction_feature), width, depth, omega0,
                           sine_impl)
-        return cls(system, net, bc_scale, boundary_feature, reduction)
+        return cls(system, net, bc_scale, boundary_feature, reduction, objective)
 
     @staticmethod
     def input_dim(system: System, boundary_feature: bool = False, reduction_feature: bool = False) -> int:
-        """Network inputs: tau / T, ``encode(x)``, with ``boundary_feature`` ``l(x)``, and with
+        """Network inputs: tau / T, ``encode(x)``, with ``boundary_feature`` ``V0(x)``, and with
         ``reduction_feature`` the reduced system's ``encode(lift(x))``."""
         extra = feature_reduction(system).system.encoding_dim if reduction_feature else 0
         return 1 + system.encoding_dim + int(boundary_feature) + extra
@@ -52,10 +60,16 @@ class ValueModel:
     def init(self, key):
         return self.network.init(key)
 
+    def terminal(self, x):
+        """``V(x, 0)`` of one state: the objective's terminal value (``l(x)`` for avoid)."""
+        if self.objective == "avoid":
+            return self.system.boundary(x)
+        return get_objective(self.objective).terminal_value(self.system, x)
+
     def network_input(self, x, tau):
         parts = [jnp.reshape(tau / self.system.horizon, (1,)).astype(x.dtype), self.system.encode(x)]
         if self.boundary_feature:
-            parts.append(jnp.reshape(self.system.boundary(x), (1,)).astype(x.dtype))
+            parts.append(jnp.reshape(self.terminal(x), (1,)).astype(x.dtype))
         if self.reduction is not None:
             parts.append(self.reduction.system.encode(self.reduction.lift(x)).astype(x.dtype))
         return jnp.concatenate(parts)
@@ -63,7 +77,7 @@ class ValueModel:
     def value(self, params, x, tau):
         """V at one state ``x`` (n,) and time-to-go ``tau`` (scalar)."""
         nn = self.network.apply(params, self.network_input(x, tau))
-        return self.system.boundary(x) + self.bc_scale * tau * nn
+        return self.terminal(x) + self.bc_scale * tau * nn
 
     def batch_value(self, params, xs, taus):
         return jax.vmap(self.value, in_axes=(None, 0, 0))(params, xs, taus)

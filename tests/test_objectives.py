@@ -1,0 +1,175 @@
+"""Reach and reach-avoid objectives: conventions on a closed-form 1D game, the grid, MPC labels, closed loops,
+a learned value against the grid, and bad input."""
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from madr.cli import OBJECTIVE_NAMES, main
+from madr.grid import solve_grid
+from madr.mpc import MPC
+from madr.objectives import OBJECTIVES, check_objective_for_system, get_objective
+from madr.pde import hji_residual
+from madr.policies import gradient_policy
+from madr.systems import Integrator1D, ReachIntegrator1D, fingerprint, game_difference, make_system
+from madr.value import ValueModel
+
+SYS = ReachIntegrator1D()  # u_max 1, d_max 0.5, target |x| <= 0.25, wall at x = 1.5, T = 1 s
+
+
+def _states(n=600, seed=0):
+    rng = np.random.default_rng(seed)
+    return (jnp.asarray(rng.uniform(-2, 2, (n, 1)), jnp.float32), jnp.asarray(rng.uniform(0, 1, n), jnp.float32))
+
+
+def _residual(objective, fn, xs, taus):
+    v = jax.vmap(fn)(xs, taus)
+    dvdtau = jax.vmap(jax.grad(fn, argnums=1))(xs, taus)
+    dvdx = jax.vmap(jax.grad(fn, argnums=0))(xs, taus)
+    return np.asarray(hji_residual(SYS, objective, xs, v, dvdtau, dvdx))
+
+
+@pytest.mark.parametrize("objective", ["reach", "reach_avoid"])
+def test_closed_form_solves_the_variational_inequality_and_a_perturbed_one_does_not(objective):
+    xs, taus = _states()
+    exact = lambda x, t: SYS.exact_value(x, t, objective)
+    # Away from the kinks (|x| = rate tau, x = 0, and where the two terms of reach-avoid cross) V is smooth.
+    x, t = np.asarray(xs[:, 0]), np.asarray(taus)
+    smooth = (np.abs(np.abs(x) - 0.5 * t) > 1e-3) & (np.abs(x) > 1e-3)
+    assert np.abs(_residual(objective, exact, xs, taus)[smooth]).max() < 1e-5
+    for size in (0.05, 0.2):
+        bent = lambda x, t, size=size: exact(x, t) + size * t * jnp.sin(3.0 * x[0])
+        assert np.abs(_residual(objective, bent, xs, taus)).mean() > 0.2 * size
+    # Sign conventions by hand: a state in the target wins at once (V(x, 0) = h > 0), one past the wall loses.
+    assert float(exact(jnp.array([0.1]), 0.0)) == pytest.approx(0.15)
+    assert float(exact(jnp.array([1.0]), 0.0)) < 0  # outside the target, no time left
+    assert float(exact(jnp.array([0.6]), 1.0)) == pytest.approx(0.15)  # 0.5 m/s net for 1 s: at 0.1 m
+    assert float(exact(jnp.array([1.0]), 1.0)) == pytest.approx(-0.25)  # reaches 0.5 m only
+    if objective == "reach_avoid":
+        assert float(exact(jnp.array([1.6]), 1.0)) < 0  # starts inside the failure set (x >= 1.5)
+
+
+def test_trajectory_payoff_equals_the_definitions_by_brute_force():
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        ls, hs, later = rng.normal(size=7), rng.normal(size=7), float(rng.normal())
+        running = np.minimum.accumulate(ls)
+        brute = {"avoid": min(ls.min(), later), "follow": max(ls.max(), later), "reach": max(hs.max(), later),
+                 "reach_avoid": max(np.max(np.minimum(hs, running)), min(running[-1], later))}
+        for name, want in brute.items():
+            obj = get_objective(name)
+            got = obj.trajectory_payoff(jnp.asarray(ls), jnp.asarray(hs), jnp.asarray(later))
+            assert float(got[0]) == pytest.approx(want, abs=1e-6), name
+            no_later = obj.trajectory_payoff(jnp.asarray(ls), jnp.asarray(hs))[0]
+            ends = {"avoid": ls.min(), "follow": ls.max(), "reach": hs.max(),
+                    "reach_avoid": np.max(np.minimum(hs, running))}[name]
+            assert float(no_later) == pytest.approx(ends, abs=1e-6), name
+    assert OBJECTIVES == OBJECTIVE_NAMES  # the CLI's choices (kept import-light) are the objectives
+
+
+@pytest.mark.parametrize("objective", ["reach", "reach_avoid"])
+def test_grid_matches_the_closed_form(objective):
+    sol = solve_grid(SYS, 201, np.linspace(0.0, 1.0, 5), objective=objective, progress=False)
+    xs = jnp.asarray(sol.axes[0][:, None])
+    np.testing.assert_allclose(sol.values[0], np.asarray(SYS.exact_value(xs, 0.0, objective)), atol=1e-6)
+    err = np.abs(sol.values[-1] - np.asarray(SYS.exact_value(xs, 1.0, objective)))
+    assert err.max() < 0.03 and err.mean() < 0.01  # numerical diffusion at the kinks, dx = 0.02
+
+
+def test_value_model_boundary_condition_is_the_objectives_terminal_value():
+    model = ValueModel.build(SYS, width=16, depth=1, objective="reach_avoid", boundary_feature=True)
+    params = model.init(jax.random.PRNGKey(0))
+    xs, _ = _states(50)
+    v0 = np.asarray(model.batch_value(params, xs, jnp.zeros(50)))
+    l, h = SYS.wall - np.asarray(xs[:, 0]), SYS.radius - np.abs(np.asarray(xs[:, 0]))
+    np.testing.assert_allclose(v0, np.minimum(l, h), atol=1e-6)
+    with pytest.raises(ValueError, match="needs a target"):
+        ValueModel.build(Integrator1D(), width=8, depth=1, objective="reach")
+
+
+def test_mpc_labels_of_the_exact_value_are_the_exact_value():
+    exact = lambda params, x, tau: SYS.exact_value(x, tau, "reach_avoid")
+    x0 = jnp.asarray(np.linspace(-1.9, 1.9, 40)[:, None], jnp.float32)
+    t0 = jnp.full(40, 0.5, jnp.float32)
+    want = np.asarray(SYS.exact_value(x0, 0.5, "reach_avoid"))
+    # A label is a best response to the value-gradient opponent: the control's bounds V from above, the
+    # disturbance's from below; equal to V where that opponent plays its optimum all along (outside the
+    # plateau |x| < 0.25 of V(., 0.5), where grad V = 0 leaves the opponent's input arbitrary).
+    away = np.abs(np.asarray(x0[:, 0])) > 0.7
+    for perspective, sign in (("control", 1), ("disturbance", -1)):
+        mpc = MPC(SYS, exact, perspective=perspective, objective="reach_avoid", samples=64, iterations=6,
+                  horizon_steps=5, dt=0.05)
+        _, J = mpc.solve(None, jax.random.PRNGKey(1), x0, t0, 0.5)
+        assert np.all(sign * (np.asarray(J) - want) > -0.03)
+        np.testing.assert_allclose(np.asarray(J)[away], want[away], atol=0.03)
+    # The labels along the rollout are the payoffs of their own suffixes.
+    mpc = MPC(SYS, exact, objective="reach_avoid", samples=16, iterations=2, horizon_steps=5, dt=0.05)
+    J, lab = mpc.rollout(None, x0[5], t0[5], jnp.zeros((5, 1)), 0.5, record=True)
+    assert float(J) == float(lab.values[0])
+
+
+def test_closed_loop_of_the_exact_value_wins_where_v_is_positive_and_loses_where_negative():
+    from madr.evaluate.verify import rollout_payoff
+
+    exact = lambda x, t: SYS.exact_value(x, jnp.clip(1.0 - t, 0.0, 1.0), "reach_avoid")
+    grad = lambda xs, t: jax.vmap(jax.grad(lambda x: exact(x, t)))(xs)
+    u, d = gradient_policy(SYS, grad, "evader"), gradient_policy(SYS, grad, "pursuer")
+    run = rollout_payoff(SYS, u, d, 1.0, 0.01, "reach_avoid")
+    x0 = jnp.asarray(np.linspace(-1.95, 1.95, 400)[:, None], jnp.float32)
+    v = np.asarray(SYS.exact_value(x0, 1.0, "reach_avoid"))
+    payoff = np.asarray(run(x0))
+    assert np.all(payoff[v > 0.03] > 0) and np.all(payoff[v < -0.03] <= 0)
+    # Non-finite is failure: a state that is NaN from the start never succeeds.
+    assert np.isneginf(np.asarray(run(jnp.asarray([[np.nan]], jnp.float32)))).all()
+
+
+def test_a_learned_reach_avoid_value_agrees_with_the_grid(tmp_path):
+    from madr.evaluate.brt import brt_metrics
+    from madr.training import load_value, train
+    from madr.training.config import config_from_dict
+
+    cfg = config_from_dict({"system": "reach_integrator1d", "objective": "reach_avoid", "method": "vanilla",
+                            "model": {"width": 64, "depth": 2, "omega0": 10.0},
+                            "train": {"steps": 1500, "batch_size": 512, "lr": 1e-3, "curriculum_steps": 1200,
+                                      "checkpoint_every": 1500, "log_every": 500, "seed": 0}})
+    res = train(cfg, tmp_path / "run", progress=False)
+    grid = solve_grid(SYS, 201, np.linspace(0.0, 1.0, 3), objective="reach_avoid", progress=False)
+    from madr.systems.provenance import fingerprint as fp
+
+    grid.settings["game"] = fp(SYS)
+    m = brt_metrics(load_value(res.checkpoint), grid)
+    assert m["iou"] >= 0.98, m
+
+
+def test_reach_objectives_need_a_target_and_isaacs_refuses_them(tmp_path, capsys):
+    with pytest.raises(ValueError) as exc:
+        check_objective_for_system("reach_avoid", Integrator1D())
+    assert "needs a target" in str(exc.value) and "\n" not in str(exc.value)
+    with pytest.raises(ValueError, match="objective must be one of avoid, follow, reach, reach_avoid"):
+        get_objective("reach-around")
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text("model: {width: 8, depth: 1}\ntrain: {steps: 4, batch_size: 16, curriculum_steps: 2}\n")
+    out = tmp_path / "out"
+    for argv in (["train", "integrator1d", "--config", str(cfg), "--objective", "reach", "--out", str(out / "r")],
+                 ["grid", "integrator1d", "--objective", "reach_avoid", "--grid", "21", "--out", str(out / "g.npz")],
+                 ["train", "reach_integrator1d", "--config", str(cfg), "--objective", "reach", "--method", "isaacs",
+                  "--out", str(out / "r")]):
+        assert main(argv) == 2
+        err = [line for line in capsys.readouterr().err.strip().splitlines() if line.startswith("madr: error:")]
+        assert len(err) == 1, err  # one line (after the training banner, where there is one)
+        assert ("needs a target" in err[0]) or ("avoid objective only" in err[0])
+        assert not out.exists()
+
+
+def test_the_target_is_part_of_the_game():
+    a, b = fingerprint(ReachIntegrator1D()), fingerprint(ReachIntegrator1D(radius=0.4))
+    assert "target" in game_difference(a, b)
+    assert game_difference(a, fingerprint(ReachIntegrator1D())) is None
+    assert "target_probe" not in fingerprint(Integrator1D())  # systems without a target keep their fingerprints
+    for name in ("dubins_goal3d", "double_integrator_goal4d"):
+        s = make_system(name)
+        xs = s.sample_states(jax.random.PRNGKey(0), 256)
+        assert s.has_target and np.isfinite(np.asarray(s.batch_target(xs))).all()
+        assert json.dumps(fingerprint(s))
