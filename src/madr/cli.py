@@ -78,7 +78,9 @@ def _system_card(name: str, preset_dirs) -> list[str]:
     lines = [sy.describe(), f"state: {', '.join(sy.state_names)}",
              f"sampling box: lo {np.round(box.lo, 4).tolist()}, hi {np.round(box.hi, 4).tolist()}",
              f"parameters (--set system_params.NAME=V, madr grid --param NAME=V): {', '.join(params) or 'none'}",
-             f"presets: {', '.join(available_presets(name, preset_dirs or ())) or 'none'}"]
+             f"presets: {', '.join(available_presets(name, preset_dirs or ())) or 'none'}",
+             f"objectives: {', '.join(o for o in OBJECTIVE_NAMES if sy.has_target or 'reach' not in o)} "
+             f"({'failure set l <= 0 and target g <= 0' if sy.has_target else 'failure set l <= 0; no target g'})"]
     hooks = []
     red = sy.reduction() if type(sy).reduction is not System.reduction else None
     if red is not None:
@@ -323,10 +325,11 @@ def cmd_evaluate_safety(args) -> int:
     _check_seconds("--dt", args.dt)
     _check_seed(args.seed)
     trained = _load_run(args)
+    grid = _load_grid(args.grid, args) if args.grid else None
     try:
-        m = safety_metrics(trained, n=args.n, seed=args.seed, dt=args.dt, disturbance=args.disturbance)
+        m = safety_metrics(trained, n=args.n, seed=args.seed, dt=args.dt, disturbance=args.disturbance, grid=grid)
     except ValueError as exc:
-        raise C.ConfigError(str(exc)) from None
+        raise C.ConfigError(f"--grid: {exc}" if grid is not None else str(exc)) from None
     errors = m.pop("_errors")
     run_dir = _run_dir(args.run)
     png = _figure(plot_cost_error, errors, run_dir / "cost_error.png",
@@ -336,12 +339,13 @@ def cmd_evaluate_safety(args) -> int:
     if args.json:
         print(json_text(m), end="")
         return 0
-    print(f"{trained.system.name} ({trained.config.method}), {m['n']:,} rollouts from V > 0, dt {m['dt']} s, "
+    print(f"{trained.system.name} ({trained.config.method}), {m['n']:,} rollouts from {m['starts']}, dt {m['dt']} s, "
           f"disturbance = {m['disturbance']}")
     avoid = m["objective"] == "avoid"
     print("| metric | value |")
     print("|---|---:|")
-    print(f"| sampling box the value calls {'safe' if avoid else 'winnable'} (V > 0) | "
+    print(f"| sampling box {'both call' if args.grid else 'the value calls'} {'safe' if avoid else 'winnable'} "
+          f"({m['starts']}) | "
           f"{100 * m['claimed_safe_fraction']:.2f}% |")
     if avoid:
         print(f"| safe rate | {100 * m['safe_rate']:.2f}% |")
@@ -977,6 +981,8 @@ def build_parser() -> argparse.ArgumentParser:
     es.add_argument("--seed", type=int, default=0)
     es.add_argument("--dt", type=float, default=0.005)
     es.add_argument("--disturbance", default="value", choices=("value", "mpc"))
+    _grid_arguments(es, help="a grid of the same game (storing tau = T): start only from states both the value "
+                    "and the grid call safe (winnable)")
     es.add_argument("--json", action="store_true")
     _system_argument(es)
     es.set_defaults(func=cmd_evaluate_safety)

@@ -15,7 +15,9 @@ own ``<name>_n`` and ``<name>_safe_rate``. For another objective than avoid
 (``madr.objectives``) the rollout's payoff replaces ``min_t l``: ``success_rate``
 (also written as ``safe_rate``) is the share whose payoff is positive (for
 reach-avoid: the target entered with ``l > 0`` up to then), from states with
-``V > 0`` (those the value calls winnable). A rollout that goes non-finite
+``V > 0`` (those the value calls winnable). With a grid the starts are the
+states both the value and the grid call winnable (``starts``), so that a
+value's overreach is not charged to its closed loop. A rollout that goes non-finite
 is unsafe (``simulate``) and counted in ``nonfinite``; the cost error figures
 are over the finite rollouts.
 """
@@ -30,26 +32,39 @@ from madr.batching import map_chunks, rejection_sample
 from madr.simulate import simulate
 
 
-def safe_states(trained, n: int, seed: int = 0, batch: int = 50_000, max_rounds: int = 200):
+def safe_states(trained, n: int, seed: int = 0, batch: int = 50_000, max_rounds: int = 200, grid=None):
     """n states with V(x, T) > 0 (uniform in the sampling box), their values, and the share of sampled states
-    with V > 0 (the fraction of the box the value calls safe)."""
+    with V > 0 (the fraction of the box the value calls safe). With ``grid`` (a ``GridSolution`` of the same
+    game, storing tau = T) the states are those both call safe (``V > 0`` and ``V_grid > 0``), and the share
+    is of that joint set."""
+    from madr.grid import lifted_value
+
     system = trained.system
     T = system.horizon
     value = jax.jit(lambda xs: trained.value(xs, jnp.full(xs.shape[0], T)))
+    k = None if grid is None else grid.tau_index(T)
 
     def draw(r):  # states with their values as a last column, so each value is computed once
         xs = system.sample_states(jax.random.fold_in(jax.random.PRNGKey(seed), r), batch)
-        return np.column_stack([np.asarray(xs), np.asarray(value(xs))])
+        v = np.asarray(value(xs))
+        if grid is not None:  # a state the grid calls lost is marked by a non-positive column
+            v = np.where(np.asarray(lifted_value(grid, xs, k, system)) > 0, v, -np.inf)
+        return np.column_stack([np.asarray(xs), v])
 
-    rows, claimed = rejection_sample(draw, lambda rows: rows[:, -1] > 0, n, max_rounds, "states with V > 0")
+    what = "states with V > 0" + ("" if grid is None else " and V_grid > 0")
+    rows, claimed = rejection_sample(draw, lambda rows: rows[:, -1] > 0, n, max_rounds, what)
     return rows[:, :-1], rows[:, -1], claimed
 
 
 def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, chunk: int = 100_000,
-                   disturbance: str = "value") -> dict:
+                   disturbance: str = "value", grid=None) -> dict:
     system = trained.system
     T = system.horizon
-    x0, v0, claimed = safe_states(trained, n, seed)
+    if grid is not None:
+        from madr.evaluate.brt import check_grid_matches
+
+        check_grid_matches(system, grid, trained.config.objective)
+    x0, v0, claimed = safe_states(trained, n, seed, grid=grid)
     u_pol = P.value_player(trained, "evader", "remaining", T)
     if disturbance == "value":
         d_pol = P.value_player(trained, "pursuer", "remaining", T)
@@ -70,6 +85,7 @@ def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, 
     finite = np.isfinite(err)
     fin = err[finite] if finite.any() else np.array([np.nan])
     out = {"n": int(n), "dt": dt, "disturbance": disturbance, "objective": objective, "claimed_safe_fraction": claimed,
+           "starts": "V > 0" + ("" if grid is None else " and V_grid > 0"),
            "safe_rate": float(np.mean(min_l > 0)), "success_rate": float(np.mean(min_l > 0)), "nonfinite": int((~finite).sum()),
            "overestimated": float(np.mean(err < 0)), "cost_error_mean": float(fin.mean()),
            "cost_error_p05": float(np.quantile(fin, 0.05)), "cost_error_median": float(np.median(fin))}

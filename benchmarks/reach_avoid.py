@@ -1,0 +1,142 @@
+"""Reach-avoid games with grid truth (issue 29): learned sets against the grid and closed-loop success.
+
+``grid`` solves a system's reach-avoid grid once (``runs/reach_avoid/<system>_grid<points>.npz``); ``run``
+trains (or resumes, or reuses) ``runs/reach_avoid/<system>-<method>-<budget>-s<seed>`` with the preset
+``budget`` and evaluates it against that grid: ``madr evaluate brt`` (IOU of ``{V > 0}`` with ``{V_grid > 0}``
+on uniform box samples) and ``madr evaluate safety --grid`` (the value's own controller against its own
+worst-case disturbance from states both the value and the grid call reach-avoid-able; success = the
+target entered with ``l > 0`` up to then). Each (system, method, budget, seed) becomes one record of
+``benchmarks/results/reach_avoid.json`` with the keys ``system, method, objective, budget, seed, iou,
+closed_loop_success, wall_s`` (training) plus the set errors, the closed loop's count and settings, the
+commands and the machine. ``table`` prints mean +- standard deviation over seeds, and MADR minus vanilla
+with its standard error.
+
+    .venv/bin/python benchmarks/reach_avoid.py grid --system dubins_goal3d --points 101
+    .venv/bin/python benchmarks/reach_avoid.py run --system dubins_goal3d --grid-points 101 --seeds 0 1 2
+    .venv/bin/python benchmarks/reach_avoid.py table
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from results_store import store
+
+REPO = Path(__file__).resolve().parents[1]
+MADR = str(Path(sys.executable).parent / "madr")
+RESULTS = REPO / "benchmarks" / "results" / "reach_avoid.json"
+ROOT = REPO / "runs" / "reach_avoid"
+IDENTITY = ("system", "method", "objective", "budget", "seed", "grid_points")
+
+
+def sh(args: list[str]) -> subprocess.CompletedProcess:
+    print("$", " ".join(args), flush=True)
+    res = subprocess.run(args, cwd=REPO, capture_output=True, text=True)
+    if res.returncode != 0:
+        sys.exit(f"failed ({res.returncode}): {' '.join(args)}\n{res.stderr[-2000:]}")
+    return res
+
+
+def grid_path(system: str, points: int) -> Path:
+    return ROOT / f"{system}_grid{points}.npz"
+
+
+def grid(args) -> None:
+    path = grid_path(args.system, args.points)
+    if path.exists():
+        print(f"{path} exists; reusing it")
+        return
+    ROOT.mkdir(parents=True, exist_ok=True)
+    print(sh([MADR, "grid", args.system, "--objective", "reach_avoid", "--grid", str(args.points), "--out", str(path),
+              "--no-progress"]).stdout.strip())
+
+
+def run(args) -> None:
+    g = grid_path(args.system, args.grid_points)
+    if not g.exists():
+        sys.exit(f"{g} is missing: run `reach_avoid.py grid --system {args.system} --points {args.grid_points}`")
+    for budget in args.budgets.split(","):
+        for seed in args.seeds:
+            for method in args.methods.split(","):
+                run_dir = ROOT / f"{args.system}-{method}-{budget}-s{seed}"
+                train = [MADR, "train", args.system, "--method", method, "--preset", budget, "--seed", str(seed),
+                         "--out", str(run_dir), "--no-progress"]
+                if run_dir.exists():
+                    train.append("--resume")
+                sh(train)
+                brt = [MADR, "evaluate", "brt", str(run_dir), "--grid", str(g), "--samples", str(args.samples),
+                       "--json"]
+                b = json.loads(sh(brt).stdout)
+                loop = [MADR, "evaluate", "safety", str(run_dir), "--grid", str(g), "--n", str(args.n), "--dt",
+                        str(args.dt), "--seed", str(seed), "--json"]
+                c = json.loads(sh(loop).stdout)
+                summary = json.loads((run_dir / "summary.json").read_text())
+                rec = {"system": args.system, "method": method, "objective": "reach_avoid", "budget": budget,
+                       "seed": seed, "grid_points": args.grid_points, "iou": b["iou"], "false_safe": b["false_safe"],
+                       "false_unsafe": b["false_unsafe"], "grid_set_share": 1.0 - b["grid_unsafe_volume"],
+                       "learned_set_share": 1.0 - b["learned_unsafe_volume"], "brt_samples": b["resolution"],
+                       "closed_loop_success": c["success_rate"], "closed_loop_n": c["n"], "closed_loop_dt": c["dt"],
+                       "closed_loop_starts": c["starts"], "closed_loop_nonfinite": c["nonfinite"],
+                       "wall_s": summary.get("wall_s"), "commands": [" ".join(x) for x in (train, brt, loop)],
+                       "machine": f"{platform.machine()}, {os.cpu_count()} cores"}
+                store(RESULTS, rec, IDENTITY)
+                print({k: rec[k] for k in ("system", "method", "budget", "seed", "iou", "closed_loop_success",
+                                           "wall_s")}, flush=True)
+    table(args)
+
+
+def table(_args=None) -> None:
+    records = json.loads(RESULTS.read_text()) if RESULTS.exists() else []
+    groups: dict = {}
+    for r in records:
+        groups.setdefault((r["system"], r["budget"], r["grid_points"]), {}).setdefault(r["method"], []).append(r)
+    sd = lambda a: f" +- {np.std(a, ddof=1):.4f}" if len(a) > 1 else " (1 seed)"
+    print("| system | budget | method | seeds | IOU vs grid | closed-loop success | train s |")
+    print("|---|---|---|---:|---:|---:|---:|")
+    diffs = []
+    for (system, budget, points), by_method in sorted(groups.items()):
+        for method, rs in sorted(by_method.items()):
+            iou = np.array([r["iou"] for r in rs])
+            ok = 100 * np.array([r["closed_loop_success"] for r in rs])
+            print(f"| {system} (grid {points}) | {budget} | {method} | {len(rs)} | {iou.mean():.4f}{sd(iou)} | "
+                  f"{ok.mean():.2f}%{sd(ok)} | {np.mean([r['wall_s'] for r in rs]):.0f} |")
+        if {"madr", "vanilla"} <= set(by_method):
+            m, v = (np.array([r["iou"] for r in by_method[k]]) for k in ("madr", "vanilla"))
+            se = np.sqrt(m.var(ddof=1) / m.size + v.var(ddof=1) / v.size) if min(m.size, v.size) > 1 else float("nan")
+            diffs.append(f"{system} {budget}: MADR - vanilla IOU = {m.mean() - v.mean():+.4f} (SE {se:.4f}, "
+                         f"{m.size} and {v.size} seeds)")
+    print("\n".join([""] + diffs) if diffs else "")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    g = sub.add_parser("grid")
+    g.add_argument("--system", required=True)
+    g.add_argument("--points", type=int, default=101)
+    g.set_defaults(func=grid)
+    r = sub.add_parser("run")
+    r.add_argument("--system", required=True)
+    r.add_argument("--grid-points", type=int, default=101)
+    r.add_argument("--methods", default="vanilla,madr")
+    r.add_argument("--budgets", default="quick")
+    r.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    r.add_argument("--samples", type=int, default=200_000, help="uniform box samples for the IOU")
+    r.add_argument("--n", type=int, default=5000, help="closed-loop rollouts")
+    r.add_argument("--dt", type=float, default=0.01, help="closed-loop time step [s]")
+    r.set_defaults(func=run)
+    t = sub.add_parser("table")
+    t.set_defaults(func=table)
+    args = ap.parse_args()
+    args.func(args)
+
+
+if __name__ == "__main__":
+    main()

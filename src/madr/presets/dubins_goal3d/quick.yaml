@@ -1,0 +1,37 @@
+# Reach-avoid, CPU-sized: a Dubins car reaching a goal disc past an obstacle in
+# wind (3D, grid truth from `madr grid dubins_goal3d --objective reach_avoid`).
+# 3 x 128 network (omega0 10, the dubins6d quick choice), 2,048 points per
+# step, 5,000 steps with the curriculum reaching T = 4 s at step 4,000.
+system: dubins_goal3d
+objective: reach_avoid
+method: vanilla
+model: {width: 128, depth: 3, omega0: 10.0, bc_scale: 1.0}
+train:
+  steps: 5000
+  batch_size: 2048
+  lr: 1.0e-4
+  lr_decay: cosine
+  lr_final_fraction: 0.1
+  curriculum_steps: 4000
+  pde_loss: l1
+  seed: 0
+  checkpoint_every: 1000
+  log_every: 50
+# MPC supervision (--method mpc / madr): 300 start states per dataset, N = 50,
+# K = 5, H = 10 steps of 0.05 s, refreshed every 0.4 s of curriculum time from
+# step 400 (10 datasets per perspective).
+mpc:
+  samples: 50
+  iterations: 5
+  horizon_steps: 10
+  dt: 0.05
+  integrator: rk4
+  mode: sbmpc
+  dataset_size: 300
+  chunk: 300
+  refresh_tau: 0.4
+  start_step: 400
+  batch_size: 1024
+  loss: l1
+  weight: 1.0
+  balance: fixed
