@@ -168,7 +168,7 @@ def test_the_target_is_part_of_the_game():
     assert "target" in game_difference(a, b)
     assert game_difference(a, fingerprint(ReachIntegrator1D())) is None
     assert "target_probe" not in fingerprint(Integrator1D())  # systems without a target keep their fingerprints
-    for name in ("dubins_goal3d", "double_integrator_goal4d"):
+    for name in ("dubins_goal3d", "double_integrator_goal4d", "quadrotor13d_goal"):
         s = make_system(name)
         xs = s.sample_states(jax.random.PRNGKey(0), 256)
         assert s.has_target and np.isfinite(np.asarray(s.batch_target(xs))).all()

@@ -4,6 +4,7 @@ Code blocks: ```python file=PATH writes PATH; ```bash runs its lines with bash -
 ``!`` must fail); ```python runs as a script. Then a resumed run reproduces the uninterrupted one, in a new
 process, and --resume on a finished run changes nothing.
 """
+import json
 import os
 import re
 import shutil
@@ -55,6 +56,11 @@ def test_tutorial_runs_outside_the_repository(tutorial):
     assert "madr: error: the run and the grid describe different games" in log
     assert "Traceback" not in log
     assert "usergames" not in log and "mygames:GustyBoat" in (work / "runs/boat/config.yaml").read_text()
+    # The reach-avoid game: trained, checked against its grid, and its closed loop reaches the dock safely.
+    assert "objective: reach_avoid" in (work / "runs/dock/config.yaml").read_text()
+    safety = json.loads((work / "runs/dock/safety.json").read_text())
+    assert safety["objective"] == "reach_avoid" and safety["success_rate"] >= 0.95, safety
+    assert "objective reach_avoid needs a target g(x)" in log and not (work / "runs/nodock").exists()
 
 
 def test_user_run_resumes_bit_for_bit_in_a_new_process(tutorial):

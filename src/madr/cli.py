@@ -764,7 +764,8 @@ def cmd_evaluate_exploitability(args) -> int:
         players = Ex.run_players(trained)
         x0 = Ex.starts(trained.system, players, args.n, args.starts, args.band, args.seed, args.tau)
         results = [Ex.exploitability(trained.system, players, side, x0, args.tau, args.dt, args.mpc_samples,
-                                     args.mpc_iterations, args.tolerance, args.seed) for side in sides]
+                                     args.mpc_iterations, args.tolerance, args.seed, trained.config.objective)
+                   for side in sides]
     except (ValueError, RuntimeError) as exc:
         raise C.ConfigError(str(exc).replace("starts must", "--starts must").replace("tau must", "--tau must")) from None
     out = Path(args.out) if args.out else _run_dir(args.run) / "exploitability"
@@ -1261,7 +1262,7 @@ def _dispatch(args) -> int:
     from madr.training import OutOfMemory, RunDirError, TrainingDiverged
     from madr.training.config import ConfigError
 
-    typed = [getattr(args, k, None) for k in ("system", "system_spec")]
+    typed = [getattr(args, k, None) for k in ("system", "system_spec", "name")]  # name: `madr systems NAME`
     if any(isinstance(v, str) and is_import_path(v) for v in typed) and os.getcwd() not in sys.path:
         sys.path.append(os.getcwd())  # an import path the user typed: found after installed modules
     try:

@@ -32,6 +32,16 @@ the value was trained on): where it is false the value's ``V > threshold``
 is extrapolation, not evidence, so the filter does not hand control to the
 nominal policy there and plays the value's optimal input (``u*``, which is
 ``argmax_u a . u`` as well). ``None`` trusts the value everywhere.
+
+With a reach-avoid value (``madr.objectives``) the same filters keep
+``V(x, tau) > threshold`` at the fixed ``tau``: in continuous time every
+visited state keeps, against the worst-case disturbance, a way to enter the
+target within ``tau`` seconds without touching the failure set (safety, and
+a target that stays reachable). They do not make the system arrive: the
+nominal policy may loiter while V stays positive. A value read at a
+time-to-go that falls with the game (``value(x, T - t)``) guarantees arrival
+within T, at the price of overriding the nominal policy more as the
+deadline nears.
 """
 from __future__ import annotations
 

@@ -22,7 +22,7 @@ def _subplots(*args, figsize=None, **kwargs):
 def plot_brt(trained, grid: GridSolution, out_dir: str | Path, taus=None, n: int = 161) -> list[Path]:
     """One PNG per stored time, one panel per 2D slice the system declares (``brt_panels``: relative
     heading psi for Dubins, the whole box for 2D systems). Learned zero level in red, grid in black; the
-    shaded region is unsafe on the grid. A run and a grid of different games are refused."""
+    shaded region is where the grid's V <= 0 (unsafe, for the avoid objective). A run and a grid of different games are refused."""
     import jax.numpy as jnp
 
     from madr.evaluate.brt import check_grid_matches
@@ -44,7 +44,8 @@ def plot_brt(trained, grid: GridSolution, out_dir: str | Path, taus=None, n: int
             shape = (len(pn.xs), len(pn.ys))
             vl = np.asarray(trained.value(pn.states, jnp.full(len(pn.states), tau))).reshape(shape)
             vg = np.asarray(lifted_value(grid, pn.states, k, system)).reshape(shape)
-            _panel(ax, pn.xs, pn.ys, vl, vg, pn.title, pn.xlabel, pn.ylabel)
+            _panel(ax, pn.xs, pn.ys, vl, vg, pn.title, pn.xlabel, pn.ylabel,
+                   "grid unsafe" if trained.config.objective == "avoid" else "grid V <= 0 (player I cannot win)")
         fig.suptitle(f"{system.name}: zero level sets at time-to-go {grid.taus[k]:.2f} s "
                      f"(learned step {trained.step})", fontsize=9 if len(panels) == 1 else None)
         fig.tight_layout()
@@ -54,13 +55,13 @@ def plot_brt(trained, grid: GridSolution, out_dir: str | Path, taus=None, n: int
     return written
 
 
-def _panel(ax, xs, ys, vl, vg, title, xlabel, ylabel):
+def _panel(ax, xs, ys, vl, vg, title, xlabel, ylabel, shaded: str = "grid unsafe"):
     ax.contourf(xs, ys, vg.T, levels=[vg.min() - 1, 0], colors=["#dddddd"])
     ax.contour(xs, ys, vg.T, levels=[0], colors="k", linewidths=2)
     ax.contour(xs, ys, vl.T, levels=[0], colors="tab:red", linewidths=1.5, linestyles="--")
     ax.plot([], [], "k-", lw=2, label="grid (DP) V = 0")
     ax.plot([], [], "--", color="tab:red", lw=1.5, label="learned V = 0")
-    ax.fill_between([], [], color="#dddddd", label="grid unsafe")
+    ax.fill_between([], [], color="#dddddd", label=shaded)
     ax.set_aspect("equal")
     ax.set_title(title)
     ax.set_xlabel(xlabel)

@@ -314,6 +314,9 @@ def refine(run: str | Path, out: str | Path, st: Refinement, resume: bool = Fals
         raise RunDirError(f"refinement needs a learned value (vanilla, mpc or madr); {run} is a "
                           f"{base.config.method} run")
     cfg, sys_ = base.config, base.system
+    if cfg.objective != "avoid":  # counterexamples here are failures (l <= 0); a reach loop fails otherwise
+        raise ValueError(f"refinement is written for the avoid objective; {run} is a {cfg.objective} run "
+                         f"(certify it with madr verify, which scores its own objective)")
     if st.adversary not in Vf.ADVERSARIES:  # another run's player II: it must play this game
         if not Path(st.adversary).exists():
             raise ValueError(f"adversary must be value, mpc or a run directory; got {st.adversary!r}")

@@ -10,7 +10,7 @@ from madr.systems.base import EvaluationSlice, Reduction, System, wrap_angle
 from madr.systems.dubins import Dubins6D, DubinsCar, DubinsRelative3D, dubins6d_nowalls, relative_pose
 from madr.systems.game import Agent, PursuitEvasionGame
 from madr.systems.drones import Drone20D, NearHoverDrone
-from madr.systems.quadrotor import Quadrotor13D, b3, quat_multiply, rotation_matrix
+from madr.systems.quadrotor import Quadrotor13D, QuadrotorGoal13D, b3, quat_multiply, rotation_matrix
 from madr.systems.simple import DoubleIntegrator2D, Integrator1D, Point2D
 from madr.systems.reach import DubinsGoal3D, PlanarDoubleIntegrator4D, ReachIntegrator1D
 from madr.systems import registry
@@ -29,6 +29,7 @@ SYSTEMS.update({
     "double_integrator2d": DoubleIntegrator2D,
     "quadrotor13d": Quadrotor13D,
     "drone20d": Drone20D,
+    "quadrotor13d_goal": QuadrotorGoal13D,
     "reach_integrator1d": ReachIntegrator1D,
     "dubins_goal3d": DubinsGoal3D,
     "double_integrator_goal4d": PlanarDoubleIntegrator4D,
@@ -36,7 +37,8 @@ SYSTEMS.update({
 
 
 __all__ = [
-    "Agent", "DoubleIntegrator2D", "Drone20D", "DubinsGoal3D", "PlanarDoubleIntegrator4D", "ReachIntegrator1D", "EvaluationSlice", "NearHoverDrone", "Quadrotor13D", "Reduction",
+    "Agent", "DoubleIntegrator2D", "Drone20D", "DubinsGoal3D", "PlanarDoubleIntegrator4D", "QuadrotorGoal13D",
+    "ReachIntegrator1D", "EvaluationSlice", "NearHoverDrone", "Quadrotor13D", "Reduction",
     "b3", "quat_multiply", "rotation_matrix", "Dubins6D", "DubinsCar", "DubinsRelative3D", "Integrator1D",
     "Point2D", "PursuitEvasionGame", "SYSTEMS", "System", "SystemSpecError", "check_system_params",
     "dubins6d_nowalls", "fingerprint", "game_difference", "known_names", "make_system", "register_system",

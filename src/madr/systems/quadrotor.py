@@ -132,3 +132,29 @@ class Quadrotor13D(System):
         """Scaled p, v, w and the rotation matrix of the normalised quaternion (even in q: q and -q agree)."""
         q = x[Q] / jnp.sqrt(jnp.sum(x[Q] ** 2) + 1e-12)
         return jnp.concatenate([x[0:3] / 3.0, rotation_matrix(q).reshape(-1), x[7:10] / 5.0, x[10:13] / 5.0])
+
+
+class QuadrotorGoal13D(Quadrotor13D):
+    """The 13D quadrotor in wind with a goal past the pillar: a reach-avoid game (no grid can check it).
+
+    Target ``g = ||p - goal|| - goal_radius`` (a ball around ``goal``, default (1.5, 0, 0) m, radius 0.5 m,
+    just behind the pillar seen from -x); failure as for ``quadrotor13d`` (the rotor disk touching the
+    pillar, and the envelope where one is set). Every other parameter is ``Quadrotor13D``'s.
+    """
+
+    name = "quadrotor13d_goal"
+
+    def __init__(self, goal_x: float = 1.5, goal_y: float = 0.0, goal_z: float = 0.0, goal_radius: float = 0.5,
+                 mass: float = 1.0, thrust_coeff: float = 1.0, gravity: float = 9.8, arm_length: float = 0.17,
+                 pillar_radius: float = 0.5, thrust_min: float = -20.0, thrust_max: float = 20.0,
+                 rate_max=(8.0, 8.0, 4.0), wind_force: float = 1.0, wind_torque: float = 1.0, horizon: float = 1.0,
+                 speed_limit: float | None = None, altitude_limit: float | None = None):
+        if not goal_radius > 0:
+            raise ValueError(f"goal_radius must be > 0 m, got {goal_radius}")
+        super().__init__(mass, thrust_coeff, gravity, arm_length, pillar_radius, thrust_min, thrust_max, rate_max,
+                         wind_force, wind_torque, horizon, speed_limit, altitude_limit)
+        self.goal, self.goal_radius = np.array([goal_x, goal_y, goal_z], float), float(goal_radius)
+
+    def target(self, x):
+        return jnp.sqrt(jnp.sum((x[0:3] - jnp.asarray(self.goal, x.dtype)) ** 2) + 1e-12) - self.goal_radius
+
