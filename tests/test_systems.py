@@ -63,13 +63,17 @@ def reference_dynamics(name, system, x, u, d):
         v = system.speed
         xr, yr, psi = x
         return np.array([-v + v * np.cos(psi) + u[0] * yr, v * np.sin(psi) - u[0] * xr, d[0] - u[0]])
-    if name == "integrator1d":
+    if name in ("integrator1d", "reach_integrator1d"):
         return np.array([u[0] + d[0]])
+    if name == "dubins_goal3d":
+        return np.array([system.speed * np.cos(x[2]) + d[0], system.speed * np.sin(x[2]) + d[1], u[0]])
+    if name == "double_integrator_goal4d":
+        return np.array([x[2], x[3], u[0] + d[0], u[1] + d[1]])
     if name == "point2d":
         return np.asarray(u) + np.asarray(d)
     if name == "double_integrator2d":
         return np.array([x[1], u[0] + d[0]])
-    if name == "quadrotor13d":
+    if name in ("quadrotor13d", "quadrotor13d_goal"):
         q, v, w = x[3:7], x[7:10], x[10:13]
         qw, qx, qy, qz = q
         # q (x) (0, w) written out by components.
