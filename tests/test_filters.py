@@ -179,3 +179,19 @@ def test_filters_play_u_star_outside_the_domain_they_trust(kind):
     assert np.allclose(np.asarray(u)[:, 0], [-1.0, 1.0, -1.0])  # nominal, then u* away from the failure set
     assert "outside the value's domain" in make(inside).description
     assert "outside" not in make(None).description
+
+
+def test_dubins_goal_task_nominal_reaches_the_goal_when_its_line_is_clear_and_crashes_when_not():
+    """The go-to-goal task is blind to the obstacle: with no wind it arrives when the straight line to the goal
+    clears the obstacle (radius 0.75 m), and a start aimed through the obstacle's centre fails."""
+    from madr.systems import make_system
+    from madr.tasks import task_for
+
+    s = make_system("dubins_goal3d")
+    task = task_for(s)
+    x0 = np.array([[-2.2, 1.8, np.arctan2(-1.8, 4.2)], [-2.2, 0.0, 0.0]], np.float32)  # line 0.96 m, 0 m off
+    res = simulate(s, task.nominal, lambda xs, t: jnp.zeros((xs.shape[0], 2)), x0, task.duration, task.dt)
+    reached = task.reached(res.xs).any(axis=0)
+    assert reached[0] and np.isinf(res.failure_time[0])
+    assert np.isfinite(res.failure_time[1])  # straight into the obstacle at the origin
+    assert task.start_states(100, 0).shape == (100, 3)

@@ -18,6 +18,7 @@ import numpy as np
 from madr.systems.base import System, wrap_angle
 from madr.systems.dubins import Dubins6D
 from madr.systems.quadrotor import Q, Quadrotor13D, b3, rotation_matrix
+from madr.systems.reach import DubinsGoal3D
 
 
 @dataclass
@@ -118,7 +119,39 @@ def dubins_task(system: Dubins6D, goal=(1.5, 0.0), duration: float = 12.0, dt: f
                             f"pursuer >= 0.8 m away; success: within {goal_radius:g} m of the goal")
 
 
-TASKS: dict[type, Callable[..., Task]] = {Quadrotor13D: quadrotor_task, Dubins6D: dubins_task}
+# ----- a Dubins car past an obstacle to a goal, in wind ----------------------------------------------------------
+def dubins_goal_task(system: DubinsGoal3D, duration: float = 8.0, dt: float = 0.05, gain: float = 3.0) -> Task:
+    """Steer straight for the goal (turn rate = ``gain`` x heading error, clipped), blind to the obstacle and
+    the wind; starts at x in [-2.6, -1.8] m, |y| <= 1.5 m, heading within 0.5 rad of the goal's bearing, so
+    that many straight lines graze the obstacle. Success: inside the goal disc at some step, never failed.
+    The value a filter needs is an **avoid** value of the system (``--objective avoid``, preset ``avoid``),
+    whose 4 s horizon the car can hold forever by circling (turn radius speed / turn rate = 0.67 m)."""
+    goal, turn = system.goal.astype(np.float32), float(system.control_set.hi[0])
+
+    def one(x):
+        want = jnp.arctan2(goal[1] - x[1], goal[0] - x[0])
+        return jnp.clip(gain * wrap_angle(want - x[2]), -turn, turn)[None]
+
+    def start_states(n, seed=0):
+        rng = np.random.default_rng(seed)
+        x, y = rng.uniform(-2.6, -1.8, n), rng.uniform(-1.5, 1.5, n)
+        heading = np.arctan2(goal[1] - y, goal[0] - x) + rng.uniform(-0.5, 0.5, n)
+        return np.column_stack([x, y, wrap_angle(heading)]).astype(np.float32)
+
+    def reached(xs):
+        return np.linalg.norm(xs[..., 0:2] - goal, axis=-1) <= system.goal_radius
+
+    a = system.arena
+    return Task("dubins_goal3d: drive to the goal past the obstacle", lambda xs, t: jax.vmap(one)(xs), start_states,
+                reached, duration, dt, goal, system.goal_radius, lambda xs: xs[..., 0:2],
+                scene={"circle": (*system.obstacle.tolist(), system.obstacle_radius), "rectangle": ((-a, -a), (a, a))},
+                description=f"steer to goal {goal.tolist()} m (gain {gain:g}), start x in [-2.6, -1.8] m, |y| <= "
+                            f"1.5 m, heading within 0.5 rad of the goal; success: within {system.goal_radius:g} m "
+                            f"of the goal, never failed")
+
+
+TASKS: dict[type, Callable[..., Task]] = {Quadrotor13D: quadrotor_task, Dubins6D: dubins_task,
+                                          DubinsGoal3D: dubins_goal_task}
 
 
 def task_for(system: System, **kw) -> Task:
