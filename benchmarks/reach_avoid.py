@@ -8,11 +8,15 @@ worst-case disturbance from states both the value and the grid call reach-avoid-
 target entered with ``l > 0`` up to then). Each (system, method, budget, seed) becomes one record of
 ``benchmarks/results/reach_avoid.json`` with the keys ``system, method, objective, budget, seed, iou,
 closed_loop_success, wall_s`` (training) plus the set errors, the closed loop's count and settings, the
-commands and the machine. ``table`` prints mean +- standard deviation over seeds, and MADR minus vanilla
-with its standard error.
+commands and the machine. Where no grid exists (``--grid-points 0``, e.g. ``quadrotor13d_goal``) ``iou`` is
+null, the closed loop starts from ``V > 0``, ``--mpc-n`` adds rollouts against the online adversarial MPC
+(``closed_loop_success_mpc``) and ``--verify`` the certificate at epsilon 1e-3, beta 1e-10 against the
+value's own adversary (``certified_share``, ``delta``, ``k``, ``n``, ...). ``table`` prints mean +- standard
+deviation over seeds, MADR minus vanilla with its standard error, and the certificates.
 
     .venv/bin/python benchmarks/reach_avoid.py grid --system dubins_goal3d --points 101
     .venv/bin/python benchmarks/reach_avoid.py run --system dubins_goal3d --grid-points 101 --seeds 0 1 2
+    .venv/bin/python benchmarks/reach_avoid.py run --system quadrotor13d_goal --grid-points 0 --mpc-n 500 --verify
     .venv/bin/python benchmarks/reach_avoid.py table
 """
 from __future__ import annotations
@@ -59,8 +63,8 @@ def grid(args) -> None:
 
 
 def run(args) -> None:
-    g = grid_path(args.system, args.grid_points)
-    if not g.exists():
+    g = grid_path(args.system, args.grid_points) if args.grid_points else None
+    if g is not None and not g.exists():
         sys.exit(f"{g} is missing: run `reach_avoid.py grid --system {args.system} --points {args.grid_points}`")
     for budget in args.budgets.split(","):
         for seed in args.seeds:
@@ -71,21 +75,47 @@ def run(args) -> None:
                 if run_dir.exists():
                     train.append("--resume")
                 sh(train)
-                brt = [MADR, "evaluate", "brt", str(run_dir), "--grid", str(g), "--samples", str(args.samples),
-                       "--json"]
-                b = json.loads(sh(brt).stdout)
-                loop = [MADR, "evaluate", "safety", str(run_dir), "--grid", str(g), "--n", str(args.n), "--dt",
+                commands = [train]
+                rec = {"system": args.system, "method": method, "objective": "reach_avoid", "budget": budget,
+                       "seed": seed, "grid_points": args.grid_points, "iou": None}
+                on_grid = [] if g is None else ["--grid", str(g)]
+                if g is not None:
+                    brt = [MADR, "evaluate", "brt", str(run_dir), *on_grid, "--samples", str(args.samples), "--json"]
+                    b = json.loads(sh(brt).stdout)
+                    commands.append(brt)
+                    rec.update(iou=b["iou"], false_safe=b["false_safe"], false_unsafe=b["false_unsafe"],
+                               grid_set_share=1.0 - b["grid_unsafe_volume"],
+                               learned_set_share=1.0 - b["learned_unsafe_volume"], brt_samples=b["resolution"])
+                loop = [MADR, "evaluate", "safety", str(run_dir), *on_grid, "--n", str(args.n), "--dt",
                         str(args.dt), "--seed", str(seed), "--json"]
                 c = json.loads(sh(loop).stdout)
+                commands.append(loop)
+                rec.update(closed_loop_success=c["success_rate"], closed_loop_n=c["n"], closed_loop_dt=c["dt"],
+                           closed_loop_starts=c["starts"], closed_loop_nonfinite=c["nonfinite"],
+                           closed_loop_adversary="value", value_set_share=c["claimed_safe_fraction"])
+                if args.mpc_n:  # the closed loop against the online adversarial MPC (the stronger adversary)
+                    loop_mpc = [MADR, "evaluate", "safety", str(run_dir), "--n", str(args.mpc_n), "--dt",
+                                str(args.mpc_dt), "--disturbance", "mpc", "--seed", str(seed), "--json"]
+                    cm = json.loads(sh(loop_mpc).stdout)
+                    commands.append(loop_mpc)
+                    rec.update(closed_loop_success_mpc=cm["success_rate"], closed_loop_mpc_n=cm["n"],
+                               closed_loop_mpc_dt=cm["dt"])
+                if args.verify:  # the certificate at epsilon 1e-3, beta 1e-10 against the value adversary
+                    ver = [MADR, "verify", str(run_dir), "--epsilon", "1e-3", "--beta", "1e-10", "--seed",
+                           str(seed + 1000), "--no-progress", "--json", "--out", str(run_dir / "verify")]
+                    res = subprocess.run(ver, cwd=REPO, capture_output=True, text=True)
+                    print("$", " ".join(ver), flush=True)
+                    if res.returncode not in (0, 1):  # 1: not certified, still a result
+                        sys.exit(f"failed ({res.returncode}): {' '.join(ver)}\n{res.stderr[-2000:]}")
+                    v = json.loads(res.stdout)
+                    commands.append(ver)
+                    rec.update(certified=v["certified"], epsilon=v["epsilon"], beta=v["beta"], delta=v["delta"],
+                               k=v["k"], n=v["n"], epsilon_hat=v["epsilon_hat"], certified_share=v["certified_volume"],
+                               uncorrected_share=v["uncorrected_volume"], adversary=v["adversary"],
+                               controller=v["policy"], certificate_event=v["event"])
                 summary = json.loads((run_dir / "summary.json").read_text())
-                rec = {"system": args.system, "method": method, "objective": "reach_avoid", "budget": budget,
-                       "seed": seed, "grid_points": args.grid_points, "iou": b["iou"], "false_safe": b["false_safe"],
-                       "false_unsafe": b["false_unsafe"], "grid_set_share": 1.0 - b["grid_unsafe_volume"],
-                       "learned_set_share": 1.0 - b["learned_unsafe_volume"], "brt_samples": b["resolution"],
-                       "closed_loop_success": c["success_rate"], "closed_loop_n": c["n"], "closed_loop_dt": c["dt"],
-                       "closed_loop_starts": c["starts"], "closed_loop_nonfinite": c["nonfinite"],
-                       "wall_s": summary.get("wall_s"), "commands": [" ".join(x) for x in (train, brt, loop)],
-                       "machine": f"{platform.machine()}, {os.cpu_count()} cores"}
+                rec.update(wall_s=summary.get("wall_s"), commands=[" ".join(x) for x in commands],
+                           machine=f"{platform.machine()}, {os.cpu_count()} cores")
                 store(RESULTS, rec, IDENTITY)
                 print({k: rec[k] for k in ("system", "method", "budget", "seed", "iou", "closed_loop_success",
                                            "wall_s")}, flush=True)
@@ -103,16 +133,28 @@ def table(_args=None) -> None:
     diffs = []
     for (system, budget, points), by_method in sorted(groups.items()):
         for method, rs in sorted(by_method.items()):
-            iou = np.array([r["iou"] for r in rs])
+            iou = np.array([np.nan if r["iou"] is None else r["iou"] for r in rs])
             ok = 100 * np.array([r["closed_loop_success"] for r in rs])
-            print(f"| {system} (grid {points}) | {budget} | {method} | {len(rs)} | {iou.mean():.4f}{sd(iou)} | "
-                  f"{ok.mean():.2f}%{sd(ok)} | {np.mean([r['wall_s'] for r in rs]):.0f} |")
-        if {"madr", "vanilla"} <= set(by_method):
+            cell = "no grid" if np.isnan(iou).all() else f"{iou.mean():.4f}{sd(iou)}"
+            print(f"| {system} ({f'grid {points}' if points else 'no grid'}) | {budget} | {method} | {len(rs)} | "
+                  f"{cell} | {ok.mean():.2f}%{sd(ok)} | {np.mean([r['wall_s'] for r in rs]):.0f} |")
+        if {"madr", "vanilla"} <= set(by_method) and points:
             m, v = (np.array([r["iou"] for r in by_method[k]]) for k in ("madr", "vanilla"))
             se = np.sqrt(m.var(ddof=1) / m.size + v.var(ddof=1) / v.size) if min(m.size, v.size) > 1 else float("nan")
             diffs.append(f"{system} {budget}: MADR - vanilla IOU = {m.mean() - v.mean():+.4f} (SE {se:.4f}, "
                          f"{m.size} and {v.size} seeds)")
     print("\n".join([""] + diffs) if diffs else "")
+    nogrid = [r for r in records if r.get("certified") is not None]
+    if nogrid:
+        print("\n| system | method | seed | value's set share | certified share (eps, beta) | delta | k / n | "
+              "success vs value d* | success vs MPC |")
+        print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
+        for r in sorted(nogrid, key=lambda r: (r["system"], r["method"], r["seed"])):
+            mpc = r.get("closed_loop_success_mpc")
+            print(f"| {r['system']} | {r['method']} | {r['seed']} | {100 * r['uncorrected_share']:.2f}% | "
+                  f"{100 * r['certified_share']:.2f}% ({r['epsilon']:g}, {r['beta']:g}) | {r['delta']:.4g} | "
+                  f"{r['k']} / {r['n']} | {100 * r['closed_loop_success']:.2f}% | "
+                  + ("-" if mpc is None else f"{100 * mpc:.2f}% (n {r['closed_loop_mpc_n']})") + " |")
 
 
 def main() -> None:
@@ -124,13 +166,16 @@ def main() -> None:
     g.set_defaults(func=grid)
     r = sub.add_parser("run")
     r.add_argument("--system", required=True)
-    r.add_argument("--grid-points", type=int, default=101)
+    r.add_argument("--grid-points", type=int, default=101, help="0: no grid (iou null)")
     r.add_argument("--methods", default="vanilla,madr")
     r.add_argument("--budgets", default="quick")
     r.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     r.add_argument("--samples", type=int, default=200_000, help="uniform box samples for the IOU")
     r.add_argument("--n", type=int, default=5000, help="closed-loop rollouts")
     r.add_argument("--dt", type=float, default=0.01, help="closed-loop time step [s]")
+    r.add_argument("--mpc-n", type=int, default=0, help="also this many rollouts against the online MPC adversary")
+    r.add_argument("--mpc-dt", type=float, default=0.02, help="time step of the MPC-adversary rollouts [s]")
+    r.add_argument("--verify", action="store_true", help="also madr verify at epsilon 1e-3, beta 1e-10")
     r.set_defaults(func=run)
     t = sub.add_parser("table")
     t.set_defaults(func=table)
