@@ -159,6 +159,13 @@ CASES = [
     ("grid-all-nan", ["evaluate", "brt", "run", "--grid", "nan.npz"], 2, "not finite", None),
     ("grid-without-fingerprint", ["evaluate", "brt", "run", "--grid", "old.npz"], 2, "does not record the game", None),
     ("grid-follow-vs-avoid", ["evaluate", "brt", "run", "--grid", "follow.npz"], 2, "follow objective", None),
+    ("safety-grid-of-other-objective", ["evaluate", "safety", "run", "--grid", "follow.npz", "--n", "100"], 2,
+     "follow objective", None),
+    ("train-reach-without-target", ["train", "integrator1d", "--config", "tiny.yaml", "--objective", "reach_avoid",
+                                    "--out", "new"], 2,
+     "needs a target g(x)", None),
+    ("grid-reach-without-target", ["grid", "integrator1d", "--objective", "reach", "--out", "g.npz"], 2,
+     "needs a target g(x)", None),
 ]
 
 
