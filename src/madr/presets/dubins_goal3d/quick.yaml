@@ -3,7 +3,8 @@
 # 3 x 128 network (omega0 10, the dubins6d quick choice) that also reads the
 # terminal value min(-g, l) (boundary_feature), lr 1e-3 cosine to 1e-4 (on
 # dubins_goal3d, 5,000 steps: IOU 0.845 against 0.837 at 5e-4 and 0.76 at
-# 1e-4; omega0 30: 0.38), 2,048 points per step, 5,000 steps with the curriculum reaching T = 4 s at step 4,000.
+# 1e-4; omega0 30: 0.38), 2,048 points per step, 5,000 steps with the
+# curriculum reaching T = 4 s at step 4,000.
 system: dubins_goal3d
 objective: reach_avoid
 method: vanilla
