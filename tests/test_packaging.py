@@ -21,10 +21,11 @@ def test_wheel_ships_and_finds_every_preset(tmp_path):
     res = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(target),
                           str(wheel)], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
+    systems = tuple(sorted({Path(p).parts[-2] for p in shipped}))
     code = ("import madr, sys; from madr.training.config import load_preset, available_presets;"
             "assert madr.__file__.startswith(sys.argv[1]), madr.__file__;"
-            "[load_preset(s, p) for s in ('dubins6d', 'dubins6d_nowalls', 'quadrotor13d', 'drone20d') for p in available_presets(s)];"
-            "print(sorted((s, tuple(available_presets(s))) for s in ('dubins6d', 'dubins6d_nowalls', 'quadrotor13d', 'drone20d')))")
+            f"[load_preset(s, p) for s in {systems!r} for p in available_presets(s)];"
+            f"print(sorted((s, tuple(available_presets(s))) for s in {systems!r}))")
     env = {**os.environ, "PYTHONPATH": str(target)}
     res = subprocess.run([sys.executable, "-c", code, str(target)], cwd=tmp_path, env=env, capture_output=True,
                          text=True)
