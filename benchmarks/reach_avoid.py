@@ -31,21 +31,12 @@ from pathlib import Path
 
 import numpy as np
 
+from commands import MADR, REPO, sh
 from results_store import store
 
-REPO = Path(__file__).resolve().parents[1]
-MADR = str(Path(sys.executable).parent / "madr")
 RESULTS = REPO / "benchmarks" / "results" / "reach_avoid.json"
 ROOT = REPO / "runs" / "reach_avoid"
 IDENTITY = ("system", "method", "objective", "budget", "seed", "grid_points")
-
-
-def sh(args: list[str]) -> subprocess.CompletedProcess:
-    print("$", " ".join(args), flush=True)
-    res = subprocess.run(args, cwd=REPO, capture_output=True, text=True)
-    if res.returncode != 0:
-        sys.exit(f"failed ({res.returncode}): {' '.join(args)}\n{res.stderr[-2000:]}")
-    return res
 
 
 def grid_path(system: str, points: int) -> Path:

@@ -13,10 +13,12 @@ import numpy as np
 
 from madr.sets import Ball, Box
 from madr.systems.base import SlicePanel, System
+from madr.systems.simple import Integrator1D
 
 
-class ReachIntegrator1D(System):
-    """x' = u + d, |u| <= u_max, |d| <= d_max (u_max > d_max); target |x| <= radius; failure x >= wall.
+class ReachIntegrator1D(Integrator1D):
+    """``Integrator1D``'s x' = u + d, |u| <= u_max, |d| <= d_max, now with u_max > d_max, a target |x| <= radius
+    and the failure set x >= wall.
 
     Closed forms (``exact_value``), with ``rate = u_max - d_max``:
     reach ``V = radius - max(|x| - rate tau, 0)``; reach-avoid ``V = min(V_reach, wall - x)``
@@ -36,15 +38,7 @@ class ReachIntegrator1D(System):
         self._setup(state_names=("x",), control_set=Box([-u_max], [u_max]), disturbance_set=Box([-d_max], [d_max]),
                     sampling_box=Box([-extent], [extent]), horizon=horizon)
 
-    def f(self, x):
-        return jnp.zeros_like(x)
-
-    def g(self, x):
-        return jnp.ones((1, 1), x.dtype)
-
-    def w(self, x):
-        return jnp.ones((1, 1), x.dtype)
-
+    # f, g, w: Integrator1D's (x' = u + d)
     def boundary(self, x):
         return self.wall - x[0]
 
