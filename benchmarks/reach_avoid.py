@@ -60,14 +60,15 @@ def run(args) -> None:
     for budget in args.budgets.split(","):
         for seed in args.seeds:
             for method in args.methods.split(","):
-                run_dir = ROOT / f"{args.system}-{method}-{budget}-s{seed}"
+                label = budget if not args.steps else f"{budget}-{args.steps}steps"  # e.g. a compute-matched run
+                run_dir = ROOT / f"{args.system}-{method}-{label}-s{seed}"
                 train = [MADR, "train", args.system, "--method", method, "--preset", budget, "--seed", str(seed),
-                         "--out", str(run_dir), "--no-progress"]
+                         "--out", str(run_dir), "--no-progress"] + (["--steps", str(args.steps)] if args.steps else [])
                 if run_dir.exists():
                     train.append("--resume")
                 sh(train)
                 commands = [train]
-                rec = {"system": args.system, "method": method, "objective": "reach_avoid", "budget": budget,
+                rec = {"system": args.system, "method": method, "objective": "reach_avoid", "budget": label,
                        "seed": seed, "grid_points": args.grid_points, "iou": None}
                 on_grid = [] if g is None else ["--grid", str(g)]
                 if g is not None:
@@ -160,6 +161,8 @@ def main() -> None:
     r.add_argument("--grid-points", type=int, default=101, help="0: no grid (iou null)")
     r.add_argument("--methods", default="vanilla,madr")
     r.add_argument("--budgets", default="quick")
+    r.add_argument("--steps", type=int, default=0, help="train this many steps instead of the preset's (the "
+                   "curriculum keeps its shape); the budget is recorded as PRESET-<steps>steps")
     r.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     r.add_argument("--samples", type=int, default=200_000, help="uniform box samples for the IOU")
     r.add_argument("--n", type=int, default=5000, help="closed-loop rollouts")
