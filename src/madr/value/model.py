@@ -44,7 +44,6 @@ class ValueModel:
     def build(cls, system: System, width: int = 512, depth: int = 3, omega0: float = 30.0,
               bc_scale: float = 1.0, sine_impl: str = "auto", boundary_feature: bool = False,
               reduction_feature: bool = False, objective: str = "avoid") -> "ValueModel":
-        check_objective_for_system(objective, system)
         reduction = feature_reduction(system) if reduction_feature else None
         net = SineNetwork(cls.input_dim(system, boundary_feature, reduction_feature), width, depth, omega0,
                           sine_impl)
