@@ -61,6 +61,7 @@ def _system_card(name: str, preset_dirs) -> list[str]:
     from madr.systems import make_system
     from madr.systems.base import System
     from madr.systems.registry import factory_parameters, resolve_factory
+    from madr.objectives import get_objective
     from madr.tasks import task_for
     from madr.training.config import available_presets
 
@@ -75,11 +76,12 @@ def _system_card(name: str, preset_dirs) -> list[str]:
         d = sig[p].default if p in sig else inspect.Parameter.empty
         params.append(f"{p}={d!r}" if d is not inspect.Parameter.empty else p)
     box = sy.sampling_box
+    needs_target = lambda o: get_objective(o).needs_target
     lines = [sy.describe(), f"state: {', '.join(sy.state_names)}",
              f"sampling box: lo {np.round(box.lo, 4).tolist()}, hi {np.round(box.hi, 4).tolist()}",
              f"parameters (--set system_params.NAME=V, madr grid --param NAME=V): {', '.join(params) or 'none'}",
              f"presets: {', '.join(available_presets(name, preset_dirs or ())) or 'none'}",
-             f"objectives: {', '.join(o for o in OBJECTIVE_NAMES if sy.has_target or 'reach' not in o)} "
+             f"objectives: {', '.join(o for o in OBJECTIVE_NAMES if sy.has_target or not needs_target(o))} "
              f"({'failure set l <= 0 and target g <= 0' if sy.has_target else 'failure set l <= 0; no target g'})"]
     hooks = []
     red = sy.reduction() if type(sy).reduction is not System.reduction else None

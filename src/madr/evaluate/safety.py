@@ -18,7 +18,7 @@ reach-avoid: the target entered with ``l > 0`` up to then), from states with
 ``V > 0`` (those the value calls winnable). With a grid the starts are the
 states both the value and the grid call winnable (``starts``), so that a
 value's overreach is not charged to its closed loop. A rollout that goes non-finite
-is unsafe (``simulate``) and counted in ``nonfinite``; the cost error figures
+is unsafe (``verify.rollout_payoff``) and counted in ``nonfinite``; the cost error figures
 are over the finite rollouts.
 """
 from __future__ import annotations
@@ -29,7 +29,6 @@ import numpy as np
 
 from madr import policies as P
 from madr.batching import map_chunks, rejection_sample
-from madr.simulate import simulate
 
 
 def safe_states(trained, n: int, seed: int = 0, batch: int = 50_000, max_rounds: int = 200, grid=None):
@@ -72,21 +71,18 @@ def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, 
         d_pol = P.mpc_player(trained, "pursuer", dt=dt)
     else:
         raise ValueError(f"disturbance must be value or mpc; got {disturbance!r}")
-    objective = trained.config.objective
-    if objective == "avoid":
-        roll = lambda part: simulate(system, u_pol, d_pol, part, T, dt, record=False).ls.min(axis=0)
-    else:
-        from madr.evaluate.verify import rollout_payoff
+    from madr.evaluate.verify import rollout_payoff
 
-        run = rollout_payoff(system, u_pol, d_pol, T, dt, objective)
-        roll = lambda part: np.asarray(run(jnp.asarray(part, jnp.float32)))
-    min_l = map_chunks(roll, x0, chunk, jit=False)  # the closed loop's payoff (avoid: min_t l)
+    objective = trained.config.objective
+    run = rollout_payoff(system, u_pol, d_pol, T, dt, objective)  # avoid: min_t l, -inf where non-finite
+    min_l = map_chunks(lambda part: np.asarray(run(jnp.asarray(part, jnp.float32))), x0, chunk, jit=False)
     err = min_l - v0
     finite = np.isfinite(err)
     fin = err[finite] if finite.any() else np.array([np.nan])
+    success = float(np.mean(min_l > 0))
     out = {"n": int(n), "dt": dt, "disturbance": disturbance, "objective": objective, "claimed_safe_fraction": claimed,
            "starts": "V > 0" + ("" if grid is None else " and V_grid > 0"),
-           "safe_rate": float(np.mean(min_l > 0)), "success_rate": float(np.mean(min_l > 0)), "nonfinite": int((~finite).sum()),
+           "safe_rate": success, "success_rate": success, "nonfinite": int((~finite).sum()),
            "overestimated": float(np.mean(err < 0)), "cost_error_mean": float(fin.mean()),
            "cost_error_p05": float(np.quantile(fin, 0.05)), "cost_error_median": float(np.median(fin))}
     subsets = {}

@@ -61,8 +61,6 @@ class ValueModel:
 
     def terminal(self, x):
         """``V(x, 0)`` of one state: the objective's terminal value (``l(x)`` for avoid)."""
-        if self.objective == "avoid":
-            return self.system.boundary(x)
         return get_objective(self.objective).terminal_value(self.system, x)
 
     def network_input(self, x, tau):
