@@ -198,6 +198,39 @@ def test_drone_matchup_from_random_states(tmp_path, capsys):
     assert (tmp_path / "d" / "games.png").exists()
 
 
+def test_drone_near_starts_by_a_learned_value(tmp_path, capsys):
+    """Where no grid exists, --initial-value RUN picks near starts by that run's V(x, T); a missing value and a
+    run of another game are refused in one line."""
+    import yaml
+
+    tiny = {"model": {"width": 8, "depth": 1, "omega0": 5.0},
+            "train": {"steps": 4, "batch_size": 32, "curriculum_steps": 2, "checkpoint_every": 4, "log_every": 2}}
+    (tmp_path / "tiny.yaml").write_text(yaml.safe_dump(tiny))
+    run = tmp_path / "drone"
+    assert main(["train", "drone20d", "--config", str(tmp_path / "tiny.yaml"), "--out", str(run), "--no-progress"]) == 0
+    capsys.readouterr()
+    out = tmp_path / "near"
+    code = main(["matchup", "drone20d", "--evaders", "zero", "--pursuers", "zero", "--n", "5", "--initial", "near",
+                 "--initial-value", str(run), "--out", str(out), "--no-progress"])
+    text = capsys.readouterr().out
+    assert code == 0 and "0 < V < 0.1" in text and f"V: vanilla run {run}, step 4" in text, text
+    trained = load_value(run)
+    s = trained.system
+    starts = np.load(out / "initial_states.npz")  # the starts every pairing played, kept with the tables
+    x0 = starts["x0"]
+    assert x0.shape == (5, 20) and "downwash" in str(starts["protocol"])
+    v = np.asarray(trained.value(jnp.asarray(x0), jnp.full(len(x0), s.horizon)))
+    assert np.all((v > 0) & (v < 0.1))
+    assert main(["matchup", "drone20d", "--evaders", "zero", "--pursuers", "zero", "--n", "5", "--initial", "near",
+                 "--out", str(tmp_path / "x"), "--no-progress"]) == 2
+    assert "needs --grid or --initial-value RUN" in capsys.readouterr().err
+    assert main(["matchup", "drone20d", "--evaders", "zero", "--pursuers", "zero", "--n", "5", "--initial", "near",
+                 "--initial-value", str(run), "--seed", "1", "--out", str(tmp_path / "y"),
+                 "--no-progress"]) == 0  # another seed, other starts
+    assert not np.array_equal(np.load(tmp_path / "y" / "initial_states.npz")["x0"], x0)
+    assert not (tmp_path / "x").exists()
+
+
 def test_matchup_and_game_figure_on_a_plain_system(tmp_path, capsys):
     """A game that is not pursuit-evasion: matchup writes its tables (the path figure is skipped with a warning),
     plot game is refused in one line before any game is played."""

@@ -125,6 +125,31 @@ def test_drone_downwash_capture_geometry():
     assert float(s.boundary(_pair([0, 0, 1.0], [6.0, 0, 1.0]))) == pytest.approx(0.8, abs=1e-5)  # floor at 0.2 m
 
 
+def test_drone_near_starts_are_contested_by_the_pursuer_not_the_walls():
+    from madr.evaluate.matchup import initial_states, protocol_text
+
+    s = Drone20D()
+    calls = []
+
+    def value(xs):  # any value of full states; here the capture margin itself, a 0-second "value"
+        calls.append(len(xs))
+        return np.asarray(jax.vmap(lambda x: s.capture_distance(*s.split(x)))(xs))
+
+    x0, protocol = initial_states(s, "near", n=40, seed=3, value=value)
+    assert protocol == "near" and x0.shape == (40, 20)
+    xe, xp = jax.vmap(s.split)(jnp.asarray(x0))
+    capture = np.asarray(jax.vmap(s.capture_distance)(xe, xp))
+    walls = np.asarray(jax.vmap(s.arena_distance)(xe))
+    pursuer_walls = np.asarray(jax.vmap(lambda p: s.arena_distance(p))(xp))  # the same box bounds the pursuer
+    assert np.all((capture > 0) & (capture < 0.1)) and np.all(capture <= walls - s.near_wall)
+    assert np.all(pursuer_walls >= 0)
+    assert sum(calls) < 50 * 40 * len(calls)  # the value is asked only where the cheap tests pass
+    np.testing.assert_array_equal(x0, initial_states(s, "near", n=40, seed=3, value=value)[0])  # a seed fixes them
+    assert "downwash" in protocol_text(s, "near") and "arena" in protocol_text(s, "random")
+    with pytest.raises(ValueError, match="need a value"):
+        initial_states(s, "near", n=4)
+
+
 def test_drone_project_clips_rates_angles_and_speeds():
     s = Drone20D()
     x = jnp.asarray(np.tile([0, 5.0, 1.0, -7.0, 0, -3.0, -0.5, 3.0, 1.0, 9.0], 2))

@@ -491,18 +491,42 @@ def _matchup_setup(args):
                                seed=args.seed, log=log)
         pursuers = make_players(args.pursuers.split(","), "pursuer", system, grid, runs, eps=args.eps, dt=args.dt,
                                 seed=args.seed, log=log)
-        if args.initial == "near" and grid is None:
-            raise PlayerError("--initial near (0 < V_DP < 0.1) needs --grid")
+        start_value, by = _initial_value(args, system, game)
+        if args.initial == "near" and grid is None and start_value is None:
+            raise PlayerError(f"--initial near ({Mt.protocol_text(system, 'near')}) needs --grid"
+                              + ("" if getattr(system, "arena", None) is None else " or --initial-value RUN"))
         offered = system.initial_state_protocols
-        if not args.initial and offered and offered[0] == "near" and grid is None:
+        if not args.initial and offered and offered[0] == "near" and grid is None and start_value is None:
             raise PlayerError(f"{args.system}'s default initial states (near: 0 < V_DP < 0.1) need --grid; "
                               f"or choose --initial {'/'.join(p for p in offered if p != 'near')}")
-        x0, protocol = Mt.initial_states(system, args.initial, args.n, args.seed, grid)
-    except (PlayerError, ValueError) as exc:
+        x0, protocol = Mt.initial_states(system, args.initial, args.n, args.seed, grid, value=start_value)
+    except (PlayerError, ValueError, RuntimeError) as exc:
         raise C.ConfigError(str(exc)) from None
-    which = f"{args.n} {Mt.PROTOCOL_TEXT.get(protocol, f'initial states ({protocol})')}"
+    which = f"{args.n} {Mt.protocol_text(system, protocol)}{by if start_value is not None else ''}"
     duration = args.duration if args.duration is not None else system.horizon
     return system, evaders, pursuers, x0, which, duration
+
+
+def _initial_value(args, system, game):
+    """``--initial-value RUN``: that run's learned V(x, T) of full states, to pick the start states by, and the
+    phrase naming it; (None, "") without the flag."""
+    if not getattr(args, "initial_value", None):
+        return None, ""
+    import jax.numpy as jnp
+    import numpy as np
+
+    from madr.systems import fingerprint, game_difference
+    from madr.training import config as C
+
+    tv = _load_run(args, args.initial_value)
+    diff = game_difference(game, fingerprint(tv.system), ("the players' game", f"--initial-value {args.initial_value}"))
+    if diff:
+        raise C.ConfigError(f"--initial-value describes a different game: {diff}")
+    if not hasattr(tv, "model"):
+        raise C.ConfigError(f"--initial-value needs a learned value; {args.initial_value} is a {tv.config.method} run")
+    T = system.horizon
+    value = lambda xs: np.asarray(tv.value(jnp.asarray(xs, jnp.float32), jnp.full(len(xs), T, jnp.float32)))
+    return value, f" (V: {tv.config.method} run {args.initial_value}, step {tv.step})"
 
 
 def cmd_matchup(args) -> int:
@@ -513,6 +537,7 @@ def cmd_matchup(args) -> int:
     table, results = Mt.play_matchups(system, evaders, pursuers, x0, duration, args.dt, progress=not args.no_progress)
     out = Path(args.out)
     Mt.write_tables(table, out)
+    Mt.write_starts(x0, which, out)
     _figure(plot_heatmap, table, out / "capture_rate.png",
             f"{system.name}: capture rate (%), n = {args.n}, {duration:g} s")
     _figure(plot_games, results, system, out / "games.png")
@@ -1163,6 +1188,9 @@ def _matchup_arguments(mt, n_default: int = 100):
                     help="a protocol the system declares (its first is the default). Dubins: near (0 < V_DP < 0.1, "
                          "default), far (cars >= 3 m apart), random; games with an arena: random (uniform, both in "
                          "the arena, not captured)")
+    mt.add_argument("--initial-value", metavar="RUN",
+                    help="a run whose learned V(x, T) picks the start states of a protocol that needs a value where "
+                         "no grid exists (drone20d near: 0 < V < 0.1, the pursuer's downwash nearer than the walls)")
     mt.add_argument("--dt", type=float, default=0.05)
     mt.add_argument("--eps", type=float, default=0.02, help="MADR-FOLLOW switch threshold")
     mt.add_argument("--no-progress", action="store_true")

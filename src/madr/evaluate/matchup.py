@@ -21,9 +21,10 @@ from madr.systems.base import System
 
 
 def initial_states(system: System, protocol: str | None, n: int = 100, seed: int = 0,
-                   grid: GridSolution | None = None) -> tuple[np.ndarray, str]:
+                   grid: GridSolution | None = None, value=None) -> tuple[np.ndarray, str]:
     """Start states by one of the protocols the system declares (``initial_state_protocols``; None: its
-    first), with the grid's value where the protocol needs one; returns the states and the protocol used."""
+    first), with the grid's value where the protocol needs one (or ``value``, full states (B, n) -> V(x, T)
+    (B,), e.g. a learned value where no grid exists); returns the states and the protocol used."""
     offered = tuple(system.initial_state_protocols)
     if not offered:
         raise ValueError(f"{system.name} declares no matchup initial states (a pursuit-evasion game with an arena "
@@ -31,9 +32,10 @@ def initial_states(system: System, protocol: str | None, n: int = 100, seed: int
     protocol = protocol or offered[0]
     if protocol not in offered:
         raise ValueError(f"--initial must be one of {', '.join(offered)} for {system.name}, got {protocol!r}")
-    value, options = None, None
+    options = None
     if grid is not None:
-        value = lambda x: np.asarray(lifted_value(grid, x, -1, system))
+        if value is None:
+            value = lambda x: np.asarray(lifted_value(grid, x, -1, system))
         options = grid.settings.get("reduction", {}).get("options", {})
     return system.initial_states(protocol, n, seed, value=value, reduction_options=options), protocol
 
@@ -43,6 +45,11 @@ PROTOCOL_TEXT = {
     "far": "initial states with the cars >= 3 m apart",
     "random": "random initial states, both players in the arena, not captured",
 }
+
+
+def protocol_text(system: System, protocol: str) -> str:
+    """What a protocol's start states are, in words (the system's own ``initial_state_text`` first)."""
+    return {**PROTOCOL_TEXT, **getattr(system, "initial_state_text", {})}.get(protocol, f"initial states ({protocol})")
 
 
 def dubins_initial_states(system, grid: GridSolution, n: int = 100, seed: int = 0) -> np.ndarray:
@@ -107,3 +114,17 @@ def write_tables(table: dict, out_dir: Path) -> list[Path]:
         paths.append(md)
     paths.append(write_json(out_dir / "matchups.json", table))
     return paths
+
+
+def write_starts(x0, protocol: str, out_dir: Path) -> Path:
+    """``initial_states.npz`` in ``out_dir``: the start states every pairing played (``x0``, (n, state_dim)) and
+    the protocol in words, so a table can be re-played or checked; atomically."""
+    import io
+
+    from madr.files import atomic_write
+
+    buf = io.BytesIO()
+    np.savez(buf, x0=np.asarray(x0, np.float32), protocol=np.asarray(protocol))
+    path = Path(out_dir) / "initial_states.npz"
+    atomic_write(path, lambda fh: fh.write(buf.getvalue()))
+    return path

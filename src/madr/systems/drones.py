@@ -64,7 +64,16 @@ class NearHoverDrone(Agent):
 
 
 class Drone20D(PursuitEvasionGame):
-    """Evader drone (u) against pursuer drone (d); l = min(downwash capture distance, arena distance)."""
+    """Evader drone (u) against pursuer drone (d); l = min(downwash capture distance, arena distance).
+
+    Matchup protocols: ``random`` (uniform, both in the arena, not captured) and ``near`` (needs a value:
+    random starts with 0 < V(x, T) < 0.1 whose downwash capture distance is at least ``near_wall`` m below
+    the evader's distance to the walls, so that the contested margin is the pursuer's, not the arena's).
+    """
+
+    initial_state_protocols = ("random", "near")
+    initial_state_text = {"near": "initial states with 0 < V < 0.1 and the pursuer's downwash nearer than the "
+                                  "walls by 0.5 m"}
 
     def __init__(self, downwash_radius: float = 0.25, downwash_height: float = 0.75, horizon: float = 1.0,
                  arena=ARENA, **drone_params):
@@ -73,6 +82,37 @@ class Drone20D(PursuitEvasionGame):
         super().__init__(NearHoverDrone(**drone_params), NearHoverDrone(**drone_params), name="drone20d",
                          capture_radius=downwash_radius, horizon=horizon, arena=arena)
         self.downwash_radius, self.downwash_height = float(downwash_radius), float(downwash_height)
+
+    def initial_states(self, protocol: str, n: int, seed: int = 0, value=None, reduction_options=None):
+        if protocol != "near":
+            return super().initial_states(protocol, n, seed, value, reduction_options)
+        if value is None:
+            raise ValueError("initial states 'near' (0 < V < 0.1, downwash nearer than the walls) need a value")
+        import jax
+
+        from madr.batching import rejection_sample
+
+        lo, hi = self.arena
+
+        def draw(r):
+            return np.asarray(self.sample_states(jax.random.fold_in(jax.random.PRNGKey(seed), r), 50 * n))
+
+        def accept(x):
+            xs = jnp.asarray(x)
+            xe, xp = jax.vmap(self.split)(xs)
+            pe = np.asarray(jax.vmap(self.evader.position)(xe))
+            pp = np.asarray(jax.vmap(self.pursuer.position)(xp))
+            inside = np.all((pe >= lo) & (pe <= hi) & (pp >= lo) & (pp <= hi), axis=1)
+            capture = np.asarray(jax.vmap(self.capture_distance)(xe, xp))
+            walls = np.asarray(jax.vmap(self.arena_distance)(xe))
+            pursuer_first = inside & (capture > 0) & (capture <= walls - self.near_wall)
+            v = np.full(len(x), np.nan)
+            if pursuer_first.any():  # the value only where the cheap tests pass
+                v[pursuer_first] = np.asarray(value(xs[pursuer_first]))
+            return pursuer_first & (v > 0) & (v < 0.1)
+
+        what = "near initial states (0 < V < 0.1, downwash nearer than the walls)"
+        return rejection_sample(draw, accept, n, 200, what)[0]
 
     def capture_distance(self, xe, xp):
         r = self.evader.position(xe) - self.pursuer.position(xp)
