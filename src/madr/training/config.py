@@ -161,7 +161,7 @@ class TrainConfig:
     collocation_uniform_share: float = field(default=0.5, metadata={"check": _fraction})
     # PDE times-to-go reach (1 + time_margin) T instead of T (the horizon T itself is unchanged): tau = T is
     # then inside the trained time interval, not at its edge, where the learned tube keeps growing after the
-    # true one has stopped. MPC labels stay in [0, T]. Measured (benchmarks/README.md): +0.0077 safe IOU on
+    # true one has stopped. MPC labels stay in [0, T]. Measured (docs/experiments/2026-12-14-frontier.md): +0.0077 safe IOU on
     # Dubins at medium (its tube converges long before T); -2.5 pp worst-case safe rate on the quadrotor.
     time_margin: float = field(default=0.0, metadata={"check": _fraction})
 

@@ -6,7 +6,7 @@
 # Use it with --method madr (with --method vanilla it is the fair vanilla:
 # the same collocation, inputs and times, no MPC; on Dubins it has the same
 # IOU and a weaker gradient evader). The 3-seed table:
-# benchmarks/README.md, "Value quality per CPU-minute".
+# docs/experiments/2026-12-14-frontier.md, "Value quality per CPU-minute".
 system: dubins6d
 objective: avoid
 method: vanilla
