@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from madr.sets import Box
-from madr.systems.game import Agent, PursuitEvasionGame
+from madr.systems.game import Agent, PursuitEvasionGame, both_in_arena
 
 ARENA = ((-4.0, -2.0, 0.2), (4.0, 2.0, 2.0))
 
@@ -92,17 +92,13 @@ class Drone20D(PursuitEvasionGame):
 
         from madr.batching import rejection_sample
 
-        lo, hi = self.arena
-
         def draw(r):
             return np.asarray(self.sample_states(jax.random.fold_in(jax.random.PRNGKey(seed), r), 50 * n))
 
         def accept(x):
             xs = jnp.asarray(x)
+            inside = both_in_arena(self, xs)
             xe, xp = jax.vmap(self.split)(xs)
-            pe = np.asarray(jax.vmap(self.evader.position)(xe))
-            pp = np.asarray(jax.vmap(self.pursuer.position)(xp))
-            inside = np.all((pe >= lo) & (pe <= hi) & (pp >= lo) & (pp <= hi), axis=1)
             capture = np.asarray(jax.vmap(self.capture_distance)(xe, xp))
             walls = np.asarray(jax.vmap(self.arena_distance)(xe))
             pursuer_first = inside & (capture > 0) & (capture <= walls - self.near_wall)

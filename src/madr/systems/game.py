@@ -169,17 +169,21 @@ def random_initial_states(system: PursuitEvasionGame, n: int = 100, seed: int = 
     """Uniform states of the sampling box with both players inside the arena and not captured (l > 0)."""
     import jax
 
-    lo, hi = system.arena
-
     def draw(r):
         return np.asarray(system.sample_states(jax.random.fold_in(jax.random.PRNGKey(seed), r), 20 * n))
 
     def accept(x):
-        x = jnp.asarray(x)
-        xe, xp = jax.vmap(system.split)(x)
-        pe = np.asarray(jax.vmap(system.evader.position)(xe))
-        pp = np.asarray(jax.vmap(system.pursuer.position)(xp))
-        inside = np.all((pe >= lo) & (pe <= hi) & (pp >= lo) & (pp <= hi), axis=1)
-        return inside & (np.asarray(system.batch_boundary(x)) > 0)
+        return both_in_arena(system, x) & (np.asarray(system.batch_boundary(jnp.asarray(x))) > 0)
 
     return rejection_sample(draw, accept, n, max_rounds, "initial states inside the arena")[0]
+
+
+def both_in_arena(system: PursuitEvasionGame, xs) -> np.ndarray:
+    """(B,) bool: both players' positions inside the arena box (walls included)."""
+    import jax
+
+    lo, hi = system.arena
+    xe, xp = jax.vmap(system.split)(jnp.asarray(xs))
+    pe = np.asarray(jax.vmap(system.evader.position)(xe))
+    pp = np.asarray(jax.vmap(system.pursuer.position)(xp))
+    return np.all((pe >= lo) & (pe <= hi) & (pp >= lo) & (pp <= hi), axis=1)
