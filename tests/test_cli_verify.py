@@ -153,3 +153,25 @@ def test_certificate_travels_into_the_export_and_the_report_shows_every_result(t
     assert "--force" in capsys.readouterr().err and out.read_bytes() == before
     assert main(["report", str(tmp_path), "--out", str(tmp_path / "r2.html")]) == 2
     assert capsys.readouterr().err.count("\n") == 1 and not (tmp_path / "r2.html").exists()
+
+
+def test_verify_run_is_the_library_behind_madr_verify(tiny_run, tmp_path):
+    """The record on disk is the result's; ``to_json`` leaves out only the level curve; errors name parameters."""
+    from madr.evaluate.certificate import verify_run
+    from madr.training import load_value
+
+    trained = load_value(tiny_run)
+    settings = dict(run=str(tiny_run), epsilon=0.05, beta=0.01, n=300, calibration=100, dt=0.1, progress=False)
+    for kw, msg in (({"tau": 9.0}, "tau must be in (0, "), ({"adversary": "nowhere"}, "adversary: adversary must be"),
+                    ({"n": 100}, "need `n` >= 112")):
+        with pytest.raises(ValueError) as err:
+            verify_run(trained, tmp_path / "never", **(settings | kw))
+        assert msg in str(err.value) and "--" not in str(err.value)
+    assert not (tmp_path / "never").exists()
+    cert = verify_run(trained, tmp_path / "v", tau=0.3, **settings)
+    assert json.loads((tmp_path / "v" / "verify.json").read_text()) == json.loads(json.dumps(cert.record))
+    assert json.loads(cert.to_json()) == {k: v for k, v in json.loads(json.dumps(cert.record)).items() if k != "curve"}
+    assert "curve" in cert.record and cert.certified == cert.record["certified"]
+    lines = cert.to_markdown().splitlines()
+    assert lines[0].startswith("dubins6d (") and lines[1:3] == ["| quantity | value |", "|---|---:|"]
+    assert lines[-2] == cert.record["guarantee"] and lines[-1].endswith(str(tmp_path / "v" / "verify.json"))

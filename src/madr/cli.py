@@ -13,6 +13,7 @@ a run that failed (divergence, out of memory); a traceback only for bugs.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 from pathlib import Path
@@ -41,15 +42,35 @@ def _parse_set(items: list[str]) -> dict:
     return out
 
 
+def _warn(message: str) -> None:
+    print(f"madr: warning: {message}", file=sys.stderr)
+
+
 def _figure(make, *a, **kw):
     """A figure's path, or None with a one-line warning when it cannot be drawn or written: a figure failing
     never throws away the results it shows (those are written first)."""
+    from madr.evaluate.figures import try_figure
+
+    return try_figure(make, *a, warn=_warn, **kw)
+
+
+@contextlib.contextmanager
+def _flags(names: str, **flags):
+    """A library ``ValueError`` raised inside as the CLI's one-line error: of the parameters ``names``
+    (space-separated), the one its message starts with and each it names in backquotes become their flags
+    (``--`` and the name with ``-`` for ``_``; ``flags``: parameter -> flag for others)."""
+    import re
+
+    from madr.training.config import ConfigError
+
     try:
-        return make(*a, **kw)
-    except (OSError, ValueError, RuntimeError) as exc:
-        print(f"madr: warning: figure not written ({type(exc).__name__}: {str(exc).splitlines()[0][:160]})",
-              file=sys.stderr)
-        return None
+        yield
+    except ConfigError:
+        raise
+    except ValueError as exc:
+        known = {n: "--" + n.replace("_", "-") for n in names.split()} | flags
+        msg = re.sub(r"`(\w+)`", lambda m: known.get(m.group(1), m.group(0)), str(exc))
+        raise ConfigError(re.sub(r"^(\w+)(?=[ :=])", lambda m: known.get(m.group(1), m.group(0)), msg)) from None
 
 
 def _system_card(name: str, preset_dirs) -> list[str]:
@@ -552,163 +573,35 @@ def cmd_matchup(args) -> int:
     return 0
 
 
-def _guarantee_text(m: dict) -> str:
-    if m.get("objective", "avoid") == "avoid":
-        fails = f"fails (l <= 0, or a non-finite state, at a step of {m['dt']:g} s within {m['tau']:g} s)"
-    else:
-        fails = (f"does not succeed ({m['objective']} success: {m['event']}, in steps of {m['dt']:g} s within "
-                 f"{m['tau']:g} s; a non-finite state is a failure)")
-    return (f"guarantee: with confidence 1 - {m['beta']:g} (over the {m['n']:,} certifying samples), a state drawn "
-            f"uniformly from the certified set {{x in the sampling box : V(x, {m['tau']:g}) >= {m['delta']:.4g}}} "
-            f"{fails} with probability at most "
-            f"{m['epsilon_hat']:.3g}, in the closed loop '{m['policy']} (zero-order hold, RK4) vs "
-            f"{m['adversary']}'. Not covered: other adversaries, other start "
-            f"distributions, states outside the sampling box, times between steps."
-            + (f" {m['nonfinite_rollouts']} of the {m['k']} violations are rollouts that went non-finite."
-               if m.get("nonfinite_rollouts") else "")
-            + (f" The value was refined on the closed loop's counterexamples drawn with seeds "
-               f"{m['refinement']['training_seeds']}; this certificate draws with seed {m['seed']}, used by none."
-               if m.get("refinement") else ""))
+VERIFY_PARAMETERS = "epsilon beta n attempts policy seed grid tau adversary"  # verify_run's, named as flags
 
 
 def cmd_verify(args) -> int:
-    import jax.numpy as jnp
-
-    from madr.evaluate import scenario as S
-    from madr.evaluate import verify as Vf
-    from madr.plots import plot_certified_volume
+    from madr.evaluate import certificate as Ce
     from madr.training import config as C
 
-    try:
-        S.check_levels(args.epsilon, args.beta)
-    except ValueError as exc:
-        raise C.ConfigError(f"--{str(exc)}") from None
-    if args.attempts < 1:
-        raise C.ConfigError(f"--attempts must be >= 1, got {args.attempts}")
-    need = S.min_samples(args.epsilon, args.beta / args.attempts)
-    if args.n < need:
-        raise C.ConfigError(f"--n {args.n} is too small for any certificate at epsilon={args.epsilon:g}, "
-                            f"beta={args.beta:g} ({args.attempts} attempts): need --n >= {need}")
+    with _flags(VERIFY_PARAMETERS):
+        Ce.check_settings(args.epsilon, args.beta, args.n, args.attempts, args.policy)
     _check_seconds("--dt", args.dt)
-    _check_count("--n", args.n)
-    _check_count("--calibration", args.calibration)
-    _check_count("--chunk", args.chunk)
-    _check_count("--truth-samples", args.truth_samples)
+    for flag in ("--n", "--calibration", "--chunk", "--truth-samples"):
+        _check_count(flag, getattr(args, flag[2:].replace("-", "_")))
     _check_seed(args.seed)
     _check_mpc_args(args)
-    if args.policy not in Vf.POLICIES:
-        raise C.ConfigError(f"--policy must be one of {', '.join(Vf.POLICIES)}, got {args.policy!r}")
     trained = _load_run(args)
-    from madr.refine import check_certificate_seed, used_seeds
-
-    try:
-        args.seed = check_certificate_seed(trained.meta, args.seed)
-    except ValueError as exc:
-        raise C.ConfigError(f"--{exc}") from None
-    grid = _load_grid(args.grid, args) if args.grid else None  # checked before any rollout
-    if grid is not None:
-        from madr.evaluate.brt import check_grid_matches
-
-        try:
-            check_grid_matches(trained.system, grid, trained.config.objective)
-        except ValueError as exc:
-            raise C.ConfigError(f"--grid: {exc}") from None
     if not hasattr(trained, "model"):
         raise C.ConfigError(f"madr verify needs a learned value; {args.run} is a {trained.config.method} run")
-    system = trained.system
-    tau = float(system.horizon if args.tau is None else args.tau)
-    if not 0 < tau <= system.horizon + 1e-9:
-        raise C.ConfigError(f"--tau must be in (0, {system.horizon:g}] seconds, got {tau}")
-    if grid is not None:
-        try:
-            grid.tau_index(tau)
-        except ValueError as exc:
-            raise C.ConfigError(f"--grid: {exc}; pass --tau or re-solve with --times") from None
-    mpc_dt = float(trained.config.mpc.dt if args.mpc_dt is None else args.mpc_dt)
-    try:
-        _, policy_text = Vf.value_control(trained, tau, args.policy, mpc_samples=args.mpc_samples,
-                                          mpc_iterations=args.mpc_iterations, mpc_horizon_steps=args.mpc_horizon,
-                                          mpc_dt=mpc_dt, seed=args.seed)
-    except ValueError as exc:
-        raise C.ConfigError(f"--policy {args.policy}: {exc}") from None
-    try:
-        u, d, described = Vf.closed_loop(trained, args.adversary, tau, args.dt, args.mpc_samples, args.mpc_iterations,
-                                         args.mpc_horizon, mpc_dt, args.seed, args.policy)
-    except ValueError as exc:
-        raise C.ConfigError(f"--adversary: {exc}") from None
-    chunk = args.chunk or (1000 if "mpc" in (args.adversary, args.policy) else 10_000)
-    value_batch = lambda xs: trained.model.batch_value(trained.params, xs, jnp.full(xs.shape[0], tau, xs.dtype))
-    try:
-        m = Vf.certify(system, value_batch, u, d, epsilon=args.epsilon, beta=args.beta, n=args.n, n_cal=args.calibration,
-                       tau=tau, dt=args.dt, chunk=chunk, attempts=args.attempts, seed=args.seed,
-                       progress=not args.no_progress, objective=trained.config.objective)
-    except ValueError as exc:
-        raise C.ConfigError(str(exc)) from None
-    m["adversary"] = described
-    m["policy"] = policy_text
-    m["run"] = str(args.run)
-    m["seed"] = args.seed
-    if trained.meta.get("refine"):
-        ref = trained.meta["refine"]
-        m["refinement"] = {"source": ref["source"], "rounds": len(ref["history"]) - 1,
-                           "selected_round": ref.get("selected_round"), "training_seeds": used_seeds(ref),
-                           "certificate_seed": args.seed, "fresh": args.seed not in used_seeds(ref)}
-    if grid is not None:
-        try:
-            checks = Vf.grid_check(trained, grid, tau, m["delta"])
-        except ValueError as exc:
-            raise C.ConfigError(f"--grid: {exc}") from None
-        m["grid"] = {k: {key: v[key] for key in ("region", "false_safe", "false_unsafe", "iou", "learned_unsafe_volume",
-                                                  "grid_unsafe_volume")} for k, v in checks.items()}
-        from madr.evaluate.truth import whole_box
-
-        try:
-            m["truth"] = whole_box(trained, grid, tau, m["delta"], n=args.truth_samples, seed=args.seed)
-        except ValueError as exc:
-            raise C.ConfigError(f"--grid: {exc}") from None
+    grid = _load_grid(args.grid, args) if args.grid else None  # checked before any rollout
     out = Path(args.out) if args.out else _run_dir(args.run) / "verify"
     args.out = str(out)  # what this command writes (commands.jsonl)
-    out.mkdir(parents=True, exist_ok=True)
-    m["guarantee"] = _guarantee_text(m)
-    m["step"] = int(trained.step)  # the checkpoint certified: madr export includes the certificate only for it
-    m["figure"] = str(out / "certified_volume.png")
-    write_json(out / "verify.json", m)  # the result first: a figure that fails loses nothing
-    png = _figure(plot_certified_volume, m, out / "certified_volume.png",
-                  f"{system.name}: certified volume vs delta, adversary {args.adversary}")
-    if png is None:
-        m["figure"] = None
-        write_json(out / "verify.json", m)
-    if args.json:
-        print(json_text({k: v for k, v in m.items() if k != "curve"}), end="")
-    else:
-        print(f"{system.name} ({trained.config.method}, step {trained.step}), adversary: {described}")
-        print("| quantity | value |")
-        print("|---|---:|")
-        print(f"| certified | {'yes' if m['certified'] else 'NO'} |")
-        print(f"| delta | {m['delta']:.5g} |")
-        print(f"| violations k / samples N | {m['k']} / {m['n']:,} (allowed k <= {m['k_allowed']}) |")
-        print(f"| epsilon (bound) / requested | {m['epsilon_hat']:.3g} / {m['epsilon']:g} |")
-        print(f"| beta (overall; per test) | {m['beta']:g}; {m['beta_per_test']:.3g} |")
-        print(f"| calibration violations | {m['calibration_violations']} / {m['n_calibration']:,} |")
-        print(f"| non-finite rollouts (counted as violations) | {m['nonfinite_rollouts']} of the {m['k']} |")
-        print(f"| box share, uncorrected V >= 0 | {100 * m['uncorrected_volume']:.2f}% |")
-        print(f"| box share, certified V >= delta | {100 * m['certified_volume']:.2f}% |")
-        if "grid" in m:
-            for k in ("uncorrected", "certified"):
-                print(f"| false-safe vs grid, {k} | {100 * m['grid'][k]['false_safe']:.3f}% |")
-        if "truth" in m:
-            t = m["truth"]
-            where = (f"whole box, {t['n']:,} samples" + ("" if t["exact"] else "; NOT exact truth: " + t["reason"]))
-            pct = lambda v: "-" if v is None else f"{100 * v:.2f}%"
-            print(f"| truly safe share (V_grid > 0; {where}) | {pct(t['true_safe_share'])} |")
-            for k in ("certified", "uncorrected"):
-                print(f"| {k}: recovery / boundary recovery (0 < V_grid <= {t['band']:g}) / false-safe | "
-                      f"{pct(t[f'{k}_recovery'])} / {pct(t[f'{k}_boundary_recovery'])} / "
-                      f"{pct(t[f'{k}_false_safe'])} |")
-        print(f"| rollouts / wall time | {m['rollouts']:,} / {m['wall_s']:.1f} s |")
-        print(m["guarantee"])
-        print(f"figure {png}; details {out / 'verify.json'}" if png else f"details {out / 'verify.json'}")
-    return 0 if m["certified"] else 1
+    with _flags(VERIFY_PARAMETERS, taus="--times"):
+        cert = Ce.verify_run(trained, out, run=str(args.run), epsilon=args.epsilon, beta=args.beta, n=args.n,
+                             calibration=args.calibration, adversary=args.adversary, policy=args.policy,
+                             tau=args.tau, dt=args.dt, attempts=args.attempts, chunk=args.chunk, seed=args.seed,
+                             grid=grid, truth_samples=args.truth_samples, mpc_samples=args.mpc_samples,
+                             mpc_iterations=args.mpc_iterations, mpc_horizon=args.mpc_horizon, mpc_dt=args.mpc_dt,
+                             progress=not args.no_progress, warn=_warn)
+    print(cert.to_json() if args.json else cert.to_markdown() + "\n", end="")
+    return 0 if cert.certified else 1
 
 
 def cmd_refine(args) -> int:

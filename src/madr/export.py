@@ -38,6 +38,7 @@ import numpy as np
 from madr import __version__
 from madr.deploy import file_sha256
 from madr.files import _umask, atomic_write_text, json_text
+from madr.tables import markdown_table
 from madr.systems.provenance import _set_summary
 
 FORMAT = "madr-export"
@@ -70,13 +71,11 @@ class Exported:
         return json_text({"out": str(self.out), **self.manifest})
 
     def to_markdown(self) -> str:
-        rows = ["| function | inputs | outputs | files |", "|---|---|---|---|"]
-        for name, spec in self.manifest["functions"].items():
-            ins = ", ".join(f"{a['name']} {tuple(a['shape'])}" for a in spec["inputs"])
-            outs = ", ".join(f"{a['name']} {tuple(a['shape'])}" for a in spec["outputs"])
-            files = ", ".join(f for fmt in spec["files"].values() for f in fmt.values())
-            rows.append(f"| {name} | {ins} | {outs} | {files} |")
-        return "\n".join(rows)
+        shapes = lambda specs: ", ".join(f"{a['name']} {tuple(a['shape'])}" for a in specs)
+        rows = [(name, shapes(spec["inputs"]), shapes(spec["outputs"]),
+                 ", ".join(f for fmt in spec["files"].values() for f in fmt.values()))
+                for name, spec in self.manifest["functions"].items()]
+        return markdown_table(("function", "inputs", "outputs", "files"), rows)
 
 
 # ----- what a run may export ----------------------------------------------------------------------
