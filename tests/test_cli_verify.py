@@ -175,3 +175,20 @@ def test_verify_run_is_the_library_behind_madr_verify(tiny_run, tmp_path):
     lines = cert.to_markdown().splitlines()
     assert lines[0].startswith("dubins6d (") and lines[1:3] == ["| quantity | value |", "|---|---:|"]
     assert lines[-2] == cert.record["guarantee"] and lines[-1].endswith(str(tmp_path / "v" / "verify.json"))
+
+
+def test_filter_evaluate_run_is_the_library_behind_madr_evaluate_filter(tiny_run, tmp_path):
+    from madr.evaluate.filtering import evaluate_run
+    from madr.training import load_value
+
+    trained = load_value(tiny_run)
+    with pytest.raises(ValueError, match="^adversary must be value, mpc, zero or a run directory"):
+        evaluate_run(trained, tmp_path / "never", adversaries=["nowhere"], n=2, progress=False)
+    assert not (tmp_path / "never").exists()
+    res = evaluate_run(trained, tmp_path / "f", adversaries=["zero"], n=2, duration=0.3, lookahead=None,
+                       progress=False)
+    assert json.loads((tmp_path / "f" / "filter.json").read_text()) == json.loads(res.to_json())
+    assert res.record["meta"]["lookahead"] == res.record["meta"]["dt"]
+    lines = res.to_markdown().splitlines()
+    assert lines[0].startswith("dubins6d: ") and lines[-1].endswith(str(tmp_path / "f" / "filter.md"))
+    assert (tmp_path / "f" / "filter.md").read_text().strip() in res.to_markdown()

@@ -35,3 +35,16 @@ def test_certificate_settings_are_refused_by_parameter_name(kw, msg):
     with pytest.raises(ValueError) as err:
         Ce.check_settings(**settings)
     assert str(err.value) == msg and "--" not in str(err.value)
+
+
+@pytest.mark.parametrize("kw,msg", [
+    ({"lookahead": -1.0}, "lookahead must be None (the game's dt) or seconds >= 0, got -1.0"),
+    ({"trust": "anywhere"}, "trust must be one of everywhere, box, got 'anywhere'"),
+    ({"fallback": "pray"}, "fallback must be one of gradient, lookahead, online-mpc, got 'pray'"),
+])
+def test_filter_settings_are_refused_by_parameter_name(kw, msg):
+    from madr.evaluate import filtering as Fe
+
+    with pytest.raises(ValueError) as err:
+        Fe.check_settings(**kw)
+    assert str(err.value) == msg

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import yaml
 
-from madr.files import atomic_write_text, json_text, write_json
+from madr.files import json_text, write_json
 
 OBJECTIVE_NAMES = ("avoid", "follow", "reach", "reach_avoid")  # madr.objectives.OBJECTIVES (tested equal)
 
@@ -706,67 +706,48 @@ def cmd_evaluate_exploitability(args) -> int:
     return 0
 
 
+def _lookahead(text: str) -> float | None:
+    """``--lookahead``: 'dt' (None: the game's step) or seconds >= 0."""
+    from madr.training import config as C
+
+    try:
+        seconds = None if text == "dt" else float(text)
+    except ValueError:
+        seconds = float("nan")
+    if seconds is not None and not 0 <= seconds < float("inf"):
+        raise C.ConfigError(f"--lookahead must be 'dt' or seconds >= 0, got {text}")
+    return seconds
+
+
+FILTER_PARAMETERS = "lookahead trust fallback"  # evaluate_run's, named as flags
+
+
 def cmd_evaluate_filter(args) -> int:
     from madr.evaluate import filtering as Fe
-    from madr.plots import plot_filter_games
-    from madr.tasks import task_for
     from madr.training import config as C
 
     _check_count("--n", args.n)
-    _check_seconds("--rate", args.rate, "(1/s)")
-    _check_seconds("--dt", args.dt)
-    _check_seconds("--duration", args.duration)
+    for flag, unit in (("--rate", "(1/s)"), ("--dt", "seconds"), ("--duration", "seconds")):
+        _check_seconds(flag, getattr(args, flag[2:]), unit)
     _check_finite("--threshold", args.threshold)
     _check_seed(args.seed)
     _check_mpc_args(args)
-    try:
-        lookahead = None if args.lookahead == "dt" else float(args.lookahead)  # None: the game's dt, below
-        if lookahead is not None and not 0 <= lookahead < float("inf"):
-            raise ValueError
-    except ValueError:
-        raise C.ConfigError(f"--lookahead must be 'dt' or seconds >= 0, got {args.lookahead}") from None
-    if args.trust not in Fe.TRUST:
-        raise C.ConfigError(f"--trust must be one of {', '.join(Fe.TRUST)}, got {args.trust!r}")
-    if args.fallback not in Fe.FALLBACKS:
-        raise C.ConfigError(f"--fallback must be one of {', '.join(Fe.FALLBACKS)}, got {args.fallback!r}")
+    lookahead = _lookahead(args.lookahead)
+    with _flags(FILTER_PARAMETERS):
+        Fe.check_settings(lookahead, args.trust, args.fallback)
     trained = _load_run(args)
     if not hasattr(trained, "model"):
         raise C.ConfigError(f"a safety filter needs a learned value; {args.run} is a {trained.config.method} run")
-    try:
-        task = task_for(trained.system)
-        if lookahead is None:
-            lookahead = float(task.dt if args.dt is None else args.dt)
-        advs = Fe.adversary_players(trained, args.adversary.split(","), args.mpc_samples, args.mpc_iterations,
-                                    args.mpc_horizon, args.mpc_dt, args.seed)
-    except ValueError as exc:
-        raise C.ConfigError(str(exc)) from None
-    result, games = Fe.evaluate_filters(trained, task, advs, n=args.n, seed=args.seed, threshold=args.threshold,
-                                        rate=args.rate, duration=args.duration, dt=args.dt,
-                                        progress=not args.no_progress, lookahead=lookahead, trust=args.trust,
-                                        fallback=args.fallback, mpc_samples=args.mpc_samples,
-                                        mpc_iterations=args.mpc_iterations, mpc_horizon_steps=args.mpc_horizon,
-                                        mpc_dt=args.mpc_dt, mpc_seed=args.seed)
     out = Path(args.out) if args.out else Path(args.run) / "filter"
     args.out = str(out)  # what this command writes (commands.jsonl)
-    out.mkdir(parents=True, exist_ok=True)
-    strongest = result["meta"]["strongest_adversary"]
-    result["meta"]["figure"] = str(out / "filter_games.png")
-    write_json(out / "filter.json", result)
-    atomic_write_text(out / "filter.md", Fe.table_markdown(result) + "\n")
-    png = _figure(plot_filter_games, games, task, strongest, out / "filter_games.png")
-    if png is None:
-        result["meta"]["figure"] = None
-        write_json(out / "filter.json", result)
-    if args.json:
-        print(json_text(result), end="")
-        return 0
-    meta = result["meta"]
-    print(f"{trained.system.name}: {meta['task_description']}; {args.n} games of {meta['duration']:g} s, "
-          f"dt {meta['dt']:g} s; strongest adversary: {strongest}")
-    for c, d in meta["filters"].items():
-        print(f"  {c}: {d}")
-    print(Fe.table_markdown(result))
-    print(f"trajectories (vs {strongest}) {png}; table {out / 'filter.md'}")
+    with _flags(FILTER_PARAMETERS):
+        res = Fe.evaluate_run(trained, out, adversaries=args.adversary.split(","), n=args.n, seed=args.seed,
+                              threshold=args.threshold, rate=args.rate, duration=args.duration, dt=args.dt,
+                              lookahead=lookahead, trust=args.trust, fallback=args.fallback,
+                              mpc_samples=args.mpc_samples, mpc_iterations=args.mpc_iterations,
+                              mpc_horizon=args.mpc_horizon, mpc_dt=args.mpc_dt, progress=not args.no_progress,
+                              warn=_warn)
+    print(res.to_json() if args.json else res.to_markdown() + "\n", end="")
     return 0
 
 

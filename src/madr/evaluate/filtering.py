@@ -12,10 +12,17 @@ is extrapolation; ``failed_outside`` = share of runs that failed after
 leaving it; ``nonfinite`` = share of runs whose state went non-finite (each
 also counted as a failure). The *strongest* adversary is the one giving the
 unfiltered value controller its lowest safety rate (ties: lowest mean over all controllers).
+
+``evaluate_run`` plays them for a run and writes ``filter.json``, ``filter.md`` and ``filter_games.png``;
+its errors are ``ValueError``s whose message starts with the parameter at fault.
 """
 from __future__ import annotations
 
+import math
 import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
 
 import jax
 import jax.numpy as jnp
@@ -24,7 +31,9 @@ import numpy as np
 from madr import filters as F
 from madr import policies as P
 from madr.evaluate.players import run_pursuer
+from madr.files import atomic_write_text, json_text, write_json
 from madr.simulate import simulate
+from madr.tables import markdown_table
 from madr.tasks import Task
 
 CONTROLLERS = ("nominal", "least-restrictive", "minimal-change", "value")
@@ -161,12 +170,77 @@ def evaluate_filters(trained, task: Task, adversaries: dict, n: int = 100, seed:
 
 
 def table_markdown(result: dict) -> str:
-    lines = ["| adversary | controller | safety rate | task success | reached goal | intervention share | "
-             "left domain | failed outside |", "|---|---|---:|---:|---:|---:|---:|---:|"]
-    for a, rows in result["table"].items():
-        for c, r in rows.items():
-            share = f"{100 * r['intervention_share']:.1f}%" if "intervention_share" in r else "-"
-            lines.append(f"| {a} | {c} | {100 * r['safety_rate']:.1f}% | {100 * r['task_success']:.1f}% | "
-                         f"{100 * r['reached_goal']:.1f}% | {share} | {100 * r['left_domain']:.1f}% | "
-                         f"{100 * r['failed_outside']:.1f}% |")
-    return "\n".join(lines)
+    pct = lambda v: f"{100 * v:.1f}%"
+    rows = [(a, c, pct(r["safety_rate"]), pct(r["task_success"]), pct(r["reached_goal"]),
+             pct(r["intervention_share"]) if "intervention_share" in r else "-", pct(r["left_domain"]),
+             pct(r["failed_outside"]))
+            for a, by_controller in result["table"].items() for c, r in by_controller.items()]
+    return markdown_table(("adversary", "controller", "safety rate", "task success", "reached goal",
+                           "intervention share", "left domain", "failed outside"), rows, "llrrrrrr")
+
+
+@dataclass(frozen=True)
+class FilterResult:
+    """What ``evaluate_run`` wrote: ``record`` (filter.json: ``meta`` and ``table``) in ``out``; ``system`` is
+    the game's name."""
+
+    out: Path
+    system: str
+    record: dict = field(repr=False)
+
+    def to_json(self) -> str:
+        return json_text(self.record)
+
+    def to_markdown(self) -> str:
+        """The games played, each filter, the table and where the files are."""
+        meta = self.record["meta"]
+        strongest = meta["strongest_adversary"]
+        return "\n".join([f"{self.system}: {meta['task_description']}; {meta['n']} games of {meta['duration']:g} s, "
+                          f"dt {meta['dt']:g} s; strongest adversary: {strongest}",
+                          *(f"  {c}: {d}" for c, d in meta["filters"].items()), table_markdown(self.record),
+                          f"trajectories (vs {strongest}) {meta['figure']}; table {self.out / 'filter.md'}"])
+
+
+def check_settings(lookahead: float | None = 0.0, trust: str = "everywhere", fallback: str = "gradient") -> None:
+    """Refuse (``ValueError``) filter settings that name nothing; nothing needs to be loaded for this."""
+    if lookahead is not None and not 0 <= lookahead < math.inf:
+        raise ValueError(f"lookahead must be None (the game's dt) or seconds >= 0, got {lookahead}")
+    if trust not in TRUST:
+        raise ValueError(f"trust must be one of {', '.join(TRUST)}, got {trust!r}")
+    if fallback not in FALLBACKS:
+        raise ValueError(f"fallback must be one of {', '.join(FALLBACKS)}, got {fallback!r}")
+
+
+def evaluate_run(trained, out: Path, *, adversaries=("value", "mpc"), n: int = 100, seed: int = 0,
+                 threshold: float = 0.0, rate: float = 1.0, duration: float | None = None, dt: float | None = None,
+                 lookahead: float | None = 0.0, trust: str = "everywhere", fallback: str = "gradient",
+                 mpc_samples: int = 50, mpc_iterations: int = 5, mpc_horizon: int = 10, mpc_dt: float | None = None,
+                 progress: bool = True, warn: Callable[[str], None] | None = None) -> FilterResult:
+    """``evaluate_filters`` for ``trained``'s system task (``tasks.task_for``) against the player II named in
+    ``adversaries`` (``adversary_players``); write ``out/filter.json`` and ``out/filter.md``, then
+    ``out/filter_games.png`` (the games against the strongest adversary). ``lookahead`` None: the game's
+    ``dt``. ``warn``: told when the figure cannot be written."""
+    from madr.evaluate.figures import try_figure
+    from madr.plots import plot_filter_games
+    from madr.tasks import task_for
+
+    check_settings(lookahead, trust, fallback)
+    if not hasattr(trained, "model"):
+        raise ValueError(f"trained must be a learned value; a {trained.config.method} run has none")
+    task = task_for(trained.system)
+    lookahead = float(task.dt if dt is None else dt) if lookahead is None else lookahead
+    advs = adversary_players(trained, list(adversaries), mpc_samples, mpc_iterations, mpc_horizon, mpc_dt, seed)
+    result, games = evaluate_filters(trained, task, advs, n=n, seed=seed, threshold=threshold, rate=rate,
+                                     duration=duration, dt=dt, progress=progress, lookahead=lookahead, trust=trust,
+                                     fallback=fallback, mpc_samples=mpc_samples, mpc_iterations=mpc_iterations,
+                                     mpc_horizon_steps=mpc_horizon, mpc_dt=mpc_dt, mpc_seed=seed)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    result["meta"]["figure"] = str(out / "filter_games.png")
+    write_json(out / "filter.json", result)
+    atomic_write_text(out / "filter.md", table_markdown(result) + "\n")
+    if try_figure(plot_filter_games, games, task, result["meta"]["strongest_adversary"], out / "filter_games.png",
+                  warn=warn) is None:
+        result["meta"]["figure"] = None
+        write_json(out / "filter.json", result)
+    return FilterResult(out, trained.system.name, result)
