@@ -65,8 +65,6 @@ def _flags(names: str, **flags):
 
     try:
         yield
-    except ConfigError:
-        raise
     except ValueError as exc:
         known = {n: "--" + n.replace("_", "-") for n in names.split()} | flags
         msg = re.sub(r"`(\w+)`", lambda m: known.get(m.group(1), m.group(0)), str(exc))
@@ -340,53 +338,17 @@ def cmd_plot_game(args) -> int:
 
 
 def cmd_evaluate_safety(args) -> int:
-    from madr.evaluate.safety import safety_metrics
-    from madr.plots import plot_cost_error
-    from madr.training import config as C
+    from madr.evaluate import safety as Sa
 
     _check_count("--n", args.n)
     _check_seconds("--dt", args.dt)
     _check_seed(args.seed)
     trained = _load_run(args)
     grid = _load_grid(args.grid, args) if args.grid else None
-    try:
-        m = safety_metrics(trained, n=args.n, seed=args.seed, dt=args.dt, disturbance=args.disturbance, grid=grid)
-    except ValueError as exc:
-        raise C.ConfigError(f"--grid: {exc}" if grid is not None else str(exc)) from None
-    errors = m.pop("_errors")
-    run_dir = _run_dir(args.run)
-    png = _figure(plot_cost_error, errors, run_dir / "cost_error.png",
-                  f"{trained.system.name}: safe rate {100 * m['safe_rate']:.1f}% of {m['n']:,}")
-    m["histogram"] = None if png is None else str(png)
-    write_json(run_dir / "safety.json", m)
-    if args.json:
-        print(json_text(m), end="")
-        return 0
-    print(f"{trained.system.name} ({trained.config.method}), {m['n']:,} rollouts from {m['starts']}, dt {m['dt']} s, "
-          f"disturbance = {m['disturbance']}")
-    avoid = m["objective"] == "avoid"
-    print("| metric | value |")
-    print("|---|---:|")
-    print(f"| sampling box {'both call' if args.grid else 'the value calls'} {'safe' if avoid else 'winnable'} "
-          f"({m['starts']}) | "
-          f"{100 * m['claimed_safe_fraction']:.2f}% |")
-    if avoid:
-        print(f"| safe rate | {100 * m['safe_rate']:.2f}% |")
-    else:
-        from madr.objectives import get_objective
-
-        print(f"| success rate ({m['objective']}: {get_objective(m['objective']).event}) | "
-              f"{100 * m['success_rate']:.2f}% |")
-    print(f"| non-finite rollouts (counted {'unsafe' if avoid else 'failed'}) | {m['nonfinite']:,} |")
-    print(f"| value overestimated ({'min l' if avoid else 'payoff'} < V) | {100 * m['overestimated']:.2f}% |")
-    print(f"| cost error mean / median / 5th pct | {m['cost_error_mean']:+.3f} / {m['cost_error_median']:+.3f} / "
-          f"{m['cost_error_p05']:+.3f} |")
-    for name, description in m.get("subsets", {}).items():
-        rate = m[f"{name}_safe_rate"]
-        print(f"| {name.replace('_', '-')} subset ({description}), n = {m[f'{name}_n']} | "
-              + ("-" if rate is None else f"{100 * rate:.2f}%") + " |")
-    if png is not None:
-        print(f"histogram: {png}")
+    with _flags("grid"):
+        res = Sa.evaluate_run(trained, _run_dir(args.run), n=args.n, seed=args.seed, dt=args.dt,
+                              disturbance=args.disturbance, grid=grid, warn=_warn)
+    print(res.to_json() if args.json else res.to_markdown() + "\n", end="")
     return 0
 
 
@@ -605,65 +567,34 @@ def cmd_verify(args) -> int:
 
 
 def cmd_refine(args) -> int:
-    import json
+    from dataclasses import fields
 
     from madr import refine as Rf
-    from madr.training import config as C
 
-    if args.target_share is not None and not 0 < args.target_share <= 1:
-        raise C.ConfigError(f"--target-share must be in (0, 1], got {args.target_share}")
     for flag in ("rounds", "steps_per_round", "patience", "calibration", "pool", "n", "attempts", "chunk"):
         _check_count("--" + flag.replace("_", "-"), getattr(args, flag))
     _check_seconds("--dt", args.dt)
     _check_seconds("--lr", args.lr, "(a rate)")
     _check_mpc_args(args)
-    if not 0 <= args.pool_share <= 1:
-        raise C.ConfigError(f"--pool-share must be in [0, 1], got {args.pool_share}")
-    st = Rf.Refinement(rounds=args.rounds, steps_per_round=args.steps_per_round, target_share=args.target_share,
-                       patience=args.patience, min_gain=args.min_gain, policy=args.policy, adversary=args.adversary,
-                       epsilon=args.epsilon, beta=args.beta, n=args.n, attempts=args.attempts,
-                       calibration=args.calibration, dt=args.dt, pool=args.pool, pool_share=args.pool_share,
-                       labels=args.labels, outcome_weight=args.outcome_weight, lr=args.lr, mpc_samples=args.mpc_samples, mpc_iterations=args.mpc_iterations,
-                       mpc_horizon=args.mpc_horizon, mpc_dt=args.mpc_dt, chunk=args.chunk)
-    try:
+    names = [f.name for f in fields(Rf.Refinement)]
+    st = Rf.Refinement(**{k: getattr(args, k) for k in names if hasattr(args, k)})
+    with _flags(" ".join(names)):
         st.check()
-    except ValueError as exc:
-        raise C.ConfigError(f"--{str(exc).split(' ', 1)[0].replace('_', '-')} {str(exc).split(' ', 1)[1]}") from None
     _check_count("--truth-samples", args.truth_samples)
     run = Path(args.run)
     out = Path(args.out) if args.out else run.parent / f"{(run if run.is_dir() else run.parent).name}-refined"
     args.out = str(out)  # what this command writes (commands.jsonl)
     grid = _load_grid(args.grid, args) if args.grid else None
-    try:
+    with _flags("grid adversary"):
         res = Rf.refine(run, out, st, resume=args.resume, progress=not args.no_progress,
                         system=getattr(args, "system_spec", None), grid=grid, truth_samples=args.truth_samples,
-                        log=None if args.json else (lambda line: print(line, file=sys.stderr)))
-    except ValueError as exc:
-        raise C.ConfigError(("--" if str(exc).startswith(("grid:", "adversary")) else "") + str(exc)) from None
-    state = json.loads((out / "refine.json").read_text())
-    from madr.plots import plot_refinement
-
-    png = _figure(plot_refinement, state, out / "refine.png",
-                  f"{res.history[-1]['controller']} vs {res.history[-1]['adversary']}"[:110])
+                        log=None if args.json else (lambda line: print(line, file=sys.stderr)), warn=_warn)
     if args.json:
-        print(json_text(state), end="")
+        print(res.to_json(), end="")
         return 0
-    if res.finished_before:
-        print(f"{out}: the refinement had already finished; nothing changed")
-    print("| round | step | delta | k / N | certified share | uncorrected share | failures by region | wall s |")
-    print("|---:|---:|---:|---:|---:|---:|---|---:|")
-    for h in state["history"]:
-        regions = ", ".join(f"{k} {v}" for k, v in h["failures_by_region"].items()) or "-"
-        print(f"| {h['round']} | {h['step']} | {h['delta']:.4g} | {h['k']} / {h['n_calibration']:,} | "
-              f"{100 * h['certified_share']:.2f}% | {100 * h['uncorrected_share']:.2f}% | {regions} | "
-              f"{h.get('wall_s', 0):.0f} |")
-    print(f"stopped: {state['stop_reason']}; kept round {state['selected_round']} (step {state['selected_step']}) "
-          f"in {out}" + (f"; figure {png}" if png else ""))
-    seeds = [h["seed"] for h in state["history"]]
-    print(f"closed loop: {state['history'][-1]['controller']} vs {state['history'][-1]['adversary']}; the shares "
-          f"are estimates from the rounds' own calibration draws (seeds {seeds[0]}..{seeds[-1]}), not a certificate")
+    print(res.to_markdown())
     print(f"certify with fresh samples: madr verify {out} --policy {st.policy} --adversary {st.adversary} "
-          f"--epsilon {st.epsilon:g} --beta {st.beta:g} (seed {state['certificate_seed']}, used by no round)")
+          f"--epsilon {st.epsilon:g} --beta {st.beta:g} (seed {res.record['certificate_seed']}, used by no round)")
     return 0
 
 

@@ -35,7 +35,7 @@ from __future__ import annotations
 import json
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from functools import partial
 from pathlib import Path
 
@@ -49,6 +49,7 @@ from madr.evaluate import verify as Vf
 from madr.files import atomic_write_text, json_text
 from madr.simulate import simulate
 from madr.systems import System
+from madr.tables import markdown_table
 from madr.training import run as R
 from madr.training.checkpoint import list_checkpoints, newest_good_checkpoint, save_checkpoint
 from madr.training.method import RunDirError, TrainingDiverged
@@ -276,14 +277,53 @@ def _padded(pool: tuple, capacity: int):
 
 
 # ----- the command --------------------------------------------------------------------------------
-@dataclass
+@dataclass(frozen=True)
 class RefineResult:
+    """What ``refine`` wrote: the refined run ``out``, its ``record`` (refine.json) and ``figure`` (refine.png,
+    None where it could not be written); ``finished_before``: nothing changed, the refinement had finished."""
+
     out: Path
     history: list[dict]
     selected_round: int
     stop_reason: str
     wall_s: float
     finished_before: bool = False
+    record: dict = field(default_factory=dict, repr=False)
+    figure: Path | None = None
+
+    def to_json(self) -> str:
+        return json_text(self.record)
+
+    def to_markdown(self) -> str:
+        """The rounds, why it stopped, what it kept, and the closed loop (its shares are estimates, not a
+        certificate)."""
+        state, out = self.record, self.out
+        rows = [(h["round"], h["step"], f"{h['delta']:.4g}", f"{h['k']} / {h['n_calibration']:,}",
+                 f"{100 * h['certified_share']:.2f}%", f"{100 * h['uncorrected_share']:.2f}%",
+                 ", ".join(f"{k} {v}" for k, v in h["failures_by_region"].items()) or "-", f"{h.get('wall_s', 0):.0f}")
+                for h in state["history"]]
+        seeds, last = [h["seed"] for h in state["history"]], state["history"][-1]
+        return "\n".join(
+            ([f"{out}: the refinement had already finished; nothing changed"] if self.finished_before else [])
+            + [markdown_table(("round", "step", "delta", "k / N", "certified share", "uncorrected share",
+                               "failures by region", "wall s"), rows, "rrrrrrlr"),
+               f"stopped: {state['stop_reason']}; kept round {state['selected_round']} (step {state['selected_step']}) "
+               f"in {out}" + (f"; figure {self.figure}" if self.figure else ""),
+               f"closed loop: {last['controller']} vs {last['adversary']}; the shares are estimates from the rounds' "
+               f"own calibration draws (seeds {seeds[0]}..{seeds[-1]}), not a certificate"])
+
+
+def _result(out: Path, state: dict, finished_before: bool, warn) -> RefineResult:
+    """The finished refinement's result, after drawing ``out/refine.png``."""
+    from madr.evaluate.figures import try_figure
+    from madr.plots import plot_refinement
+
+    record = _public(state)
+    last = record["history"][-1]
+    png = try_figure(plot_refinement, record, out / "refine.png", f"{last['controller']} vs {last['adversary']}"[:110],
+                     warn=warn)
+    return RefineResult(out, record["history"], record["selected_round"], record["stop_reason"],
+                        float(record["wall_s"]), finished_before, record, png)
 
 
 def default_lr(cfg) -> float:
@@ -300,9 +340,11 @@ def _training_state(saved: dict) -> dict:
 
 
 def refine(run: str | Path, out: str | Path, st: Refinement, resume: bool = False, progress: bool = True,
-           system: System | str | None = None, log=print, grid=None, truth_samples: int = 200_000) -> RefineResult:
+           system: System | str | None = None, log=print, grid=None, truth_samples: int = 200_000,
+           warn=None) -> RefineResult:
     """Refine the run at ``run`` into the new run directory ``out`` (see the module docstring); ``resume``
-    continues ``out``. Nothing is written before the inputs are checked; ``run`` is never changed.
+    continues ``out``. Nothing is written before the inputs are checked; ``run`` is never changed. The figure
+    ``out/refine.png`` is drawn last (``warn``, default ``warnings.warn``: told when it cannot be written).
 
     ``grid``: a ``GridSolution`` of the same game; each round then also logs its delta's set against it over
     ``truth_samples`` uniform box samples (``madr.evaluate.truth.whole_box``; logging only, never training
@@ -351,8 +393,7 @@ def refine(run: str | Path, out: str | Path, st: Refinement, resume: bool = Fals
         if state.get("finished"):
             if not _extends(state, st):
                 _finalize(out, state, cfg, sys_)  # idempotent: completes a finish that a kill interrupted
-                return RefineResult(out, state["history"], state["selected_round"], state["stop_reason"],
-                                    float(state["wall_s"]), finished_before=True)
+                return _result(out, state, True, warn)
             state = _reopen(state, settings)  # more rounds asked of a refinement that ran out of rounds
             (out / "refine.json").unlink(missing_ok=True)
         state["settings"] = settings
@@ -440,7 +481,7 @@ def refine(run: str | Path, out: str | Path, st: Refinement, resume: bool = Fals
     finally:
         bar.close()
         lock.release()
-    return RefineResult(out, state["history"], selected, stop_reason, float(state["wall_s"]))
+    return _result(out, state, False, warn)
 
 
 def _extends(state: dict, st: Refinement) -> bool:

@@ -20,8 +20,14 @@ states both the value and the grid call winnable (``starts``), so that a
 value's overreach is not charged to its closed loop. A rollout that goes non-finite
 is unsafe (``verify.rollout_payoff``) and counted in ``nonfinite``; the cost error figures
 are over the finite rollouts.
+
+``evaluate_run`` scores a run and writes ``safety.json`` and the histogram ``cost_error.png``.
 """
 from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
 
 import jax
 import jax.numpy as jnp
@@ -29,6 +35,8 @@ import numpy as np
 
 from madr import policies as P
 from madr.batching import map_chunks, rejection_sample
+from madr.files import json_text, write_json
+from madr.tables import markdown_table
 
 
 def safe_states(trained, n: int, seed: int = 0, batch: int = 50_000, max_rounds: int = 200, grid=None):
@@ -95,3 +103,62 @@ def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, 
         out["subsets"] = subsets
     out["_errors"] = err[finite]
     return out
+
+
+@dataclass(frozen=True)
+class SafetyResult:
+    """What ``evaluate_run`` wrote: ``record`` (safety.json) in ``out``; ``title`` names the run and the
+    rollouts; ``with_grid``: the starts are those the value and a grid both call safe (winnable)."""
+
+    out: Path
+    title: str
+    record: dict = field(repr=False)
+    with_grid: bool = False
+
+    def to_json(self) -> str:
+        return json_text(self.record)
+
+    def to_markdown(self) -> str:
+        """The title, the table and where the histogram is."""
+        from madr.objectives import get_objective
+
+        m = self.record
+        avoid = m["objective"] == "avoid"
+        rows = [(f"sampling box {'both call' if self.with_grid else 'the value calls'} "
+                 f"{'safe' if avoid else 'winnable'} ({m['starts']})", f"{100 * m['claimed_safe_fraction']:.2f}%"),
+                ("safe rate", f"{100 * m['safe_rate']:.2f}%") if avoid else
+                (f"success rate ({m['objective']}: {get_objective(m['objective']).event})",
+                 f"{100 * m['success_rate']:.2f}%"),
+                (f"non-finite rollouts (counted {'unsafe' if avoid else 'failed'})", f"{m['nonfinite']:,}"),
+                (f"value overestimated ({'min l' if avoid else 'payoff'} < V)", f"{100 * m['overestimated']:.2f}%"),
+                ("cost error mean / median / 5th pct",
+                 f"{m['cost_error_mean']:+.3f} / {m['cost_error_median']:+.3f} / {m['cost_error_p05']:+.3f}")]
+        for name, description in m.get("subsets", {}).items():
+            rate = m[f"{name}_safe_rate"]
+            rows.append((f"{name.replace('_', '-')} subset ({description}), n = {m[f'{name}_n']}",
+                         "-" if rate is None else f"{100 * rate:.2f}%"))
+        lines = [self.title, markdown_table(("metric", "value"), rows, "lr")]
+        return "\n".join(lines + ([f"histogram: {m['histogram']}"] if m["histogram"] is not None else []))
+
+
+def evaluate_run(trained, out: Path, *, n: int = 100_000, seed: int = 0, dt: float = 0.005,
+                 disturbance: str = "value", grid=None, warn: Callable[[str], None] | None = None) -> SafetyResult:
+    """``safety_metrics`` of ``trained``; write the histogram ``out/cost_error.png``, then ``out/safety.json``
+    (its ``histogram`` None where the figure could not be written; ``warn`` is told why). With ``grid`` every
+    error's message starts with ``grid:``."""
+    from madr.evaluate.figures import try_figure
+    from madr.plots import plot_cost_error
+
+    try:
+        m = safety_metrics(trained, n=n, seed=seed, dt=dt, disturbance=disturbance, grid=grid)
+    except ValueError as exc:
+        raise ValueError(f"grid: {exc}" if grid is not None else str(exc)) from None
+    errors = m.pop("_errors")
+    name = trained.system.name
+    png = try_figure(plot_cost_error, errors, Path(out) / "cost_error.png",
+                     f"{name}: safe rate {100 * m['safe_rate']:.1f}% of {m['n']:,}", warn=warn)
+    m["histogram"] = None if png is None else str(png)
+    write_json(Path(out) / "safety.json", m)
+    title = (f"{name} ({trained.config.method}), {m['n']:,} rollouts from {m['starts']}, dt {m['dt']} s, "
+             f"disturbance = {m['disturbance']}")
+    return SafetyResult(Path(out), title, m, grid is not None)
