@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from madr.integrate import integrate
+from madr.rollout import batch_failure_margin, failure_margin, play, steps_of  # noqa: F401 (re-exported)
 from madr.systems.base import System
 from madr.systems.game import PursuitEvasionGame
 
@@ -38,18 +38,6 @@ class GameResult(NamedTuple):
     nonfinite_time: np.ndarray | None = None  # (B,), first t with a non-finite state or l (counted as failure)
 
 
-def failure_margin(system: System, x):
-    """``l(x)`` of one state, ``-inf`` where the state or ``l`` is not finite (non-finite is failure)."""
-    l = system.boundary(x)
-    ok = jnp.isfinite(l) & jnp.all(jnp.isfinite(x))
-    return jnp.where(ok, l, -jnp.inf)
-
-
-def batch_failure_margin(system: System, xs):
-    """``failure_margin`` of states (B, n) -> (B,)."""
-    return jax.vmap(lambda x: failure_margin(system, x))(xs)
-
-
 def _events(system: System, xs):
     """(l, capture distance, arena distance) of one state, ``-inf`` where the state is not finite."""
     l = failure_margin(system, xs)
@@ -64,22 +52,14 @@ def _events(system: System, xs):
 def simulate(system: System, control: Policy, disturbance: Policy, x0, duration: float, dt: float = 0.05,
              record: bool = True) -> GameResult:
     """Play ``control`` (player I) against ``disturbance`` (player II) from states ``x0`` (B, n)."""
-    steps = int(round(duration / dt))
-    if steps < 1:
-        raise ValueError(f"duration must be at least one step of dt={dt}, got {duration}")
+    steps = steps_of(duration, dt)
     x0 = jnp.asarray(x0, jnp.float32)
     ev = jax.vmap(lambda x: _events(system, x))
 
     @jax.jit
     def run(x0):
-        def body(x, k):
-            t = k * dt
-            u = control(x, t)
-            d = disturbance(x, t)
-            nxt = jax.vmap(lambda s, a, b: integrate(system, s, a, b, dt))(x, u, d)
-            return nxt, (nxt if record else None, *ev(nxt))
-
-        x_end, (xs, ls, caps, exits) = jax.lax.scan(body, x0, jnp.arange(steps))
+        keep = lambda acc, nxt, u, d: (acc, (nxt if record else None, *ev(nxt)))
+        x_end, _, (xs, ls, caps, exits) = play(system, control, disturbance, x0, steps, dt, keep)
         l0, c0, e0 = ev(x0)
         xs = jnp.concatenate([x0[None], xs]) if record else x_end[None]
         return (xs, jnp.concatenate([l0[None], ls]),

@@ -42,7 +42,7 @@ from madr.baselines.sac import (
     cube_to_set, gaussian_head, mlp_apply, mlp_init, sample_tanh_gaussian,
 )
 from madr.integrate import integrate
-from madr.simulate import batch_failure_margin
+from madr.rollout import rollout_min_l
 from madr.systems import System
 from madr.training.checkpoint import restore_tree
 from madr.training.config import ConfigError, ISAACSConfig, RunConfig
@@ -259,18 +259,10 @@ def make_safe_rate_matrix(nets: ISAACSNets, steps: int, dt: float):
     """Compiled ``M(ctrl_pool, dstb_pool, x0)``: safe rate of every (controller, disturbance) pair, mean actions,
     ``steps`` RK4 steps of ``dt`` from the states ``x0``; l checked at every step including t = 0 (a state that
     goes non-finite is a failure)."""
-    system = nets.system
-    step_one = jax.vmap(lambda x, u, d: integrate(system, x, u, d, dt))
-
     def rate(pc, pd, x0):
-        def body(carry, _):
-            x, min_l = carry
-            obs = nets.observe(x)
-            x = step_one(x, nets.control(nets.mean_action(pc, obs)), nets.disturbance(nets.mean_action(pd, obs)))
-            return (x, jnp.minimum(min_l, batch_failure_margin(system, x))), None
-
-        (_, min_l), _ = jax.lax.scan(body, (x0, batch_failure_margin(system, x0)), None, length=steps)
-        return jnp.mean(min_l > 0)
+        control = lambda x, t: nets.control(nets.mean_action(pc, nets.observe(x)))
+        adversary = lambda x, t: nets.disturbance(nets.mean_action(pd, nets.observe(x)))
+        return jnp.mean(rollout_min_l(nets.system, control, adversary, steps * dt, dt)(x0) > 0)
 
     return jax.jit(lambda cs, ds, x0: jax.vmap(lambda pc: jax.vmap(lambda pd: rate(pc, pd, x0))(ds))(cs))
 

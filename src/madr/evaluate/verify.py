@@ -43,72 +43,12 @@ import numpy as np
 
 from madr.batching import map_chunks
 from madr.evaluate import scenario as S
-from madr.integrate import integrate
 from madr.objectives import get_objective
 from madr.policies import LOOKAHEAD_HOLD
-from madr.simulate import batch_failure_margin
+from madr.rollout import rollout_min_l, rollout_payoff  # noqa: F401 (re-exported)
 from madr.systems.base import System
 
 ADVERSARIES = ("value", "mpc")
-
-
-def rollout_payoff(system: System, control: Callable, adversary: Callable, duration: float, dt: float,
-                   objective: str = "avoid"):
-    """Compiled ``x0 (B, n) -> payoff`` (B,) of the closed loop over the steps ``t = 0, dt, .., duration``:
-    the objective's payoff of the trajectory's margins (``madr.objectives``; ``min_t l(x(t))`` for avoid),
-    positive iff the rollout did what the objective asks. ``-inf`` for a rollout whose state, ``l`` or
-    target margin went non-finite at any step (a violation, never a pass)."""
-    steps = int(round(duration / dt))
-    if steps < 1:
-        raise ValueError(f"duration must be at least one step of dt={dt}, got {duration}")
-    obj = get_objective(objective)
-    if objective == "avoid":
-        return _rollout_min_l(system, control, adversary, steps, dt)
-    step = jax.vmap(lambda s, a, b: integrate(system, s, a, b, dt))
-    margins = jax.vmap(lambda x: obj.margins(system, x))
-
-    def finite_margins(x):
-        l, h = margins(x)
-        ok = jnp.isfinite(l) & jnp.isfinite(h) & jnp.all(jnp.isfinite(x), axis=1)
-        return l, h, ok
-
-    @jax.jit
-    def run(x0):
-        def body(x, k):
-            t = k * dt
-            nxt = step(x, control(x, t), adversary(x, t))
-            return nxt, finite_margins(nxt)
-
-        _, (ls, hs, oks) = jax.lax.scan(body, x0, jnp.arange(steps))
-        l0, h0, ok0 = finite_margins(x0)
-        ls, hs = jnp.concatenate([l0[None], ls]), jnp.concatenate([h0[None], hs])
-        payoff = obj.trajectory_payoff(ls, hs)[0]
-        return jnp.where(ok0 & jnp.all(oks, axis=0), payoff, -jnp.inf)
-
-    return run
-
-
-def _rollout_min_l(system: System, control: Callable, adversary: Callable, steps: int, dt: float):
-    step = jax.vmap(lambda s, a, b: integrate(system, s, a, b, dt))
-
-    @jax.jit
-    def run(x0):
-        def body(carry, k):
-            x, low = carry
-            t = k * dt
-            nxt = step(x, control(x, t), adversary(x, t))
-            return (nxt, jnp.minimum(low, batch_failure_margin(system, nxt))), None
-
-        (_, low), _ = jax.lax.scan(body, (x0, batch_failure_margin(system, x0)), jnp.arange(steps))
-        return low
-
-    return run
-
-
-def rollout_min_l(system: System, control: Callable, adversary: Callable, duration: float, dt: float):
-    """``rollout_payoff`` of the avoid objective: ``x0 (B, n) -> min over steps of l(x(t))`` (B,), ``-inf`` for
-    a rollout whose state or ``l`` went non-finite (``simulate.failure_margin``)."""
-    return rollout_payoff(system, control, adversary, duration, dt, "avoid")
 
 
 def sample_level_set(system: System, value_batch: Callable, delta: float, n: int, key, batch: int = 50_000,
