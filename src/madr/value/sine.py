@@ -32,22 +32,24 @@ def _reduce(z):
     return r, sign
 
 
+def _horner(coeffs, r2):
+    """``sum_i coeffs[i] r2^i`` by Horner's rule, highest power first."""
+    p = coeffs[-1]
+    for c in reversed(coeffs[:-1]):
+        p = p * r2 + c
+    return p
+
+
 def _poly_sin(z):
     r, sign = _reduce(z)
     r2 = r * r
-    p = _S[-1]
-    for c in reversed(_S[:-1]):
-        p = p * r2 + c
-    return sign * (r + r * r2 * p)
+    return sign * (r + r * r2 * _horner(_S, r2))
 
 
 def _poly_cos(z):
     r, sign = _reduce(z)
     r2 = r * r
-    p = _C[-1]
-    for c in reversed(_C[:-1]):
-        p = p * r2 + c
-    return sign * (1.0 + r2 * p)
+    return sign * (1.0 + r2 * _horner(_C, r2))
 
 
 @jax.custom_jvp
