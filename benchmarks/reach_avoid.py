@@ -84,7 +84,8 @@ def run(args) -> None:
                 commands.append(loop)
                 rec.update(closed_loop_success=c["success_rate"], closed_loop_n=c["n"], closed_loop_dt=c["dt"],
                            closed_loop_starts=c["starts"], closed_loop_nonfinite=c["nonfinite"],
-                           closed_loop_adversary="value", value_set_share=c["claimed_safe_fraction"])
+                           closed_loop_adversary="value", value_set_share=c["claimed_safe_fraction"],
+                           closed_loop_inside=c.get("inside_margins"))
                 if args.mpc_n:  # the closed loop against the online adversarial MPC (the stronger adversary)
                     loop_mpc = [MADR, "evaluate", "safety", str(run_dir), "--n", str(args.mpc_n), "--dt",
                                 str(args.mpc_dt), "--disturbance", "mpc", "--seed", str(seed), "--json"]
@@ -120,16 +121,19 @@ def table(_args=None) -> None:
     for r in records:
         groups.setdefault((r["system"], r["budget"], r["grid_points"]), {}).setdefault(r["method"], []).append(r)
     sd = lambda a: f" +- {np.std(a, ddof=1):.4f}" if len(a) > 1 else " (1 seed)"
-    print("| system | budget | method | seeds | IOU vs grid | closed-loop success | train s |")
-    print("|---|---|---|---:|---:|---:|---:|")
+    print("| system | budget | method | seeds | IOU vs grid | closed-loop success | from V_grid > 0.05 | train s |")
+    print("|---|---|---|---:|---:|---:|---:|---:|")
     diffs = []
     for (system, budget, points), by_method in sorted(groups.items()):
         for method, rs in sorted(by_method.items()):
             iou = np.array([np.nan if r["iou"] is None else r["iou"] for r in rs])
             ok = 100 * np.array([r["closed_loop_success"] for r in rs])
             cell = "no grid" if np.isnan(iou).all() else f"{iou.mean():.4f}{sd(iou)}"
+            deep = 100 * np.array([next((d["success_rate"] for d in r.get("closed_loop_inside") or []
+                                         if d["margin"] == 0.05), np.nan) for r in rs])
+            deep_cell = "-" if np.isnan(deep).any() else f"{deep.mean():.2f}%{sd(deep)}"
             print(f"| {system} ({f'grid {points}' if points else 'no grid'}) | {budget} | {method} | {len(rs)} | "
-                  f"{cell} | {ok.mean():.2f}%{sd(ok)} | {np.mean([r['wall_s'] for r in rs]):.0f} |")
+                  f"{cell} | {ok.mean():.2f}%{sd(ok)} | {deep_cell} | {np.mean([r['wall_s'] for r in rs]):.0f} |")
         if {"madr", "vanilla"} <= set(by_method) and points:
             m, v = (np.array([r["iou"] for r in by_method[k]]) for k in ("madr", "vanilla"))
             se = np.sqrt(m.var(ddof=1) / m.size + v.var(ddof=1) / v.size) if min(m.size, v.size) > 1 else float("nan")

@@ -67,3 +67,16 @@ def test_safety_markdown_of_a_reach_avoid_record_with_a_subset(tmp_path):
         "| cost error mean / median / 5th pct | -0.500 / +0.062 / -1.250 |",
         "| high-speed subset (|v| > 2), n = 3 | 33.33% |"]
     assert res.to_json().endswith("\n") and '"histogram": null' in res.to_json()
+
+
+def test_safety_markdown_reports_success_from_starts_deeper_inside_the_grid_set(tmp_path):
+    from madr.evaluate.safety import SafetyResult
+
+    m = {"n": 1000, "dt": 0.01, "disturbance": "value", "objective": "avoid", "claimed_safe_fraction": 0.5,
+         "starts": "V > 0 and V_grid > 0", "safe_rate": 0.98, "success_rate": 0.98, "nonfinite": 0,
+         "overestimated": 0.5, "cost_error_mean": 0.0, "cost_error_p05": -0.25, "cost_error_median": 0.0,
+         "inside_margins": [{"margin": 0.05, "share": 0.75, "success_rate": 0.995},
+                            {"margin": 0.1, "share": 0.0, "success_rate": None}], "histogram": None}
+    lines = SafetyResult(tmp_path, "title", m, with_grid=True).to_markdown().splitlines()
+    assert lines[-2:] == ["| safe rate from the starts with V_grid > 0.05 (75.0% of them) | 99.50% |",
+                          "| safe rate from the starts with V_grid > 0.1 (0.0% of them) | - |"]

@@ -60,6 +60,10 @@ def test_tutorial_runs_outside_the_repository(tutorial):
     assert "objective: reach_avoid" in (work / "runs/dock/config.yaml").read_text()
     safety = json.loads((work / "runs/dock/safety.json").read_text())
     assert safety["objective"] == "reach_avoid" and safety["success_rate"] >= 0.95, safety
+    deeper = safety["inside_margins"]  # the same rollouts from starts ever deeper inside the grid's set
+    assert [d["margin"] for d in deeper] == [0.02, 0.05, 0.1]
+    assert 1.0 >= deeper[0]["share"] >= deeper[1]["share"] >= deeper[2]["share"] > 0
+    assert all(0.0 <= d["success_rate"] <= 1.0 for d in deeper)
     assert "objective reach_avoid needs a target g(x)" in log and not (work / "runs/nodock").exists()
 
 

@@ -17,7 +17,9 @@ own ``<name>_n`` and ``<name>_safe_rate``. For another objective than avoid
 reach-avoid: the target entered with ``l > 0`` up to then), from states with
 ``V > 0`` (those the value calls winnable). With a grid the starts are the
 states both the value and the grid call winnable (``starts``), so that a
-value's overreach is not charged to its closed loop. A rollout that goes non-finite
+value's overreach is not charged to its closed loop, and ``inside_margins`` gives the rate again from the
+starts at least ``margin`` inside the grid's set (``V_grid > margin``): failures at the set's edge, where a
+grid's own interpolation error lives, are told apart from failures deep inside. A rollout that goes non-finite
 is unsafe (``verify.rollout_payoff``) and counted in ``nonfinite``; the cost error figures
 are over the finite rollouts.
 
@@ -101,8 +103,20 @@ def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, 
         subsets[name] = description
     if subsets:
         out["subsets"] = subsets
+    if grid is not None:  # how deep inside the true set the failures start
+        from madr.grid import lifted_value
+
+        v_grid = np.asarray(lifted_value(grid, jnp.asarray(x0), grid.tau_index(T), system))
+        out["inside_margins"] = [
+            {"margin": m, "share": float(np.mean(v_grid > m)),
+             "success_rate": float(np.mean(min_l[v_grid > m] > 0)) if (v_grid > m).any() else None}
+            for m in INSIDE_MARGINS]
     out["_errors"] = err[finite]
     return out
+
+
+# Depths (in units of l) inside the grid's set from which the closed loop's success is also reported.
+INSIDE_MARGINS = (0.02, 0.05, 0.1)
 
 
 @dataclass(frozen=True)
@@ -137,6 +151,10 @@ class SafetyResult:
             rate = m[f"{name}_safe_rate"]
             rows.append((f"{name.replace('_', '-')} subset ({description}), n = {m[f'{name}_n']}",
                          "-" if rate is None else f"{100 * rate:.2f}%"))
+        for d in m.get("inside_margins", []):
+            rows.append((f"{'safe' if avoid else 'success'} rate from the starts with V_grid > {d['margin']:g} "
+                         f"({100 * d['share']:.1f}% of them)",
+                         "-" if d["success_rate"] is None else f"{100 * d['success_rate']:.2f}%"))
         lines = [self.title, markdown_table(("metric", "value"), rows, "lr")]
         return "\n".join(lines + ([f"histogram: {m['histogram']}"] if m["histogram"] is not None else []))
 
