@@ -25,16 +25,17 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from frontier import GRID, SYSTEM, Evaluator, ensure_grid  # noqa: E402
-
-REPO = Path(__file__).resolve().parents[1]
+if not __package__:  # run as a file: make the `benchmarks` package importable
+    import _bootstrap
+    _bootstrap.repo_on_path()
+from benchmarks.frontier import GRID, SYSTEM, Evaluator, ensure_grid  # noqa: E402
+from benchmarks.harness import REPO, fmt, mean_std, se_mean  # noqa: E402
 
 
 def paired(caught: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
     """Mean and standard error (pp) of the per-state difference caught - ref."""
     d = caught.astype(float) - ref.astype(float)
-    return 100.0 * d.mean(), 100.0 * d.std(ddof=1) / np.sqrt(len(d))
+    return 100.0 * d.mean(), se_mean(d, 100.0)
 
 
 def variant_of(run: Path) -> str:
@@ -89,12 +90,11 @@ def main(argv=None) -> int:
                      f"{r['se']:.1f} |")
     lines += ["", "Per variant, mean ± sample sd over its runs:", "",
               "| variant | evader | runs | capture % | vs dp-walls (pp) |", "|---|---|---:|---:|---:|"]
-    sd = (lambda a: f" ± {a.std(ddof=1):.1f}" if len(a) > 1 else "")
     for v in dict.fromkeys(r["variant"] for r in records):
         for evader in ("gradient", "lookahead"):
             rs = [r for r in records if r["variant"] == v and r["evader"] == evader]
-            cap, dif = np.array([r["capture"] for r in rs]), np.array([r["diff_vs_dp_walls"] for r in rs])
-            lines.append(f"| {v} | {evader} | {len(rs)} | {cap.mean():.1f}{sd(cap)} | {dif.mean():+.1f}{sd(dif)} |")
+            cap, dif = mean_std([r["capture"] for r in rs]), mean_std([r["diff_vs_dp_walls"] for r in rs])
+            lines.append(f"| {v} | {evader} | {len(rs)} | {fmt(*cap, 1)} | {fmt(*dif, 1, sign=True)} |")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(Path(f"{args.out}.md"), "\n".join(lines) + "\n")
     atomic_write_text(Path(f"{args.out}.json"), json.dumps(

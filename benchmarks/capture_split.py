@@ -9,12 +9,13 @@ from the 100 near states: the capture rate (%), the real captures and the arena 
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from frontier import Evaluator  # noqa: E402
+if not __package__:  # run as a file: make the `benchmarks` package importable
+    import _bootstrap
+    _bootstrap.repo_on_path()
+from benchmarks.frontier import Evaluator  # noqa: E402
 
 from madr.policies import value_player  # noqa: E402
 from madr.simulate import simulate  # noqa: E402

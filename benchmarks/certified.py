@@ -20,40 +20,33 @@ import argparse
 import json
 import os
 import platform
-import subprocess
-import sys
 import time
 from pathlib import Path
 
-import numpy as np
+if not __package__:  # run as a file: make the `benchmarks` package importable
+    import _bootstrap
+    _bootstrap.repo_on_path()
+from benchmarks.harness import MADR, REPO, mean_std, sh, store  # noqa: E402
 
-REPO = Path(__file__).resolve().parents[1]
-MADR = str(Path(sys.executable).parent / "madr")
 RESULTS = REPO / "benchmarks" / "results" / "certified.json"
 KEYS = ("system", "method", "refined", "seed", "controller", "adversary", "epsilon", "beta", "delta", "k", "n",
         "certified_share", "uncorrected_share", "true_safe_share", "recovery", "boundary_recovery",
         "certified_false_safe", "wall_s")
 
-
-def sh(args: list[str]) -> subprocess.CompletedProcess:
-    print("$", " ".join(args), flush=True)
-    res = subprocess.run(args, cwd=REPO, capture_output=True, text=True)
-    if res.returncode not in (0, 1):  # verify: 1 = not certified, still a result
-        sys.exit(f"failed ({res.returncode}): {' '.join(args)}\n{res.stderr[-2000:]}")
-    return res
+OK = (0, 1)  # exit statuses every command here accepts (madr verify: 1 = not certified, still a result)
 
 
 def run(args) -> None:
     grid = REPO / "runs" / f"grid_{args.grid_system}_101.npz"
     if not grid.exists():
-        sh([MADR, "grid", args.grid_system, "--grid", "101", "--out", str(grid), "--no-progress"])
+        sh([MADR, "grid", args.grid_system, "--grid", "101", "--out", str(grid), "--no-progress"], OK)
     for seed in args.seeds:
         run_dir = REPO / "runs" / "certified" / f"{args.system}-{args.method}-s{seed}"
         train = [MADR, "train", args.system, "--method", args.method, "--preset", args.preset, "--seed", str(seed),
                  "--out", str(run_dir), "--no-progress"]
         if (run_dir / "summary.json").exists():
             train.append("--resume")
-        sh(train)
+        sh(train, OK)
         summary = json.loads((run_dir / "summary.json").read_text())
         args.seed_now = seed
         _store(_verify_record(args, run_dir, grid, False, float(summary["wall_s"]), [" ".join(train)], {}))
@@ -67,7 +60,7 @@ def _verify_record(args, run_dir: Path, grid: Path, refined: bool, wall_before: 
               str(args.beta), "--adversary", args.adversary, "--policy", policy, "--json", "--no-progress",
               "--n", str(args.n), "--out", str(run_dir / f"verify-{args.adversary}-{policy}")]
     t0 = time.perf_counter()
-    m = json.loads(sh(verify).stdout)
+    m = json.loads(sh(verify, OK).stdout)
     verify_s = time.perf_counter() - t0
     t = m.get("truth", {})
     return {"system": args.system, "method": args.method, "refined": refined, "seed": args.seed_now,
@@ -88,8 +81,6 @@ def _verify_record(args, run_dir: Path, grid: Path, refined: bool, wall_before: 
 
 def _store(rec: dict) -> None:
     """Add or replace ``rec`` in the results file (under a lock: several benchmark processes may share it)."""
-    from results_store import store
-
     store(RESULTS, rec, ("system", "method", "refined", "refine_labels", "refine_policy", "seed", "controller",
                          "adversary", "epsilon", "beta"))
     print({k: rec[k] for k in KEYS}, flush=True)
@@ -112,7 +103,7 @@ def refine(args) -> None:
             cmd += ["--labels", args.labels]
         if (out / "refine.json").exists() or list(out.glob("checkpoint_*.npz")):
             cmd.append("--resume")
-        state = json.loads(sh(cmd).stdout)
+        state = json.loads(sh(cmd, OK).stdout)
         summary = json.loads((out / "summary.json").read_text())
         hist = state["history"]
         extra = {"refine_labels": args.labels, "refine_policy": args.policy, "rounds": len(hist) - 1, "selected_round": state["selected_round"],
@@ -129,7 +120,8 @@ def _fmt(values, pct=True, digits=2):
     if not vals:
         return "-"
     scale = 100 if pct else 1
-    mean, sd = scale * float(np.mean(vals)), scale * float(np.std(vals, ddof=1)) if len(vals) > 1 else 0.0
+    m, s = mean_std(vals)
+    mean, sd = scale * m, scale * s if len(vals) > 1 else 0.0
     return f"{mean:.{digits}f} ± {sd:.{digits}f}" if pct else f"{mean:.3g} ± {sd:.2g}"
 
 

@@ -1,19 +1,11 @@
-"""Running madr commands from a benchmark script: the installed ``madr`` beside this interpreter, echoed, and
-a failure that stops the script with the command's last error lines."""
+"""Moved to ``benchmarks.harness.commands`` (``sh``, ``MADR``, ``REPO``); this module stays so that scripts and
+running copies that ``from commands import sh`` (a script run as a file) or ``from benchmarks.commands import
+sh`` keep working."""
 from __future__ import annotations
 
-import subprocess
-import sys
-from pathlib import Path
+if not __package__:  # imported as the top-level `commands` by a script run as a file
+    import _bootstrap
+    _bootstrap.repo_on_path()
+from benchmarks.harness.commands import MADR, REPO, sh  # noqa: E402
 
-REPO = Path(__file__).resolve().parents[1]
-MADR = str(Path(sys.executable).parent / "madr")
-
-
-def sh(args: list[str]) -> subprocess.CompletedProcess:
-    """Run ``args`` in the repository root, print it first; exit the script if it fails."""
-    print("$", " ".join(args), flush=True)
-    res = subprocess.run(args, cwd=REPO, capture_output=True, text=True)
-    if res.returncode != 0:
-        sys.exit(f"failed ({res.returncode}): {' '.join(args)}\n{res.stderr[-2000:]}")
-    return res
+__all__ = ["MADR", "REPO", "sh"]

@@ -7,8 +7,9 @@ Each (variant, budget, seed) is trained once into ``runs/frontier/<budget>/<vari
 finished run is reused, an interrupted one resumed) and evaluated into one record of
 ``benchmarks/frontier/results.json``; a record already there is not recomputed, so an interrupted
 sweep continues where it stopped. A budget is a preset (``quick``, ``medium``); a variant is a method
-and config overrides (``VARIANTS``). Per record: the BRT metrics on the paper's slice (cell-centred
-121 x 121 x 72 lattice, tau = T = 3 s) against the 101-point grid (built if missing), and
+and config overrides (``benchmarks/variants/dubins6d.yaml``: each variant's name, method, overrides and
+what it tests; its ``comparisons`` are the table's). Per record: the BRT metrics on the paper's slice
+(cell-centred 121 x 121 x 72 lattice, tau = T = 3 s) against the 101-point grid (built if missing), and
 ``capture_vs_dp``: the capture rate (%) of the run's evader (its value's gradient at tau = T) against
 the DP pursuer from the 100 "near" initial states (0 < V_DP < 0.1, seed 0), 3 s, RK4 at dt 0.05 s;
 ``capture_vs_dp_lookahead``: the same for the value's one-step minimax lookahead evader
@@ -31,74 +32,21 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
+if not __package__:  # run as a file: make the `benchmarks` package importable
+    import _bootstrap
+    _bootstrap.repo_on_path()
+from benchmarks.harness import (REPO, difference, fmt, load_results, load_variants, mean_std, percent,  # noqa: E402
+                                save_results, scale_overrides)
+
 OUT = REPO / "benchmarks" / "frontier"
 GRID = REPO / "runs" / "grid_dubins_101.npz"
 SYSTEM = "dubins6d"
 
-FOCUS_TRAIN = ["train.collocation=boundary"]
-FOCUS_MPC = ["mpc.start_states=boundary", "mpc.label_loss=hinge"]
-# name: (method, overrides). Each option alone against the default, then together.
-VARIANTS = {
-    "vanilla": ("vanilla", []),
-    "vanilla-band": ("vanilla", FOCUS_TRAIN),
-    "madr": ("madr", []),
-    "madr-starts": ("madr", ["mpc.start_states=boundary"]),
-    "madr-hinge": ("madr", ["mpc.label_loss=hinge"]),
-    "madr-band": ("madr", FOCUS_TRAIN),
-    "madr-focus": ("madr", FOCUS_TRAIN + FOCUS_MPC),
-    # MPC budget split at equal MPC work (starts x samples x iterations): twice the starts, half the samples.
-    "madr-focus-split": ("madr", FOCUS_TRAIN + FOCUS_MPC + ["mpc.dataset_size=2x", "mpc.samples=0.5x"]),
-    # l(x) as one more network input (model.boundary_feature), for the walls' kinks in (V - l) / tau.
-    "vanilla-band-lfeat": ("vanilla", FOCUS_TRAIN + ["model.boundary_feature=true"]),
-    "madr-focus-lfeat": ("madr", FOCUS_TRAIN + FOCUS_MPC + ["model.boundary_feature=true"]),
-    # The same with the paper's regression of the labels instead of the hinge.
-    "madr-near-lfeat": ("madr", FOCUS_TRAIN + ["mpc.start_states=boundary", "model.boundary_feature=true"]),
-    # PDE times-to-go up to 1.25 T, so that tau = T is inside the trained interval (train.time_margin).
-    "vanilla-band-lfeat-margin": ("vanilla", FOCUS_TRAIN + ["model.boundary_feature=true", "train.time_margin=0.25"]),
-    "madr-focus-lfeat-margin": ("madr", FOCUS_TRAIN + FOCUS_MPC + ["model.boundary_feature=true",
-                                                                 "train.time_margin=0.25"]),
-    # MPC rollouts as long as the game (30 steps of 0.1 s = T = 3 s instead of 10 of 0.05 s): no label
-    # bootstraps V_theta as cost to go. Tested hypothesis: no gain; a 30-step search finds worse labels than a
-    # 10-step one plus the cost to go (benchmarks/frontier/label_horizon.md).
-    "madr-focus-lfeat-margin-h3s": ("madr", FOCUS_TRAIN + FOCUS_MPC + [
-        "model.boundary_feature=true", "train.time_margin=0.25", "mpc.horizon_steps=30", "mpc.dt=0.1"]),
-    # The same MPC work (starts x samples x iterations) as a stronger search from fewer starts: N 2x,
-    # K 2x, starts / 4. At N 50, K 5 the control labels of a trained network lie below its disturbance
-    # labels on average (benchmarks/label_horizon.py), an inverted bracket for the hinge.
-    "madr-focus-lfeat-margin-search": ("madr", FOCUS_TRAIN + FOCUS_MPC + [
-        "model.boundary_feature=true", "train.time_margin=0.25", "mpc.samples=2x", "mpc.iterations=2x",
-        "mpc.dataset_size=0.25x"]),
-    # That search with the paper's regression instead of the hinge: with the stronger search the labels of a
-    # trained network are nearly unbiased on both sides (label_horizon_search.md), and a one-sided bound
-    # at each label state leaves V free on its other side.
-    "madr-near-lfeat-margin-search": ("madr", FOCUS_TRAIN + [
-        "mpc.start_states=boundary", "model.boundary_feature=true", "train.time_margin=0.25", "mpc.samples=2x",
-        "mpc.iterations=2x", "mpc.dataset_size=0.25x"]),
-    # The system's reduced state as more network inputs (model.reduction_feature; Dubins: the pursuer's pose in
-    # the evader's frame, in which the wall-free part of the value lives exactly).
-    "madr-focus-lfeat-margin-rel": ("madr", FOCUS_TRAIN + FOCUS_MPC + [
-        "model.boundary_feature=true", "train.time_margin=0.25", "model.reduction_feature=true"]),
-    "vanilla-band-lfeat-margin-rel": ("vanilla", FOCUS_TRAIN + ["model.boundary_feature=true", "train.time_margin=0.25",
-                                                                "model.reduction_feature=true"]),
-}
-# (better, baseline): the claims the table tests, each against the vanilla with the same collocation.
-COMPARISONS = [("madr-focus", "vanilla-band"), ("madr", "vanilla"), ("vanilla-band", "vanilla"),
-               ("madr-starts", "madr"), ("madr-hinge", "madr"), ("madr-band", "madr"), ("madr-focus", "madr"),
-               ("madr-focus-split", "madr-focus"), ("vanilla-band-lfeat", "vanilla-band"),
-               ("madr-focus-lfeat", "madr-focus"), ("madr-focus-lfeat", "vanilla-band-lfeat"),
-               ("madr-near-lfeat", "vanilla-band-lfeat"), ("madr-near-lfeat", "madr-focus-lfeat"),
-               ("madr-focus-lfeat-margin", "madr-focus-lfeat"), ("vanilla-band-lfeat-margin", "vanilla-band-lfeat"),
-               ("madr-focus-lfeat-margin", "vanilla-band-lfeat-margin"),
-               ("madr-focus-lfeat-margin-h3s", "madr-focus-lfeat-margin"),
-               ("madr-focus-lfeat-margin-h3s", "vanilla-band-lfeat-margin"),
-               ("madr-focus-lfeat-margin-search", "madr-focus-lfeat-margin"),
-               ("madr-focus-lfeat-margin-search", "vanilla-band-lfeat-margin"),
-               ("madr-near-lfeat-margin-search", "madr-focus-lfeat-margin-search"),
-               ("madr-near-lfeat-margin-search", "vanilla-band-lfeat-margin"),
-               ("madr-focus-lfeat-margin-rel", "madr-focus-lfeat-margin"),
-               ("vanilla-band-lfeat-margin-rel", "vanilla-band-lfeat-margin"),
-               ("madr-focus-lfeat-margin-rel", "vanilla-band-lfeat-margin-rel")]
+# name -> Variant (method, overrides, description), in the table's order; the comparisons the table tests as
+# (variant, against) pairs: benchmarks/variants/dubins6d.yaml.
+VARIANTS_FILE = load_variants(SYSTEM)
+VARIANTS = VARIANTS_FILE.variants
+COMPARISONS = VARIANTS_FILE.comparisons
 BUDGETS = ("quick", "medium")
 METRICS = ("iou", "iou_unsafe", "learned_unsafe_volume", "grid_unsafe_volume", "false_safe", "false_unsafe")
 
@@ -107,20 +55,11 @@ def madr_cmd(*args) -> list[str]:
     return [sys.executable, "-m", "madr.cli", *args]
 
 
-def resolve_overrides(overrides: list[str], budget: str) -> list[str]:
+def resolve_overrides(overrides, budget: str) -> list[str]:
     """``field=2x`` scales the preset's value of ``field``; other overrides pass unchanged."""
     from madr.training.config import load_preset
 
-    cfg = load_preset(SYSTEM, budget).to_dict()
-    out = []
-    for item in overrides:
-        key, value = item.split("=", 1)
-        if value.endswith("x"):
-            section, name = key.split(".")
-            scaled = cfg[section][name] * float(value[:-1])
-            value = str(max(1, int(round(scaled)))) if isinstance(cfg[section][name], int) else str(scaled)
-        out.append(f"{key}={value}")
-    return out
+    return scale_overrides(overrides, load_preset(SYSTEM, budget).to_dict())
 
 
 def ensure_grid() -> None:
@@ -154,9 +93,9 @@ def train_once(run: Path, system: str, method: str, preset: str, seed: int, over
 
 
 def train_run(variant: str, budget: str, seed: int) -> Path:
-    method, overrides = VARIANTS[variant]
+    v = VARIANTS[variant]
     run = REPO / "runs" / "frontier" / budget / f"{variant}_seed{seed}"
-    return train_once(run, SYSTEM, method, budget, seed, resolve_overrides(overrides, budget))
+    return train_once(run, SYSTEM, v.method, budget, seed, resolve_overrides(v.overrides, budget))
 
 
 class Evaluator:
@@ -221,30 +160,8 @@ class Evaluator:
                 "steps": tv.step, "resolution": m["resolution"], "tau": m["tau"]}
 
 
-def load_results(path: Path) -> list[dict]:
-    return json.loads(path.read_text()) if path.exists() else []
-
-
-def save_results(path: Path, records: list[dict]) -> None:
-    from madr.files import atomic_write_text
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(path, json.dumps(records, indent=1) + "\n")
-
-
 def key(r: dict) -> tuple:
     return r["system"], r["variant"], r["budget"], r["seed"]
-
-
-def mean_std(values) -> tuple[float, float]:
-    v = np.asarray(values, float)
-    return float(v.mean()), float(v.std(ddof=1)) if v.size > 1 else float("nan")
-
-
-def fmt(m: float, s: float, digits: int, scale: float = 1.0) -> str:
-    if math.isnan(s):
-        return f"{scale * m:.{digits}f}"
-    return f"{scale * m:.{digits}f} ± {scale * s:.{digits}f}"
 
 
 def groups(records: list[dict]) -> dict:
@@ -252,13 +169,6 @@ def groups(records: list[dict]) -> dict:
     for r in records:
         out.setdefault((r["budget"], r["variant"]), []).append(r)
     return out
-
-
-def difference(xa, xb) -> tuple[float, float]:
-    """Difference of means (a - b) and its standard error sqrt(s_a^2 / n_a + s_b^2 / n_b) (nan below 2 each)."""
-    xa, xb = np.asarray(xa, float), np.asarray(xb, float)
-    se = math.sqrt(xa.var(ddof=1) / xa.size + xb.var(ddof=1) / xb.size) if min(xa.size, xb.size) > 1 else float("nan")
-    return float(xa.mean() - xb.mean()), se
 
 
 def comparison(a: list[dict], b: list[dict], field: str = "iou") -> tuple[float, float]:
@@ -278,8 +188,8 @@ def table(records: list[dict]) -> str:
         grid_vol = rs[0]["grid_unsafe_volume"]
         lines.append(
             f"| {b} | {v} | {rs[0]['method']} | {len(rs)} | {fmt(*col('wall_s'), 0)} | {fmt(*col('iou'), 4)} | "
-            f"{fmt(*col('iou_unsafe'), 3)} | {fmt(*col('learned_unsafe_volume'), 2, 100)}% ({100 * grid_vol:.2f}%) | "
-            f"{fmt(*col('false_safe'), 2, 100)}% | {fmt(*col('false_unsafe'), 2, 100)}% | "
+            f"{fmt(*col('iou_unsafe'), 3)} | {percent(*col('learned_unsafe_volume'))} ({percent(grid_vol)}) | "
+            f"{percent(*col('false_safe'))} | {percent(*col('false_unsafe'))} | "
             f"{fmt(*col('capture_vs_dp'), 1)} | {fmt(*col('capture_vs_dp_lookahead'), 1)} |")
     lines += ["", "Comparisons (difference of mean safe-set IOU, its standard error, and whether it exceeds two; "
                   "capture rates likewise):", "",

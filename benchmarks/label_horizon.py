@@ -26,8 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from label_bias import far_from_walls, grid_value  # noqa: E402
+if not __package__:  # run as a file: make the `benchmarks` package importable
+    import _bootstrap
+    _bootstrap.repo_on_path()
+from benchmarks.label_bias import far_from_walls, grid_value  # noqa: E402
 
 TAUS = (0.6, 1.2, 1.8, 2.4, 3.0)
 

@@ -11,13 +11,14 @@ standard deviation over seeds per (variant, hold). The frontier table uses ``pol
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from frontier import REPO, Evaluator, fmt, mean_std  # noqa: E402
+if not __package__:  # run as a file: make the `benchmarks` package importable
+    import _bootstrap
+    _bootstrap.repo_on_path()
+from benchmarks.frontier import Evaluator  # noqa: E402
+from benchmarks.harness import REPO, fmt, mean_std  # noqa: E402
 
 
 def main() -> None:

@@ -24,8 +24,10 @@ import platform
 
 import numpy as np
 
-from commands import MADR, REPO, sh
-from results_store import store
+if not __package__:  # run as a file: make the `benchmarks` package importable
+    import _bootstrap
+    _bootstrap.repo_on_path()
+from benchmarks.harness import MADR, REPO, sh, store  # noqa: E402
 
 RESULTS = REPO / "benchmarks" / "results" / "matchup_drones_near.json"
 OUT = REPO / "benchmarks" / "matchup_drones_near"

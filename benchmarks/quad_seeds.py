@@ -3,7 +3,8 @@
     .venv/bin/python benchmarks/quad_seeds.py --seeds 0,1,2 [--variants vanilla-band,madr-focus] [--n 20000]
     .venv/bin/python benchmarks/quad_seeds.py --report
 
-For each seed, each variant (a method and config overrides, the names of ``benchmarks/frontier.py``) is
+For each seed, each variant (a method and config overrides, ``benchmarks/variants/dubins6d.yaml``: the
+names of ``benchmarks/frontier.py``; a ``FIELD=Nx`` override is passed as written, not scaled) is
 trained on the ``quick`` preset into ``runs/quad_seeds/<variant>_seed<seed>`` (reused when finished,
 resumed when interrupted), and one ISAACS run (``runs/quad_seeds/isaacs_seed0``, quick preset) is the
 shared third player. Then ``quad_cross.cross_play``: every controller against every disturbance from
@@ -18,15 +19,18 @@ import argparse
 import json
 import os
 import platform
-import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from frontier import VARIANTS, difference, fmt, load_results, mean_std, save_results, train_once  # noqa: E402
-from quad_cross import cross_play  # noqa: E402
+if not __package__:  # run as a file: make the `benchmarks` package importable
+    import _bootstrap
+    _bootstrap.repo_on_path()
+from benchmarks.frontier import train_once  # noqa: E402
+from benchmarks.harness import REPO, difference, fmt, load_results, load_variants, mean_std, save_results  # noqa: E402
+from benchmarks.quad_cross import cross_play  # noqa: E402
 
-REPO = Path(__file__).resolve().parents[1]
+# The frontier's variants (benchmarks/variants/dubins6d.yaml), trained here on the quadrotor.
+VARIANTS = load_variants("dubins6d").variants
 OUT = REPO / "benchmarks" / "quad_seeds"
 RUNS = REPO / "runs" / "quad_seeds"
 SYSTEM = "quadrotor13d"
@@ -44,8 +48,7 @@ def record(seed: int, variants: list[str], n: int) -> dict:
 
     runs, walls = {}, {}
     for v in variants:
-        method, overrides = VARIANTS[v]
-        path, walls[v] = train(v, method, overrides, seed)
+        path, walls[v] = train(v, VARIANTS[v].method, list(VARIANTS[v].overrides), seed)
         runs[v] = load_value(path)
     path, walls[OPPONENT] = train(OPPONENT, "isaacs", [], 0)
     runs[OPPONENT] = load_value(path)

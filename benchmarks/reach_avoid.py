@@ -31,8 +31,10 @@ from pathlib import Path
 
 import numpy as np
 
-from commands import MADR, REPO, sh
-from results_store import store
+if not __package__:  # run as a file: make the `benchmarks` package importable
+    import _bootstrap
+    _bootstrap.repo_on_path()
+from benchmarks.harness import MADR, REPO, sh, store  # noqa: E402
 
 RESULTS = REPO / "benchmarks" / "results" / "reach_avoid.json"
 ROOT = REPO / "runs" / "reach_avoid"

@@ -17,13 +17,15 @@ import argparse
 import json
 import os
 import platform
-import sys
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from frontier import GRID, OUT, REPO, fmt, mean_std  # noqa: E402
+if not __package__:  # run as a file: make the `benchmarks` package importable
+    import _bootstrap
+    _bootstrap.repo_on_path()
+from benchmarks.frontier import GRID, OUT  # noqa: E402
+from benchmarks.harness import REPO, fmt, mean_std  # noqa: E402
 
 TAUS = (0.6, 1.2, 1.8, 2.4, 2.7, 3.0)
 COLUMNS = ("learned_unsafe_volume", "iou", "iou_unsafe", "false_safe", "false_unsafe")

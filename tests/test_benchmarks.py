@@ -1,0 +1,270 @@
+"""The benchmark harness (benchmarks/harness) and the scripts' entry points; nothing here trains."""
+from __future__ import annotations
+
+import copy
+import json
+import math
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:  # `import benchmarks` from the repository root, however pytest was started
+    sys.path.insert(0, str(ROOT))
+
+from benchmarks.harness import (METHODS, difference, fmt, load_results, load_variants, mean_std,  # noqa: E402
+                                percent, save_results, scale_overrides, se_mean, store)
+from benchmarks.harness.variants import parse_variants  # noqa: E402
+
+SCRIPTS = sorted(p for p in (ROOT / "benchmarks").glob("*.py") if "def main(" in p.read_text())
+
+# benchmarks/frontier.py's VARIANTS and COMPARISONS before they became benchmarks/variants/dubins6d.yaml
+# (name: (method, overrides)), copied literally: the names key existing run directories and records.
+FRONTIER_VARIANTS = {
+    'vanilla': ('vanilla', []),
+    'vanilla-band': ('vanilla', ['train.collocation=boundary']),
+    'madr': ('madr', []),
+    'madr-starts': ('madr', ['mpc.start_states=boundary']),
+    'madr-hinge': ('madr', ['mpc.label_loss=hinge']),
+    'madr-band': ('madr', ['train.collocation=boundary']),
+    'madr-focus': ('madr', ['train.collocation=boundary', 'mpc.start_states=boundary', 'mpc.label_loss=hinge']),
+    'madr-focus-split': ('madr', ['train.collocation=boundary', 'mpc.start_states=boundary', 'mpc.label_loss=hinge',
+                                  'mpc.dataset_size=2x', 'mpc.samples=0.5x']),
+    'vanilla-band-lfeat': ('vanilla', ['train.collocation=boundary', 'model.boundary_feature=true']),
+    'madr-focus-lfeat': ('madr', ['train.collocation=boundary', 'mpc.start_states=boundary', 'mpc.label_loss=hinge',
+                                  'model.boundary_feature=true']),
+    'madr-near-lfeat': ('madr', ['train.collocation=boundary', 'mpc.start_states=boundary',
+                                 'model.boundary_feature=true']),
+    'vanilla-band-lfeat-margin': ('vanilla', ['train.collocation=boundary', 'model.boundary_feature=true',
+                                              'train.time_margin=0.25']),
+    'madr-focus-lfeat-margin': ('madr', ['train.collocation=boundary', 'mpc.start_states=boundary',
+                                         'mpc.label_loss=hinge', 'model.boundary_feature=true',
+                                         'train.time_margin=0.25']),
+    'madr-focus-lfeat-margin-h3s': ('madr', ['train.collocation=boundary', 'mpc.start_states=boundary',
+                                             'mpc.label_loss=hinge', 'model.boundary_feature=true',
+                                             'train.time_margin=0.25', 'mpc.horizon_steps=30', 'mpc.dt=0.1']),
+    'madr-focus-lfeat-margin-search': ('madr', ['train.collocation=boundary', 'mpc.start_states=boundary',
+                                                'mpc.label_loss=hinge', 'model.boundary_feature=true',
+                                                'train.time_margin=0.25', 'mpc.samples=2x', 'mpc.iterations=2x',
+                                                'mpc.dataset_size=0.25x']),
+    'madr-near-lfeat-margin-search': ('madr', ['train.collocation=boundary', 'mpc.start_states=boundary',
+                                               'model.boundary_feature=true', 'train.time_margin=0.25',
+                                               'mpc.samples=2x', 'mpc.iterations=2x', 'mpc.dataset_size=0.25x']),
+    'madr-focus-lfeat-margin-rel': ('madr', ['train.collocation=boundary', 'mpc.start_states=boundary',
+                                             'mpc.label_loss=hinge', 'model.boundary_feature=true',
+                                             'train.time_margin=0.25', 'model.reduction_feature=true']),
+    'vanilla-band-lfeat-margin-rel': ('vanilla', ['train.collocation=boundary', 'model.boundary_feature=true',
+                                                  'train.time_margin=0.25', 'model.reduction_feature=true']),
+}
+FRONTIER_COMPARISONS = [
+    ('madr-focus', 'vanilla-band'), ('madr', 'vanilla'), ('vanilla-band', 'vanilla'), ('madr-starts', 'madr'),
+    ('madr-hinge', 'madr'), ('madr-band', 'madr'), ('madr-focus', 'madr'), ('madr-focus-split', 'madr-focus'),
+    ('vanilla-band-lfeat', 'vanilla-band'), ('madr-focus-lfeat', 'madr-focus'),
+    ('madr-focus-lfeat', 'vanilla-band-lfeat'), ('madr-near-lfeat', 'vanilla-band-lfeat'),
+    ('madr-near-lfeat', 'madr-focus-lfeat'), ('madr-focus-lfeat-margin', 'madr-focus-lfeat'),
+    ('vanilla-band-lfeat-margin', 'vanilla-band-lfeat'), ('madr-focus-lfeat-margin', 'vanilla-band-lfeat-margin'),
+    ('madr-focus-lfeat-margin-h3s', 'madr-focus-lfeat-margin'),
+    ('madr-focus-lfeat-margin-h3s', 'vanilla-band-lfeat-margin'),
+    ('madr-focus-lfeat-margin-search', 'madr-focus-lfeat-margin'),
+    ('madr-focus-lfeat-margin-search', 'vanilla-band-lfeat-margin'),
+    ('madr-near-lfeat-margin-search', 'madr-focus-lfeat-margin-search'),
+    ('madr-near-lfeat-margin-search', 'vanilla-band-lfeat-margin'),
+    ('madr-focus-lfeat-margin-rel', 'madr-focus-lfeat-margin'),
+    ('vanilla-band-lfeat-margin-rel', 'vanilla-band-lfeat-margin'),
+    ('madr-focus-lfeat-margin-rel', 'vanilla-band-lfeat-margin-rel'),
+]
+
+
+# -- variants ---------------------------------------------------------------------------------------------------
+
+def test_variants_file_is_what_frontier_used():
+    vf = load_variants("dubins6d")
+    assert vf.path == ROOT / "benchmarks" / "variants" / "dubins6d.yaml"
+    got = {name: (v.method, list(v.overrides)) for name, v in vf.variants.items()}
+    assert got == FRONTIER_VARIANTS
+    assert list(got) == list(FRONTIER_VARIANTS)  # the table's order and the figure's colours
+    assert vf.comparisons == FRONTIER_COMPARISONS
+    assert all(v.name == name and v.description for name, v in vf.variants.items())
+
+
+def test_frontier_and_quad_seeds_read_the_variants_file():
+    import benchmarks.frontier as frontier
+    import benchmarks.quad_seeds as quad_seeds
+
+    vf = load_variants(ROOT / "benchmarks" / "variants" / "dubins6d.yaml")
+    assert frontier.VARIANTS == vf.variants and quad_seeds.VARIANTS == vf.variants
+    assert frontier.COMPARISONS == FRONTIER_COMPARISONS
+    assert [(a, b) for a, b in frontier.COMPARISONS] == FRONTIER_COMPARISONS  # unpacks as before
+
+
+def test_methods_are_madrs():
+    from madr.training.config import METHODS as MADR_METHODS
+
+    assert METHODS == MADR_METHODS
+
+
+def _valid() -> dict:
+    return {"variants": [{"name": "base", "method": "vanilla", "overrides": [], "description": "the baseline"},
+                         {"name": "new", "method": "madr", "overrides": ["mpc.samples=2x", "train.seed=3"],
+                          "description": "the candidate"}],
+            "comparisons": [{"variant": "new", "against": "base"}]}
+
+
+def test_parse_variants_accepts_the_minimal_file():
+    vf = parse_variants(_valid(), "t.yaml")
+    assert list(vf.variants) == ["base", "new"]
+    assert vf.variants["new"].overrides == ("mpc.samples=2x", "train.seed=3")
+    assert vf.comparisons == [("new", "base")] and vf.comparisons[0].against == "base"
+
+
+def _break(change):
+    def apply():
+        data = copy.deepcopy(_valid())
+        change(data)
+        return data
+    return apply
+
+
+INVALID = {
+    "file key": (_break(lambda d: d.update(extra=1)), r"t\.yaml: unknown key 'extra'"),
+    "variant key": (_break(lambda d: d["variants"][1].update(overide=[])),
+                    r"t\.yaml: variants\[1\]: unknown key 'overide' \(allowed: name, method, overrides, description\)"),
+    "missing key": (_break(lambda d: d["variants"][0].pop("description")),
+                    r"t\.yaml: variants\[0\]: missing key 'description'"),
+    "method": (_break(lambda d: d["variants"][1].update(method="mdr")),
+               r"t\.yaml: variants\[1\]\.method: unknown method 'mdr' \(allowed: vanilla, mpc, madr, isaacs\)"),
+    "duplicate": (_break(lambda d: d["variants"][1].update(name="base")),
+                  r"t\.yaml: variants\[1\]\.name: duplicate variant 'base' \(also variants\[0\]\)"),
+    "name": (_break(lambda d: d["variants"][1].update(name="a,b")), r"t\.yaml: variants\[1\]\.name: 'a,b'"),
+    "override without =": (_break(lambda d: d["variants"][1]["overrides"].append("mpc.samples")),
+                           r"t\.yaml: variants\[1\]\.overrides\[2\]: 'mpc\.samples' is not FIELD=VALUE"),
+    "scaled override": (_break(lambda d: d["variants"][1]["overrides"].append("mpc.samples=twox")),
+                        r"t\.yaml: variants\[1\]\.overrides\[2\]: 'mpc\.samples=twox'.*NUMBERx"),
+    "overrides type": (_break(lambda d: d["variants"][0].update(overrides="train.seed=1")),
+                       r"t\.yaml: variants\[0\]\.overrides: expected a list"),
+    "description": (_break(lambda d: d["variants"][0].update(description="  ")),
+                    r"t\.yaml: variants\[0\]\.description: expected a non-empty string"),
+    "comparison variant": (_break(lambda d: d["comparisons"].append({"variant": "nwe", "against": "base"})),
+                           r"t\.yaml: comparisons\[1\]\.variant: unknown variant 'nwe'"),
+    "comparison baseline": (_break(lambda d: d["comparisons"][0].update(against="bse")),
+                            r"t\.yaml: comparisons\[0\]\.against: unknown variant 'bse'"),
+    "comparison key": (_break(lambda d: d["comparisons"][0].update(better="new")),
+                       r"t\.yaml: comparisons\[0\]: unknown key 'better' \(allowed: variant, against\)"),
+    "no variants": (_break(lambda d: d.update(variants=[])), r"t\.yaml: variants: expected a non-empty list"),
+}
+
+
+@pytest.mark.parametrize("case", list(INVALID))
+def test_parse_variants_rejects_with_one_line_naming_the_field(case):
+    data, pattern = INVALID[case]
+    with pytest.raises(ValueError, match=pattern) as e:
+        parse_variants(data(), "t.yaml")
+    assert "\n" not in str(e.value)
+
+
+def test_load_variants_names_the_file(tmp_path):
+    bad = tmp_path / "mine.yaml"
+    bad.write_text("variants:\n  - {name: a, method: vanila, overrides: [], description: x}\ncomparisons: []\n")
+    with pytest.raises(ValueError, match=r"^mine\.yaml: variants\[0\]\.method: unknown method 'vanila'"):
+        load_variants(bad)
+    with pytest.raises(ValueError, match=r"no such variants file \(in .*: dubins6d\)"):
+        load_variants("nosuchsystem")
+    bad.write_text("variants: [\n")
+    with pytest.raises(ValueError, match=r"^mine\.yaml: not YAML") as e:
+        load_variants(bad)
+    assert "\n" not in str(e.value)
+
+
+def test_scale_overrides():
+    preset = {"mpc": {"samples": 50, "dataset_size": 1000, "iterations": 1, "dt": 0.05}}
+    assert scale_overrides(["mpc.samples=0.5x", "mpc.dataset_size=0.25x", "mpc.dt=2x", "mpc.iterations=0.1x",
+                            "train.collocation=boundary", "model.boundary_feature=true"], preset) == [
+        "mpc.samples=25", "mpc.dataset_size=250", "mpc.dt=0.1", "mpc.iterations=1", "train.collocation=boundary",
+        "model.boundary_feature=true"]
+
+
+# -- statistics -------------------------------------------------------------------------------------------------
+
+def test_mean_std_and_se_mean():
+    m, s = mean_std([1, 2, 3, 4])
+    assert m == 2.5 and s == pytest.approx(math.sqrt(5 / 3))  # squares 2.25 + 0.25 + 0.25 + 2.25 = 5, over n - 1
+    assert se_mean([1, 2, 3, 4]) == pytest.approx(math.sqrt(5 / 3) / 2)
+    assert se_mean([1, 2, 3, 4], 100.0) == pytest.approx(100 * math.sqrt(5 / 3) / 2)
+    m, s = mean_std([0.7])
+    assert m == 0.7 and math.isnan(s) and math.isnan(se_mean([0.7]))
+
+
+def test_difference_of_seed_means():
+    # a: mean 2, s_a^2 = 1 (n 3); b: mean 5, s_b^2 = 2 (n 2): SE = sqrt(1/3 + 2/2) = sqrt(4/3)
+    d, se = difference([1, 2, 3], [4, 6])
+    assert d == -3.0 and se == pytest.approx(math.sqrt(4 / 3))
+    d, se = difference([0.98, 0.99], [0.97])
+    assert d == pytest.approx(0.015) and math.isnan(se)
+
+
+def test_fmt_and_percent():
+    assert fmt(0.5, 0.25, 2) == "0.50 ± 0.25"
+    assert fmt(0.5, float("nan"), 2) == "0.50"
+    assert fmt(0.0123, 0.004, 2, 100) == "1.23 ± 0.40"
+    assert fmt(1.26, 0.5, 1, sign=True) == "+1.3 ± 0.5" and fmt(-2.0, float("nan"), 1, sign=True) == "-2.0"
+    assert percent(0.0726, 0.0017) == "7.26 ± 0.17%" and percent(0.0726) == "7.26%"
+    assert percent(0.1234, 0.01, 1) == "12.3 ± 1.0%"
+
+
+# -- results files ----------------------------------------------------------------------------------------------
+
+def test_store_replaces_by_identity_and_keeps_the_others(tmp_path):
+    path = tmp_path / "sub" / "r.json"
+    store(path, {"system": "a", "seed": 0, "x": 1}, ("system", "seed"))
+    store(path, {"system": "a", "seed": 1, "x": 2}, ("system", "seed"))
+    store(path, {"system": "b", "seed": 0, "x": 3}, ("system", "seed"))
+    store(path, {"system": "a", "seed": 0, "x": 4}, ("system", "seed"))  # replaces the first, appended last
+    assert json.loads(path.read_text()) == [{"system": "a", "seed": 1, "x": 2}, {"system": "b", "seed": 0, "x": 3},
+                                            {"system": "a", "seed": 0, "x": 4}]
+    store(path, {"system": "a", "seed": 1, "x": 5, "extra": None}, ("system", "seed", "extra"))  # missing = None
+    assert [r["x"] for r in json.loads(path.read_text())] == [3, 4, 5]
+    assert path.with_suffix(".lock").exists() and not path.with_suffix(".tmp").exists()
+
+
+def test_load_and_save_results(tmp_path):
+    path = tmp_path / "d" / "results.json"
+    assert load_results(path) == []
+    save_results(path, [{"a": 1}])
+    assert load_results(path) == [{"a": 1}] and path.read_text() == '[\n {\n  "a": 1\n }\n]\n'
+
+
+# -- the scripts ------------------------------------------------------------------------------------------------
+
+def test_only_the_bootstrap_touches_sys_path():
+    touching = [p.name for p in (ROOT / "benchmarks").rglob("*.py") if re.search(r"sys\.path\.(insert|append)|"
+                                                                              r"sys\.path\[", p.read_text())]
+    assert touching == ["_bootstrap.py"]
+
+
+def test_old_top_level_imports_still_work():
+    """A script run as a file (benchmarks/ first on sys.path) that still says `from commands import ...`."""
+    code = ("from commands import MADR, REPO, sh; from results_store import store; import benchmarks.harness as h; "
+            "print(REPO, sh is h.sh, store is h.store, MADR == h.MADR)")
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT / "benchmarks", capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split() == [str(ROOT), "True", "True", "True"]
+
+
+@pytest.mark.parametrize("script", SCRIPTS, ids=[p.stem for p in SCRIPTS])
+def test_script_runs_as_a_file(script):
+    """`.venv/bin/python benchmarks/X.py --help` (argument parsing comes before any work; nothing trains) or, for
+    a script without options, importing it as `benchmarks.X`."""
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    if "argparse" in script.read_text():
+        cmd = [sys.executable, str(script.relative_to(ROOT)), "--help"]
+    else:
+        cmd = [sys.executable, "-c", f"import benchmarks.{script.stem}"]
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300, env=env)
+    assert res.returncode == 0, res.stderr[-2000:]
+    if "--help" in cmd:
+        assert res.stdout.startswith("usage:"), res.stdout[:200]
