@@ -80,3 +80,24 @@ def test_safety_markdown_reports_success_from_starts_deeper_inside_the_grid_set(
     lines = SafetyResult(tmp_path, "title", m, with_grid=True).to_markdown().splitlines()
     assert lines[-2:] == ["| safe rate from the starts with V_grid > 0.05 (75.0% of them) | 99.50% |",
                           "| safe rate from the starts with V_grid > 0.1 (0.0% of them) | - |"]
+
+
+def test_a_learned_value_is_told_from_an_isaacs_agent_by_its_members():
+    from dataclasses import fields
+    from types import SimpleNamespace
+
+    from madr.baselines.isaacs import ISAACSAgent
+    from madr.learned import LearnedValue, require_learned_value
+    from madr.training import TrainedValue
+
+    assert {"model", "params"} <= {f.name for f in fields(TrainedValue)}
+    assert not {"model", "params"} & {f.name for f in fields(ISAACSAgent)}
+    common = dict(config=SimpleNamespace(method="isaacs"), system=None, step=0, meta={}, value=lambda xs, taus: xs)
+    agent, learned = SimpleNamespace(**common), SimpleNamespace(**common, model=object(), params=[])
+    assert isinstance(learned, LearnedValue) and not isinstance(agent, LearnedValue)
+    assert require_learned_value(learned, "anything") is learned
+    with pytest.raises(ValueError) as err:
+        require_learned_value(agent, "online MPC needs a learned value function")
+    assert str(err.value) == "online MPC needs a learned value function; a isaacs run has none"
+    with pytest.raises(KeyError, match="verify needs a learned value; runs/a is a isaacs run"):
+        require_learned_value(agent, "verify needs a learned value", "runs/a", KeyError)

@@ -21,6 +21,7 @@ from pathlib import Path
 import yaml
 
 from madr.files import json_text, write_json
+from madr.learned import require_learned_value
 
 OBJECTIVE_NAMES = ("avoid", "follow", "reach", "reach_avoid")  # madr.objectives.OBJECTIVES (tested equal)
 
@@ -505,8 +506,7 @@ def _initial_value(args, system, game):
     diff = game_difference(game, fingerprint(tv.system), ("the players' game", f"--initial-value {args.initial_value}"))
     if diff:
         raise C.ConfigError(f"--initial-value describes a different game: {diff}")
-    if not hasattr(tv, "model"):
-        raise C.ConfigError(f"--initial-value needs a learned value; {args.initial_value} is a {tv.config.method} run")
+    require_learned_value(tv, "--initial-value needs a learned value", args.initial_value, C.ConfigError)
     T = system.horizon
     value = lambda xs: np.asarray(tv.value(jnp.asarray(xs, jnp.float32), jnp.full(len(xs), T, jnp.float32)))
     return value, f" (V: {tv.config.method} run {args.initial_value}, step {tv.step})"
@@ -550,8 +550,7 @@ def cmd_verify(args) -> int:
     _check_seed(args.seed)
     _check_mpc_args(args)
     trained = _load_run(args)
-    if not hasattr(trained, "model"):
-        raise C.ConfigError(f"madr verify needs a learned value; {args.run} is a {trained.config.method} run")
+    require_learned_value(trained, "madr verify needs a learned value", args.run, C.ConfigError)
     grid = _load_grid(args.grid, args) if args.grid else None  # checked before any rollout
     out = Path(args.out) if args.out else _run_dir(args.run) / "verify"
     args.out = str(out)  # what this command writes (commands.jsonl)
@@ -667,8 +666,7 @@ def cmd_evaluate_filter(args) -> int:
     with _flags(FILTER_PARAMETERS):
         Fe.check_settings(lookahead, args.trust, args.fallback)
     trained = _load_run(args)
-    if not hasattr(trained, "model"):
-        raise C.ConfigError(f"a safety filter needs a learned value; {args.run} is a {trained.config.method} run")
+    require_learned_value(trained, "a safety filter needs a learned value", args.run, C.ConfigError)
     out = Path(args.out) if args.out else Path(args.run) / "filter"
     args.out = str(out)  # what this command writes (commands.jsonl)
     with _flags(FILTER_PARAMETERS):

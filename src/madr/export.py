@@ -38,6 +38,7 @@ import numpy as np
 from madr import __version__
 from madr.deploy import file_sha256
 from madr.files import _umask, atomic_write_text, json_text
+from madr.learned import LearnedValue
 from madr.tables import markdown_table
 from madr.systems.provenance import _set_summary
 
@@ -94,7 +95,7 @@ def unfinished(trained) -> str | None:
 
 def check_exportable(trained) -> None:
     """``ExportError`` naming what is undefined or unfinished."""
-    if not hasattr(trained, "model"):
+    if not isinstance(trained, LearnedValue):
         raise ExportError(f"a {trained.config.method} run has no value function V(x, tau): its critic is Q(x, u, d) "
                           f"and its players are actors, so V, grad V, u*, d* and the value's safety filter are "
                           f"undefined; export a vanilla, mpc or madr run")

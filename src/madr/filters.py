@@ -51,6 +51,7 @@ import jax
 import jax.numpy as jnp
 
 from madr.integrate import integrate
+from madr.learned import require_learned_value
 from madr.sets import Ball, Box
 from madr.systems.base import System
 
@@ -208,7 +209,6 @@ def minimal_change(system: System, value: Callable, nominal: Callable, rate: flo
 
 def value_of_run(trained) -> Callable:
     """``value(x, tau)`` of a learned-value run (ISAACS runs have no value gradient in x to filter with)."""
-    if not hasattr(trained, "model"):
-        raise ValueError(f"a safety filter needs a learned value function; a {trained.config.method} run has none")
+    require_learned_value(trained, "a safety filter needs a learned value function")
     model, params = trained.model, trained.params
     return lambda x, tau: model.value(params, x, tau)

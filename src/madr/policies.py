@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from madr.grid import GridSolution, lifted_value
+from madr.learned import require_learned_value
 from madr.mpc import MPC
 from madr.sets import Box
 from madr.systems.base import System
@@ -201,8 +202,7 @@ def mpc_player(trained, side: str, samples: int = 50, iterations: int = 5, horiz
     Budget per call and state: ``samples x iterations x horizon_steps`` value gradients.
     """
     _check_side(side)
-    if not hasattr(trained, "model"):
-        raise ValueError(f"online MPC needs a learned value function; a {trained.config.method} run has none")
+    require_learned_value(trained, "online MPC needs a learned value function")
     perspective = "control" if side == "evader" else "disturbance"
     mpc = MPC(trained.system, trained.model.value, perspective=perspective, objective=trained.config.objective,
               samples=samples, iterations=iterations, horizon_steps=horizon_steps, dt=dt)

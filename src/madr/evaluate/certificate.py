@@ -13,6 +13,7 @@ from typing import Callable
 from madr.evaluate import scenario as S
 from madr.evaluate import verify as Vf
 from madr.files import json_text, write_json
+from madr.learned import require_learned_value
 from madr.tables import markdown_table
 
 
@@ -108,8 +109,7 @@ def _checked(trained, run: str, seed, grid, tau):
             check_grid_matches(trained.system, grid, trained.config.objective)
         except ValueError as exc:
             raise ValueError(f"grid: {exc}") from None
-    if not hasattr(trained, "model"):
-        raise ValueError(f"trained must be a learned value; {run} is a {trained.config.method} run")
+    require_learned_value(trained, "trained must be a learned value", run)
     horizon = trained.system.horizon
     tau = float(horizon if tau is None else tau)
     if not 0 < tau <= horizon + 1e-9:

@@ -32,6 +32,7 @@ from madr import filters as F
 from madr import policies as P
 from madr.evaluate.players import run_pursuer
 from madr.files import atomic_write_text, json_text, write_json
+from madr.learned import require_learned_value
 from madr.simulate import simulate
 from madr.tables import markdown_table
 from madr.tasks import Task
@@ -225,8 +226,7 @@ def evaluate_run(trained, out: Path, *, adversaries=("value", "mpc"), n: int = 1
     from madr.tasks import task_for
 
     check_settings(lookahead, trust, fallback)
-    if not hasattr(trained, "model"):
-        raise ValueError(f"trained must be a learned value; a {trained.config.method} run has none")
+    require_learned_value(trained, "trained must be a learned value")
     task = task_for(trained.system)
     lookahead = float(task.dt if dt is None else dt) if lookahead is None else lookahead
     advs = adversary_players(trained, list(adversaries), mpc_samples, mpc_iterations, mpc_horizon, mpc_dt, seed)

@@ -14,6 +14,7 @@ Problems are ``PlayerError`` with a one-line message.
 from __future__ import annotations
 
 from madr import policies as P
+from madr.learned import LearnedValue
 from madr.policies import LOOKAHEAD_HOLD
 
 LOOKAHEAD_BASES = ("dp", "dp-walls", "madr", "mpc", "vanilla")
@@ -56,7 +57,7 @@ def make_player(name: str, side: str, system, grid=None, runs=(), eps: float = 0
             raise PlayerError("player madr-follow needs a run with objective follow in --runs")
         return P.follow_pursuer(system, find_run(runs, "madr"), follow, eps)
     if name == "online-mpc":
-        src = next((tv for tv in runs if tv.config.objective == "avoid" and hasattr(tv, "model")), None)
+        src = next((tv for tv in runs if tv.config.objective == "avoid" and isinstance(tv, LearnedValue)), None)
         if src is None:
             raise PlayerError("player online-mpc needs a learned-value avoid run (not isaacs) in --runs")
         player = P.mpc_player(src, side, dt=dt)
@@ -78,7 +79,7 @@ def _lookahead_player(base: str, side: str, system, grid, runs):
                 raise PlayerError(f"player {base}-lookahead needs --grid")
             return P.grid_lookahead_player(system, grid, side, LOOKAHEAD_HOLD, walls=base == "dp-walls")
         tv = find_run(runs, base)
-        if not hasattr(tv, "model"):
+        if not isinstance(tv, LearnedValue):
             raise PlayerError(f"player {base}-lookahead needs a learned value")
         return P.value_lookahead_player(tv, side, LOOKAHEAD_HOLD)
     except PlayerError:
