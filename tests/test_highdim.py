@@ -143,7 +143,7 @@ def test_drone_near_starts_are_contested_by_the_pursuer_not_the_walls():
     pursuer_walls = np.asarray(jax.vmap(lambda p: s.arena_distance(p))(xp))  # the same box bounds the pursuer
     assert np.all((capture > 0) & (capture < 0.1)) and np.all(capture <= walls - s.near_wall)
     assert np.all(pursuer_walls >= 0)
-    assert sum(calls) < 50 * 40 * len(calls)  # the value is asked only where the cheap tests pass
+    assert calls and set(calls) == {50 * 40}  # one batch shape for the value: a jitted value compiles once
     np.testing.assert_array_equal(x0, initial_states(s, "near", n=40, seed=3, value=value)[0])  # a seed fixes them
     assert "downwash" in protocol_text(s, "near") and "arena" in protocol_text(s, "random")
     with pytest.raises(ValueError, match="need a value"):

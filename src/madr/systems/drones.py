@@ -102,9 +102,7 @@ class Drone20D(PursuitEvasionGame):
             capture = np.asarray(jax.vmap(self.capture_distance)(xe, xp))
             walls = np.asarray(jax.vmap(self.arena_distance)(xe))
             pursuer_first = inside & (capture > 0) & (capture <= walls - self.near_wall)
-            v = np.full(len(x), np.nan)
-            if pursuer_first.any():  # the value only where the cheap tests pass
-                v[pursuer_first] = np.asarray(value(xs[pursuer_first]))
+            v = np.asarray(value(xs))  # every candidate: one batch shape, so a jitted value compiles once
             return pursuer_first & (v > 0) & (v < 0.1)
 
         what = "near initial states (0 < V < 0.1, downwash nearer than the walls)"
