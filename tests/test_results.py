@@ -101,3 +101,31 @@ def test_a_learned_value_is_told_from_an_isaacs_agent_by_its_members():
     assert str(err.value) == "online MPC needs a learned value function; a isaacs run has none"
     with pytest.raises(KeyError, match="verify needs a learned value; runs/a is a isaacs run"):
         require_learned_value(agent, "verify needs a learned value", "runs/a", KeyError)
+
+
+@pytest.fixture(scope="module")
+def integrator_run(tmp_path_factory):
+    """A 6-step integrator1d run and a 21-point grid of its game."""
+    from madr.grid import solve_game
+    from madr.systems import make_system
+    from madr.training import config as C
+    from madr.training import train
+
+    d = tmp_path_factory.mktemp("integrator")
+    cfg = C.config_from_dict({"system": "integrator1d", "model": {"width": 8, "depth": 1},
+                              "train": {"steps": 6, "batch_size": 32, "curriculum_steps": 4, "checkpoint_every": 6,
+                                        "log_every": 3}})
+    train(cfg, d / "run", progress=False)
+    grid = solve_game(make_system("integrator1d"), 21, [0.0, 1.0], spec="integrator1d", progress=False)
+    return d / "run", grid
+
+
+def test_report_of_a_1d_run_with_a_grid_has_the_metrics_and_warns_of_the_panels(integrator_run):
+    from madr.report import build_report
+    from madr.training import load_value
+
+    run, grid = integrator_run
+    warnings = []
+    page = build_report(run, load_value(run), grid, warn=warnings.append)
+    assert "id=brt" in page and "false_safe" in page
+    assert warnings == ["BRT panels not drawn (integrator1d (1D) declares no 2D slices for BRT figures (brt_panels))"]

@@ -134,7 +134,7 @@ def _training(run_dir: Path, tmp: Path, warn) -> str:
     return "<h2 id=training>Training</h2>" + _image(png, "training curves")
 
 
-def _brt(trained, grid, tmp: Path) -> str:
+def _brt(trained, grid, tmp: Path, warn) -> str:
     from madr.evaluate.brt import brt_metrics
     from madr.plots import plot_brt
 
@@ -145,7 +145,11 @@ def _brt(trained, grid, tmp: Path) -> str:
     taus = list(grid.taus)
     if len(taus) > 3:  # three stored times: early, middle, the last
         taus = [taus[len(taus) // 3], taus[2 * len(taus) // 3], taus[-1]]
-    pngs = plot_brt(trained, grid, tmp / "brt", taus=taus)
+    try:
+        pngs = plot_brt(trained, grid, tmp / "brt", taus=taus)
+    except ValueError as exc:  # e.g. a system that declares no 2D slices: the metrics without panels
+        warn(f"BRT panels not drawn ({exc})")
+        pngs = []
     return (f"<h2 id=brt>Against the grid</h2><p>{_e(m['region'])}, time-to-go {m['tau']:g} s, resolution "
             f"{_e(m['resolution'])}</p>" + _table(rows, ["metric", "value"])
             + "".join(_image(p, f"BRT {p.stem}") for p in pngs))
@@ -233,7 +237,7 @@ def build_report(run_dir, trained, grid=None, warn=lambda m: None) -> str:
         tmp = Path(tmp)
         sections = [_facts(run_dir, trained), _commands(run_dir), _config(run_dir), _training(run_dir, tmp, warn)]
         if grid is not None:
-            sections.append(_brt(trained, grid, tmp))
+            sections.append(_brt(trained, grid, tmp, warn))
         sections += [_certificates(run_dir), _refinement(run_dir), _filters(run_dir), _safety(run_dir),
                      _matchups(run_dir), _exports(run_dir)]
     title = f"madr report: {run_dir.name} ({trained.config.system}, {trained.config.method})"
