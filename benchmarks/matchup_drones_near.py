@@ -53,13 +53,13 @@ def run(args) -> None:
                str(args.duration), "--dt", str(args.dt), "--seed", str(seed), "--out", str(out), "--no-progress"]
         res = sh(cmd)
         print(res.stdout.strip(), flush=True)
-        table = json.loads((out / "matchups.json").read_text())
-        for e, row in table["captures"].items():
+        played = json.loads((out / "matchups.json").read_text())
+        for e, row in played["captures"].items():
             for p, captures in row.items():
-                rec = {"system": "drone20d", "seed": seed, "evader": e, "pursuer": p, "n": table["n"],
-                       "starts_method": args.starts_method, "duration": table["duration"], "dt": table["dt"],
-                       "captures": captures, "exits": table["exits"][e][p], "nonfinite": table["nonfinite"][e][p],
-                       "capture_rate": table["capture_rate"][e][p], "command": " ".join(cmd),
+                rec = {"system": "drone20d", "seed": seed, "evader": e, "pursuer": p, "n": played["n"],
+                       "starts_method": args.starts_method, "duration": played["duration"], "dt": played["dt"],
+                       "captures": captures, "exits": played["exits"][e][p], "nonfinite": played["nonfinite"][e][p],
+                       "capture_rate": played["capture_rate"][e][p], "command": " ".join(cmd),
                        "machine": f"{platform.machine()}, {os.cpu_count()} cores"}
                 store(RESULTS, rec, IDENTITY)
     table(args)
