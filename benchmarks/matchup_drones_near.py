@@ -46,7 +46,7 @@ def run(args) -> None:
         if missing:
             raise SystemExit(f"missing finished runs {missing}: run benchmarks/exploitability.py --system drone20d "
                              f"--seeds {seed} first")
-        out = OUT / f"s{seed}"
+        out = OUT / (f"s{seed}" if args.duration == 1.0 else f"s{seed}-{args.duration:g}s")
         cmd = [MADR, "matchup", "drone20d", "--evaders", ",".join(methods), "--pursuers",
                ",".join(methods + args.extra_pursuers.split(",")), "--runs", *runs, "--initial", "near",
                "--initial-value", str(run_dir(args.starts_method, seed)), "--n", str(args.n), "--duration",
