@@ -20,7 +20,7 @@ from pathlib import Path
 
 import yaml
 
-from madr.files import json_text, write_json
+from madr.files import json_text
 from madr.learned import require_learned_value
 
 OBJECTIVE_NAMES = ("avoid", "follow", "reach", "reach_avoid")  # madr.objectives.OBJECTIVES (tested equal)
@@ -56,10 +56,11 @@ def _figure(make, *a, **kw):
 
 
 @contextlib.contextmanager
-def _flags(names: str, **flags):
+def _flags(names: str, quoted: str = "", **flags):
     """A library ``ValueError`` raised inside as the CLI's one-line error: of the parameters ``names``
     (space-separated), the one its message starts with and each it names in backquotes become their flags
-    (``--`` and the name with ``-`` for ``_``; ``flags``: parameter -> flag for others)."""
+    (``--`` and the name with ``-`` for ``_``; ``flags``: parameter -> flag for others); of ``quoted``, only
+    those in backquotes (a message that starts with the word is another's: ``grid is for ...``)."""
     import re
 
     from madr.training.config import ConfigError
@@ -67,61 +68,14 @@ def _flags(names: str, **flags):
     try:
         yield
     except ValueError as exc:
-        known = {n: "--" + n.replace("_", "-") for n in names.split()} | flags
+        known = {n: "--" + n.replace("_", "-") for n in f"{names} {quoted}".split()} | flags
+        lead = {k: v for k, v in known.items() if k not in quoted.split()}
         msg = re.sub(r"`(\w+)`", lambda m: known.get(m.group(1), m.group(0)), str(exc))
-        raise ConfigError(re.sub(r"^(\w+)(?=[ :=])", lambda m: known.get(m.group(1), m.group(0)), msg)) from None
+        raise ConfigError(re.sub(r"^(\w+)(?=[ :=])", lambda m: lead.get(m.group(1), m.group(0)), msg)) from None
 
 
-def _system_card(name: str, preset_dirs) -> list[str]:
-    """``madr systems SYSTEM``: the game, its parameters with defaults, presets and the hooks it declares."""
-    import inspect
-
-    import numpy as np
-
-    from madr.systems import make_system
-    from madr.systems.base import System
-    from madr.systems.registry import factory_parameters, resolve_factory
-    from madr.objectives import get_objective
-    from madr.tasks import task_for
-    from madr.training.config import available_presets
-
-    factory = resolve_factory(name)
-    sy = make_system(name)
-    target = factory.__init__ if inspect.isclass(factory) else factory
-    sig = inspect.signature(target).parameters
-    if not inspect.isclass(factory) and getattr(factory, "system_parameters", None):  # e.g. a **kwargs wrapper
-        sig = inspect.signature(type(sy).__init__).parameters
-    params = []
-    for p in factory_parameters(factory) or []:
-        d = sig[p].default if p in sig else inspect.Parameter.empty
-        params.append(f"{p}={d!r}" if d is not inspect.Parameter.empty else p)
-    box = sy.sampling_box
-    needs_target = lambda o: get_objective(o).needs_target
-    lines = [sy.describe(), f"state: {', '.join(sy.state_names)}",
-             f"sampling box: lo {np.round(box.lo, 4).tolist()}, hi {np.round(box.hi, 4).tolist()}",
-             f"parameters (--set system_params.NAME=V, madr grid --param NAME=V): {', '.join(params) or 'none'}",
-             f"presets: {', '.join(available_presets(name, preset_dirs or ())) or 'none'}",
-             f"objectives: {', '.join(o for o in OBJECTIVE_NAMES if sy.has_target or not needs_target(o))} "
-             f"({'failure set l <= 0 and target g <= 0' if sy.has_target else 'failure set l <= 0; no target g'})"]
-    hooks = []
-    red = sy.reduction() if type(sy).reduction is not System.reduction else None
-    if red is not None:
-        hooks.append(f"reduction -> {red.system.name} ({red.note})")
-    if type(sy).evaluation_slice is not System.evaluation_slice:
-        hooks.append("evaluation_slice (the BRT comparison's states)")
-    if type(sy).brt_panels is not System.brt_panels or sy.state_dim == 2:
-        hooks.append("brt_panels (plot brt)")
-    if sy.initial_state_protocols:
-        hooks.append(f"initial_states: {', '.join(sy.initial_state_protocols)} (matchup --initial)")
-    if type(sy).evaluation_subsets is not System.evaluation_subsets:
-        hooks.append("evaluation_subsets (safety rates by subset, refine's failures by region)")
-    try:
-        task_for(sy)
-        hooks.append("task (evaluate filter)")
-    except (ValueError, TypeError, AttributeError):  # no task, or the class's task does not fit these parameters
-        pass
-    lines.append(f"hooks: {'; '.join(hooks) or 'none'}")
-    return lines
+SYSTEM_CARD_USES = {"parameters": "--set system_params.NAME=V, madr grid --param NAME=V", "brt_panels": "plot brt",
+                    "initial_states": "matchup --initial", "task": "evaluate filter"}  # the commands reading them
 
 
 def cmd_systems(args) -> int:
@@ -129,7 +83,9 @@ def cmd_systems(args) -> int:
     from madr.training.config import available_presets
 
     if args.name:
-        print("\n".join(_system_card(args.name, args.preset_dir)))
+        from madr.catalog import system_card
+
+        print(system_card(args.name, args.preset_dir or ()).to_markdown(uses=SYSTEM_CARD_USES))
         return 0
     rows = []
     for name in known_names():
@@ -150,120 +106,59 @@ def cmd_systems(args) -> int:
 def cmd_train(args) -> int:
     from madr import parallel
     from madr.training import config as C
-    from madr.training import train
+    from madr.training.run import settings_line, train
 
-    try:
+    with _flags(""):  # its messages name the flags
         parallel.initialize(args.coordinator, args.num_processes, args.process_id)
-    except ValueError as exc:
-        raise C.ConfigError(str(exc)) from None
     main_process = parallel.is_main_process()  # the others train silently
     args.quiet = args.quiet or not main_process
-
-    overrides = _parse_set(args.set or [])
-    if args.seed is not None:
-        overrides["train.seed"] = args.seed
-    if args.objective is not None:
-        overrides["objective"] = args.objective
+    overrides = _parse_set(args.set or []) | {k: v for k, v in (("train.seed", args.seed),
+                                                               ("objective", args.objective)) if v is not None}
     out = Path(args.out)
     cfg = C.run_config(args.system, args.method, preset=args.preset, preset_dirs=args.preset_dir or (),
                        config_file=args.config, resume_dir=out if args.resume else None, overrides=overrides,
                        steps=args.steps)
-    try:  # several processes: the same config, seed, process count and resume flag, or none trains
+    with _flags(""):  # several processes: the same config, seed, process count and resume flag, or none trains
         parallel.check_agreement(json_text({"config": cfg.to_dict(), "resume": args.resume,
                                             "processes": args.num_processes}, indent=None),
                                  "config (seed, learning rate, ...), --resume or --num-processes")
-    except ValueError as exc:
-        raise C.ConfigError(str(exc)) from None
-    if not args.quiet and cfg.method == "isaacs":
-        i = cfg.isaacs
-        print(f"madr train {cfg.system} method=isaacs rounds={i.rounds} envs={i.envs}x{i.env_steps} steps of {i.dt:g} s "
-              f"updates={i.updates}x{i.batch_size} critic={i.critic_depth}x{i.critic_width} "
-              f"actors={i.actor_depth}x{i.actor_width} seed={cfg.train.seed} -> {out}", file=sys.stderr)
-    elif not args.quiet:
-        m, t = cfg.model, cfg.train
-        print(f"madr train {cfg.system} method={cfg.method} objective={cfg.objective} "
-              f"net={m.depth}x{m.width} batch={t.batch_size} steps={t.steps} lr={t.lr:g} seed={t.seed} -> {out}",
-              file=sys.stderr)
+    if not args.quiet:
+        print(f"madr train {cfg.system} {settings_line(cfg)} -> {out}", file=sys.stderr)
     if args.tensorboard:
-        from madr.training.writers import require_tensorboard
-
-        try:
-            require_tensorboard()
-        except ImportError as exc:
-            raise C.ConfigError(f"--tensorboard: {exc}") from None
+        _require_tensorboard()
     result = train(cfg, out, resume=args.resume, progress=not args.no_progress,
                    tensorboard=True if args.tensorboard else None)
-    if not main_process:
-        return 0
-    if result.finished:
-        args.record = False  # nothing changed: commands.jsonl neither
-        from madr.training.method import method_class
-
-        print(f"{out} is already finished ({result.steps} {method_class(cfg.method).unit}s, "
-              f"checkpoint {result.checkpoint.name}); nothing to resume, nothing changed")
-        return 0
-    print(f"done: {result.steps} steps, final loss {result.final_loss:.4e}, wall {result.wall_s:.1f} s, "
-          f"checkpoint {result.checkpoint}")
+    args.record = not result.finished  # nothing changed: commands.jsonl neither
+    if main_process:
+        print(result.to_markdown())
     return 0
 
 
-def cmd_grid(args) -> int:
-    import numpy as np
-
-    from madr.grid import MAX_GRID_DIMS, grid_cost, solve_game, split_grid_params
+def _require_tensorboard() -> None:
     from madr.training import config as C
-    from madr.training.run import available_memory
+    from madr.training.writers import require_tensorboard
 
     try:
-        system, system_params, options = split_grid_params(args.system, _parse_set(args.param or []))
-    except ValueError as exc:
-        raise C.ConfigError(str(exc)) from None
-    if args.grid < 5:
-        raise C.ConfigError(f"--grid must be >= 5 points per dimension, got {args.grid}")
+        require_tensorboard()
+    except ImportError as exc:
+        raise C.ConfigError(f"--tensorboard: {exc}") from None
+
+
+GRID_PARAMETERS = "objective times max_hours horizon"  # solve_to_file's, named as flags
+
+
+def cmd_grid(args) -> int:
+    from madr.grid import solve_to_file
+
+    params = _parse_set(args.param or [])
     _check_count("--times", args.times, 2)
     _check_seconds("--max-hours", args.max_hours, "hours")
-    horizon = args.horizon if args.horizon is not None else system.horizon
-    _check_seconds("--horizon", horizon)
-    red = system.reduction(**options)
-    target = red.system if red is not None else system
-    from madr.objectives import check_objective_for_system
-
-    try:
-        check_objective_for_system(args.objective, target)
-    except ValueError as exc:
-        raise C.ConfigError(f"--objective: {exc}") from None
-    if target.state_dim > MAX_GRID_DIMS:
-        raise C.ConfigError(f"grid solving supports at most {MAX_GRID_DIMS} state dims; {target.name} has "
-                            f"{target.state_dim} (a system can declare an exact reduction())")
-    cost = grid_cost(target, (args.grid,) * target.state_dim, args.times, horizon)
-    free = available_memory()
-    if free and cost["bytes"] > free:
-        raise C.ConfigError(f"--grid {args.grid}: {cost['cells']:,.0f} cells need about {cost['bytes'] / 2**30:,.1f} "
-                            f"GiB, {free / 2**30:.1f} GiB are free; use fewer points per dimension")
-    if cost["seconds"] > args.max_hours * 3600:
-        raise C.ConfigError(f"--grid {args.grid}: estimated {cost['seconds'] / 3600:,.1f} h ({cost['cells']:,.0f} cells "
-                            f"x {cost['steps']:,.0f} time steps), over --max-hours {args.max_hours:g}; use fewer "
-                            f"points or raise --max-hours")
-    if red is not None:
-        print(f"{args.system}: solving the exact reduction {red.system.name} ({red.note})", file=sys.stderr)
-    print(f"estimated: about {cost['bytes'] / 2**20:,.3g} MB and {cost['seconds']:,.3g} s (a factor of a few either "
-          f"way)", file=sys.stderr)
-    taus = np.linspace(0.0, horizon, args.times)
-    try:
-        sol = solve_game(system, args.grid, taus, objective=args.objective, accuracy=args.accuracy,
-                         reduction_options=options, spec=args.system, system_params=system_params,
-                         progress=not args.no_progress, max_seconds=args.max_hours * 3600)
-    except ValueError as exc:
-        raise C.ConfigError(str(exc).replace(f"limit of {args.max_hours * 3600:g} s",
-                                             f"--max-hours {args.max_hours:g}")) from None
-    sol.save(args.out)
-    import resource
-
-    cells = int(np.prod(sol.values.shape[1:]))
-    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"grid {sol.system_name}: {sol.settings['shape']} ({cells:,} cells), {len(taus)} times to tau={horizon:g} s, "
-          f"{args.objective}, accuracy={args.accuracy}: solved in {sol.settings['solve_s']:.1f} s, "
-          f"values {sol.values.nbytes / 2**20:.1f} MB, peak process memory {peak_mb:,.0f} MB -> {args.out}")
+    _check_seconds("--horizon", args.horizon)
+    with _flags(GRID_PARAMETERS, points="--grid"):
+        res = solve_to_file(args.system, args.out, points=args.grid, params=params, objective=args.objective,
+                            times=args.times, horizon=args.horizon, accuracy=args.accuracy, max_hours=args.max_hours,
+                            progress=not args.no_progress, log=lambda m: print(m, file=sys.stderr))
+    print(res.to_markdown())
     return 0
 
 
@@ -272,12 +167,12 @@ def _run_dir(run) -> Path:
     return Path(run) if Path(run).is_dir() else Path(run).parent
 
 
-def _load_run(args, path=None):
-    """The run at ``path`` (default ``args.run``), its system built from a name or from the ``--system`` the
-    user typed (``load_value``: nothing the run records is imported)."""
+def _load_run(args):
+    """The run at ``args.run``, its system built from a name or from the ``--system`` the user typed
+    (``load_value``: nothing the run records is imported)."""
     from madr.training import load_value
 
-    return load_value(args.run if path is None else path, system=getattr(args, "system_spec", None))
+    return load_value(args.run, system=getattr(args, "system_spec", None))
 
 
 def _load_grid(path, args):
@@ -326,15 +221,16 @@ def cmd_plot_game(args) -> int:
     from madr.plots import check_game_figure, plot_games
     from madr.training import config as C
 
-    system, evaders, pursuers, x0, _, duration = _matchup_setup(args)
+    g = _matchup_setup(args)
     try:
-        check_game_figure(system)  # before the games are played
+        check_game_figure(g.system)  # before the games are played
     except ValueError as exc:
         raise C.ConfigError(str(exc)) from None
-    _, results = Mt.play_matchups(system, evaders, pursuers, x0, duration, args.dt, progress=not args.no_progress)
+    _, results = Mt.play_matchups(g.system, g.evaders, g.pursuers, g.x0, g.duration, args.dt,
+                                  progress=not args.no_progress)
     path = Path(args.out)
     path.parent.mkdir(parents=True, exist_ok=True)
-    print(plot_games(results, system, path, n_show=args.n))
+    print(plot_games(results, g.system, path, n_show=args.n))
     return 0
 
 
@@ -443,91 +339,39 @@ def _check_seed(seed):
         raise C.ConfigError(f"--seed must be an integer in [0, 2**32 - 1], got {seed}")
 
 
+MATCHUP_PARAMETERS = "runs protocol initial_value"  # lineup's, named as flags
+
+
 def _matchup_setup(args):
+    """``madr matchup`` and ``madr plot game``: the ``madr.evaluate.lineup.Lineup`` the flags describe."""
+    from madr.evaluate.lineup import lineup
+
     _check_game_args(args)
-    from madr.evaluate import matchup as Mt
-    from madr.evaluate.brt import check_grid_matches
-    from madr.evaluate.players import PlayerError, make_players
-    from madr.systems import fingerprint, game_difference, make_system
-    from madr.training import config as C
-    from madr.training import load_value
-
-    runs = [load_value(r, system=args.system) for r in (args.runs or [])]
-    for r, tv in zip(args.runs or [], runs):
-        if tv.config.system != args.system:
-            raise C.ConfigError(f"run {r} is a {tv.config.system} run, not {args.system}")
-    system = runs[0].system if runs else make_system(args.system)
-    game = fingerprint(system)
-    for r, tv in zip(args.runs or [], runs):
-        diff = game_difference(game, fingerprint(tv.system), ("first run", f"run {r}"))
-        if diff:
-            raise C.ConfigError(f"--runs describe different games: {diff}")
-    grid = None
-    if args.grid:
-        grid = _load_grid(args.grid, args)
-        try:
-            check_grid_matches(system, grid, "avoid")
-        except ValueError as exc:
-            raise C.ConfigError(str(exc)) from None
-    log = lambda msg: print(msg, file=sys.stderr)
-    try:
-        evaders = make_players(args.evaders.split(","), "evader", system, grid, runs, eps=args.eps, dt=args.dt,
-                               seed=args.seed, log=log)
-        pursuers = make_players(args.pursuers.split(","), "pursuer", system, grid, runs, eps=args.eps, dt=args.dt,
-                                seed=args.seed, log=log)
-        start_value, by = _initial_value(args, system, game)
-        if args.initial == "near" and grid is None and start_value is None:
-            raise PlayerError(f"--initial near ({Mt.protocol_text(system, 'near')}) needs --grid"
-                              + ("" if getattr(system, "arena", None) is None else " or --initial-value RUN"))
-        offered = system.initial_state_protocols
-        if not args.initial and offered and offered[0] == "near" and grid is None and start_value is None:
-            raise PlayerError(f"{args.system}'s default initial states (near: 0 < V_DP < 0.1) need --grid; "
-                              f"or choose --initial {'/'.join(p for p in offered if p != 'near')}")
-        x0, protocol = Mt.initial_states(system, args.initial, args.n, args.seed, grid, value=start_value)
-    except (PlayerError, ValueError, RuntimeError) as exc:
-        raise C.ConfigError(str(exc)) from None
-    which = f"{args.n} {Mt.protocol_text(system, protocol)}{by if start_value is not None else ''}"
-    duration = args.duration if args.duration is not None else system.horizon
-    return system, evaders, pursuers, x0, which, duration
-
-
-def _initial_value(args, system, game):
-    """``--initial-value RUN``: that run's learned V(x, T) of full states, to pick the start states by, and the
-    phrase naming it; (None, "") without the flag."""
-    if not getattr(args, "initial_value", None):
-        return None, ""
-    import jax.numpy as jnp
-    import numpy as np
-
-    from madr.systems import fingerprint, game_difference
-    from madr.training import config as C
-
-    tv = _load_run(args, args.initial_value)
-    diff = game_difference(game, fingerprint(tv.system), ("the players' game", f"--initial-value {args.initial_value}"))
-    if diff:
-        raise C.ConfigError(f"--initial-value describes a different game: {diff}")
-    require_learned_value(tv, "--initial-value needs a learned value", args.initial_value, C.ConfigError)
-    T = system.horizon
-    value = lambda xs: np.asarray(tv.value(jnp.asarray(xs, jnp.float32), jnp.full(len(xs), T, jnp.float32)))
-    return value, f" (V: {tv.config.method} run {args.initial_value}, step {tv.step})"
+    grid = _load_grid(args.grid, args) if args.grid else None
+    with _flags(MATCHUP_PARAMETERS, quoted="grid", protocol="--initial"):
+        return lineup(args.system, args.evaders.split(","), args.pursuers.split(","), runs=args.runs or (),
+                      grid=grid, protocol=args.initial, initial_value=getattr(args, "initial_value", None), n=args.n,
+                      seed=args.seed, eps=args.eps, dt=args.dt, duration=args.duration,
+                      log=lambda msg: print(msg, file=sys.stderr))
 
 
 def cmd_matchup(args) -> int:
     from madr.evaluate import matchup as Mt
     from madr.plots import plot_games, plot_heatmap
 
-    system, evaders, pursuers, x0, which, duration = _matchup_setup(args)
-    table, results = Mt.play_matchups(system, evaders, pursuers, x0, duration, args.dt, progress=not args.no_progress)
+    g = _matchup_setup(args)
+    table, results = Mt.play_matchups(g.system, g.evaders, g.pursuers, g.x0, g.duration, args.dt,
+                                      progress=not args.no_progress)
     out = Path(args.out)
     Mt.write_tables(table, out)
-    Mt.write_starts(x0, which, out)
+    Mt.write_starts(g.x0, g.which, out)
     _figure(plot_heatmap, table, out / "capture_rate.png",
-            f"{system.name}: capture rate (%), n = {args.n}, {duration:g} s")
-    _figure(plot_games, results, system, out / "games.png")
+            f"{g.system.name}: capture rate (%), n = {args.n}, {g.duration:g} s")
+    _figure(plot_games, results, g.system, out / "games.png")
     if args.json:
         print(json_text({k: table[k] for k in ("capture_rate", "time_to_capture", "nonfinite")}), end="")
     else:
-        print(f"capture rate (%), {which}, {duration:g} s, dt {args.dt}")
+        print(f"capture rate (%), {g.which}, {g.duration:g} s, dt {args.dt}")
         print(Mt.table_markdown(table, "capture_rate", ".0f"))
         print("\nmean time to capture (s), over captured runs")
         print(Mt.table_markdown(table, "time_to_capture", ".2f"))
@@ -597,42 +441,27 @@ def cmd_refine(args) -> int:
     return 0
 
 
+EXPLOITABILITY_PARAMETERS = "side starts tau"  # evaluate_run's, named as flags
+
+
 def cmd_evaluate_exploitability(args) -> int:
     from madr.evaluate import exploitability as Ex
-    from madr.training import config as C
 
     _check_count("--n", args.n)
     _check_seconds("--dt", args.dt)
     _check_seed(args.seed)
     _check_count("--mpc-samples", args.mpc_samples)
     _check_count("--mpc-iterations", args.mpc_iterations)
-    sides = Ex.SIDES if args.side == "both" else (args.side,)
-    if args.side not in (*Ex.SIDES, "both"):
-        raise C.ConfigError(f"--side must be control, disturbance or both, got {args.side!r}")
+    with _flags(EXPLOITABILITY_PARAMETERS):
+        Ex.check_settings(args.side)
     trained = _load_run(args)
-    try:
-        players = Ex.run_players(trained)
-        x0 = Ex.starts(trained.system, players, args.n, args.starts, args.band, args.seed, args.tau)
-        results = [Ex.exploitability(trained.system, players, side, x0, args.tau, args.dt, args.mpc_samples,
-                                     args.mpc_iterations, args.tolerance, args.seed, trained.config.objective)
-                   for side in sides]
-    except (ValueError, RuntimeError) as exc:
-        raise C.ConfigError(str(exc).replace("starts must", "--starts must").replace("tau must", "--tau must")) from None
     out = Path(args.out) if args.out else _run_dir(args.run) / "exploitability"
     args.out = str(out)  # what this command writes (commands.jsonl)
-    record = {"system": trained.config.system, "method": trained.config.method, "seed": int(trained.config.train.seed),
-              "players": players.description, "starts": args.starts, "band": args.band if args.starts == "band" else None,
-              "search": f"sampling-based MPC, {args.mpc_samples} samples x {args.mpc_iterations} iterations, warm "
-                        f"started from the frozen player's counterpart and constant extreme inputs",
-              "results": [r.summary() for r in results]}
-    write_json(out / "exploitability.json", record)
-    if args.json:
-        print(json_text(record), end="")
-        return 0
-    print(f"{trained.system.name} ({trained.config.method}): {players.description}; {args.n} {args.starts} starts; "
-          f"a lower bound on exploitability (the search finds a response, not always the best)")
-    print(Ex.table_markdown(results))
-    print(f"details {out / 'exploitability.json'}")
+    with _flags(EXPLOITABILITY_PARAMETERS):
+        res = Ex.evaluate_run(trained, out, side=args.side, n=args.n, starts=args.starts, band=args.band,
+                              tau=args.tau, dt=args.dt, mpc_samples=args.mpc_samples,
+                              mpc_iterations=args.mpc_iterations, tolerance=args.tolerance, seed=args.seed)
+    print(res.to_json() if args.json else res.to_markdown() + "\n", end="")
     return 0
 
 
@@ -709,8 +538,7 @@ def _names(text: str) -> tuple[str, ...]:
 
 
 def cmd_report(args) -> int:
-    from madr.files import atomic_write_text
-    from madr.report import build_report
+    from madr.report import write_report
     from madr.training import config as C
 
     run = Path(args.run)
@@ -722,16 +550,8 @@ def cmd_report(args) -> int:
         raise C.ConfigError(f"--out {out} exists: pass --force to replace it, or choose another --out")
     trained = _load_run(args)
     grid = _load_grid(args.grid, args) if args.grid else None
-    if grid is not None:
-        from madr.evaluate.brt import check_grid_matches
-
-        try:
-            check_grid_matches(trained.system, grid, trained.config.objective)
-        except ValueError as exc:
-            raise C.ConfigError(f"--grid: {exc}") from None
-    page = build_report(run, trained, grid, warn=lambda m: print(f"madr: warning: {m}", file=sys.stderr))
-    atomic_write_text(out, page)
-    print(out)
+    with _flags("grid"):
+        print(write_report(run, out, trained, grid, warn=_warn))
     return 0
 
 

@@ -14,10 +14,14 @@ target margin, reach-avoid ``V <- min(l, max(h, V))``; ``values[0]`` is the
 terminal value ``backward(l, h, neutral)``.
 Control maximises and disturbance minimises (``control_mode="max"``,
 ``disturbance_mode="min"``), matching ``System.hamiltonian``.
+
+``solve_to_file`` solves a system spec's game within a memory and time budget and saves it; its errors are
+``ValueError``s whose message starts with the parameter at fault (``points 21: ...``).
 """
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -342,6 +346,92 @@ def solve_game(system: System, points: int | Sequence[int] = 101, taus: Sequence
         sol.settings["reduction"] = {"system": target.name, "options": options, "note": red.note,
                                      "exact": red.exact, "game": reduced_game}
     return sol
+
+
+@dataclass(frozen=True)
+class GridReport:
+    """What ``solve_to_file`` saved at ``out`` (as given): the ``solution``, and the process's peak memory in
+    MB after the solve (``peak_mb``)."""
+
+    out: str | Path
+    solution: GridSolution = field(repr=False)
+    peak_mb: float
+
+    def record(self) -> dict:
+        sol = self.solution
+        return {"system": sol.system_name, "shape": sol.settings["shape"], "cells": int(np.prod(sol.values.shape[1:])),
+                "times": len(sol.taus), "horizon": float(sol.taus[-1]), "objective": sol.objective,
+                "accuracy": sol.settings["accuracy"], "solve_s": sol.settings["solve_s"],
+                "values_mb": sol.values.nbytes / 2**20, "peak_mb": self.peak_mb, "out": str(self.out)}
+
+    def to_json(self) -> str:
+        from madr.files import json_text
+
+        return json_text(self.record())
+
+    def to_markdown(self) -> str:
+        """One line: the grid, the times, the game, the solve's time and memory, and where it went."""
+        m = self.record()
+        return (f"grid {m['system']}: {m['shape']} ({m['cells']:,} cells), {m['times']} times to tau={m['horizon']:g} "
+                f"s, {m['objective']}, accuracy={m['accuracy']}: solved in {m['solve_s']:.1f} s, values "
+                f"{m['values_mb']:.1f} MB, peak process memory {m['peak_mb']:,.0f} MB -> {m['out']}")
+
+
+def solve_to_file(spec: str, out: str | Path, *, points: int = 101, params: dict | None = None,
+                  objective: str = "avoid", times: int = 11, horizon: float | None = None,
+                  accuracy: str = "very_high", max_hours: float = 2.0, progress: bool = True,
+                  log=None) -> GridReport:
+    """``solve_game`` for the system ``spec`` with ``params`` (``split_grid_params``: the system's and its
+    reduction's), ``points`` per dimension and ``times`` times-to-go evenly spaced to ``horizon`` (default
+    the system's), saved to ``out``. Refused before solving where ``grid_cost`` exceeds the free memory or
+    ``max_hours``; the solve itself stops at ``max_hours``. ``log``: told the reduction solved and the
+    estimate."""
+    import resource
+
+    from madr.training.run import available_memory
+
+    system, system_params, options = split_grid_params(spec, dict(params or {}))
+    if points < 5:
+        raise ValueError(f"points must be >= 5 points per dimension, got {points}")
+    if times < 2:
+        raise ValueError(f"times must be an integer >= 2, got {times}")
+    if not (math.isfinite(max_hours) and max_hours > 0):
+        raise ValueError(f"max_hours must be > 0 hours (a finite number), got {max_hours}")
+    horizon = system.horizon if horizon is None else horizon
+    if not (math.isfinite(horizon) and horizon > 0):
+        raise ValueError(f"horizon must be > 0 seconds (a finite number), got {horizon}")
+    red = system.reduction(**options)
+    target = red.system if red is not None else system
+    try:
+        check_objective_for_system(objective, target)
+    except ValueError as exc:
+        raise ValueError(f"objective: {exc}") from None
+    if target.state_dim > MAX_GRID_DIMS:
+        raise ValueError(f"grid solving supports at most {MAX_GRID_DIMS} state dims; {target.name} has "
+                         f"{target.state_dim} (a system can declare an exact reduction())")
+    cost = grid_cost(target, (points,) * target.state_dim, times, horizon)
+    free = available_memory()
+    if free and cost["bytes"] > free:
+        raise ValueError(f"points {points}: {cost['cells']:,.0f} cells need about {cost['bytes'] / 2**30:,.1f} GiB, "
+                         f"{free / 2**30:.1f} GiB are free; use fewer points per dimension")
+    if cost["seconds"] > max_hours * 3600:
+        raise ValueError(f"points {points}: estimated {cost['seconds'] / 3600:,.1f} h ({cost['cells']:,.0f} cells x "
+                         f"{cost['steps']:,.0f} time steps), over `max_hours` {max_hours:g}; use fewer points or "
+                         f"raise `max_hours`")
+    log = log or (lambda m: None)
+    if red is not None:
+        log(f"{spec}: solving the exact reduction {red.system.name} ({red.note})")
+    log(f"estimated: about {cost['bytes'] / 2**20:,.3g} MB and {cost['seconds']:,.3g} s (a factor of a few either "
+        f"way)")
+    try:
+        sol = solve_game(system, points, np.linspace(0.0, horizon, times), objective=objective, accuracy=accuracy,
+                         reduction_options=options, spec=spec, system_params=system_params, progress=progress,
+                         max_seconds=max_hours * 3600)
+    except GridSolveError as exc:  # over the time limit: named by the parameter that set it
+        msg = str(exc).replace(f"limit of {max_hours * 3600:g} s", f"`max_hours` {max_hours:g}")
+        raise GridSolveError(msg) from None
+    sol.save(out)
+    return GridReport(out, sol, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
 
 
 def split_grid_params(spec: str, params: dict):

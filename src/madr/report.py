@@ -6,6 +6,9 @@ curves, the BRT panels and metrics against a grid if one is given, and every res
 certificates (``*/verify.json``), refinement (``refine.json``), filter evaluations (``*/filter.json``),
 safety rates (``safety.json``), matchups (``*/capture_rate.json``) and exports (``*/manifest.json``).
 Nothing is recomputed except the training curves and, with a grid, the BRT comparison.
+
+``write_report`` writes the page (atomically); its errors are ``ValueError``s whose message starts with the
+parameter at fault (``grid: ...``).
 """
 from __future__ import annotations
 
@@ -246,3 +249,18 @@ def build_report(run_dir, trained, grid=None, warn=lambda m: None) -> str:
             f"<h1>{_e(title)}</h1>\n" + "\n".join(s for s in sections if s)
             + f"\n<p class=muted>Written by madr {__version__} on {time.strftime('%Y-%m-%d %H:%M')} from "
               f"{_e(run_dir)}.</p>\n</body></html>\n")
+
+
+def write_report(run_dir, out, trained, grid=None, warn=lambda m: None) -> Path:
+    """Write ``build_report``'s page to ``out`` (replacing it) and return its path; ``grid`` must be of the
+    run's game and objective (checked before anything is drawn)."""
+    from madr.evaluate.brt import check_grid_matches
+    from madr.files import atomic_write_text
+
+    if grid is not None:
+        try:
+            check_grid_matches(trained.system, grid, trained.config.objective)
+        except ValueError as exc:
+            raise ValueError(f"grid: {exc}") from None
+    atomic_write_text(Path(out), build_report(run_dir, trained, grid, warn=warn))
+    return Path(out)

@@ -40,14 +40,46 @@ from madr.training.method import OutOfMemory, RunDirError, TrainingDiverged, met
 from madr.training.writers import TENSORBOARD_DIR, open_writers, require_tensorboard
 
 
-@dataclass
+@dataclass(frozen=True)
 class TrainResult:
+    """What ``train`` left in ``run_dir``: ``steps`` done (in the method's ``unit``s), the final loss, the
+    wall time in seconds, the newest checkpoint; ``finished``: resuming found the run finished and changed
+    nothing."""
+
     run_dir: Path
     steps: int
     final_loss: float
     wall_s: float
     checkpoint: Path
-    finished: bool = False  # True: --resume found the run already finished and changed nothing
+    finished: bool = False
+    unit: str = "step"
+
+    def to_json(self) -> str:
+        return json_text({"run_dir": str(self.run_dir), "steps": self.steps, "unit": self.unit,
+                          "final_loss": self.final_loss, "wall_s": self.wall_s,
+                          "checkpoint": None if self.checkpoint is None else str(self.checkpoint),
+                          "finished": self.finished})
+
+    def to_markdown(self) -> str:
+        """One line: what was trained, or that the run had finished."""
+        if self.finished:
+            return (f"{self.run_dir} is already finished ({self.steps} {self.unit}s, checkpoint "
+                    f"{self.checkpoint.name}); nothing to resume, nothing changed")
+        return (f"done: {self.steps} steps, final loss {self.final_loss:.4e}, wall {self.wall_s:.1f} s, "
+                f"checkpoint {self.checkpoint}")
+
+
+def settings_line(cfg: RunConfig) -> str:
+    """The settings a run states as it starts: method, objective, network, batch, steps, learning rate and
+    seed (ISAACS: rounds, environments, updates, critic and actors, seed)."""
+    if cfg.method == "isaacs":
+        i = cfg.isaacs
+        return (f"method=isaacs rounds={i.rounds} envs={i.envs}x{i.env_steps} steps of {i.dt:g} s "
+                f"updates={i.updates}x{i.batch_size} critic={i.critic_depth}x{i.critic_width} "
+                f"actors={i.actor_depth}x{i.actor_width} seed={cfg.train.seed}")
+    m, t = cfg.model, cfg.train
+    return (f"method={cfg.method} objective={cfg.objective} net={m.depth}x{m.width} batch={t.batch_size} "
+            f"steps={t.steps} lr={t.lr:g} seed={t.seed}")
 
 
 # ----- systems of runs ---------------------------------------------------------------
@@ -282,7 +314,7 @@ def train(cfg: RunConfig, out_dir: str | Path, resume: bool = False, progress: b
         check_same_game(saved["meta"], system, out)
         if saved["step"] >= method_class(cfg.method).total_of(cfg):  # finished: nothing to do, nothing rewritten
             return TrainResult(out, saved["step"], float(saved["meta"].get("loss", float("nan"))),
-                               float(saved["meta"].get("wall_s", 0.0)), latest, finished=True)
+                               float(saved["meta"].get("wall_s", 0.0)), latest, True, method_class(cfg.method).unit)
     need, free = method_class(cfg.method).memory_estimate(cfg, system), available_memory()
     if need and free and need > free:
         raise OutOfMemory(f"this run needs about {need / 2**30:.1f} GiB (estimated from the network, batch and "
@@ -397,7 +429,7 @@ def _run(method, cfg, system, out, resume, progress, saved, latest, write: bool 
                **{k: v for k, v in meta.items() if k != "system_fingerprint"}}
     if write:
         atomic_write_text(out / "summary.json", json_text(summary))
-    return TrainResult(out, method.total, loss, wall, last_ckpt)
+    return TrainResult(out, method.total, loss, wall, last_ckpt, unit=method.unit)
 
 
 # ----- the hand-off ------------------------------------------------------------------------
