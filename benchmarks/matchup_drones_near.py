@@ -27,7 +27,7 @@ import numpy as np
 if not __package__:  # run as a file: make the `benchmarks` package importable
     import _bootstrap
     _bootstrap.repo_on_path()
-from benchmarks.harness import MADR, REPO, sh, store  # noqa: E402
+from benchmarks.harness import MADR, REPO, se_mean, sh, store  # noqa: E402
 
 RESULTS = REPO / "benchmarks" / "results" / "matchup_drones_near.json"
 OUT = REPO / "benchmarks" / "matchup_drones_near"
@@ -70,16 +70,23 @@ def table(_args=None) -> None:
     if not records:
         print("no records")
         return
+    for duration in sorted({r["duration"] for r in records}):
+        game_table([r for r in records if r["duration"] == duration])
+        print()
+
+
+def game_table(records: list[dict]) -> None:
+    """One game length: downwash captures (exits) per cell, and each pursuer over the learned evaders."""
     cells: dict = {}
     for r in records:
         cells.setdefault((r["evader"], r["pursuer"]), []).append(r)
     evaders = sorted({e for e, _ in cells})
     pursuers = sorted({p for _, p in cells})
     pct = lambda rs, key: np.array([100.0 * r[key] / r["n"] for r in rs])
-    se = lambda a: a.std(ddof=1) / np.sqrt(a.size) if a.size > 1 else float("nan")
     seeds = sorted({r["seed"] for r in records})
     n = sorted({r["n"] for r in records})
-    print(f"downwash captures % (exits %), mean +- SE over seeds {seeds}, n = {n} near starts per seed\n")
+    print(f"{records[0]['duration']:g} s game, dt {records[0]['dt']:g} s: downwash captures % (exits %), mean +- SE "
+          f"over seeds {seeds}, n = {n} near starts per seed (by the {records[0]['starts_method']} value)\n")
     print("| evader \\ pursuer | " + " | ".join(pursuers) + " |")
     print("|---|" + "---:|" * len(pursuers))
     for e in evaders:
@@ -87,7 +94,7 @@ def table(_args=None) -> None:
         for p in pursuers:
             rs = cells.get((e, p), [])
             c, x = pct(rs, "captures"), pct(rs, "exits")
-            row.append(f"{c.mean():.1f} +- {se(c):.1f} ({x.mean():.1f})" if rs else "-")
+            row.append(f"{c.mean():.1f} +- {se_mean(c):.1f} ({x.mean():.1f})" if rs else "-")
         print(f"| {e} | " + " | ".join(row) + " |")
     learned = [e for e in evaders if e not in ("zero", "random")]
     print("\n| pursuer | downwash captures % over the learned evaders (mean +- SE over seeds) | exits % |")
@@ -100,7 +107,7 @@ def table(_args=None) -> None:
                 per_seed_c.append(np.mean(pct(rs, "captures")))
                 per_seed_x.append(np.mean(pct(rs, "exits")))
         c, x = np.array(per_seed_c), np.array(per_seed_x)
-        print(f"| {p} | {c.mean():.2f} +- {se(c):.2f} | {x.mean():.2f} +- {se(x):.2f} |")
+        print(f"| {p} | {c.mean():.2f} +- {se_mean(c):.2f} | {x.mean():.2f} +- {se_mean(x):.2f} |")
 
 
 def main() -> None:
