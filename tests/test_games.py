@@ -224,10 +224,11 @@ def test_drone_near_starts_by_a_learned_value(tmp_path, capsys):
     assert main(["matchup", "drone20d", "--evaders", "zero", "--pursuers", "zero", "--n", "5", "--initial", "near",
                  "--out", str(tmp_path / "x"), "--no-progress"]) == 2
     assert "needs --grid or --initial-value RUN" in capsys.readouterr().err
-    assert main(["matchup", "drone20d", "--evaders", "zero", "--pursuers", "zero", "--n", "5", "--initial", "near",
-                 "--initial-value", str(run), "--seed", "1", "--out", str(tmp_path / "y"),
-                 "--no-progress"]) == 0  # another seed, other starts
-    assert not np.array_equal(np.load(tmp_path / "y" / "initial_states.npz")["x0"], x0)
+    from madr.evaluate.matchup import initial_states  # the same protocol from Python: the seed picks the starts
+
+    value = lambda xs: np.asarray(trained.value(jnp.asarray(xs), jnp.full(len(xs), s.horizon)))
+    np.testing.assert_array_equal(initial_states(s, "near", 5, 0, value=value)[0], x0)
+    assert not np.array_equal(initial_states(s, "near", 5, 1, value=value)[0], x0)
     assert not (tmp_path / "x").exists()
 
 
