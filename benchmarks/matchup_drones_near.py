@@ -17,7 +17,6 @@ seeds per cell, and each pursuer's column mean over the learned evaders with its
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -27,7 +26,7 @@ import numpy as np
 if not __package__:  # run as a file: make the `benchmarks` package importable
     import _bootstrap
     _bootstrap.repo_on_path()
-from benchmarks.harness import MADR, REPO, se_mean, sh, store  # noqa: E402
+from benchmarks.harness import MADR, REPO, se_mean, sh, store, subcommands  # noqa: E402
 
 RESULTS = REPO / "benchmarks" / "results" / "matchup_drones_near.json"
 OUT = REPO / "benchmarks" / "matchup_drones_near"
@@ -110,23 +109,19 @@ def game_table(records: list[dict]) -> None:
         print(f"| {p} | {c.mean():.2f} +- {se_mean(c):.2f} | {x.mean():.2f} +- {se_mean(x):.2f} |")
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    sub = ap.add_subparsers(dest="cmd", required=True)
-    r = sub.add_parser("run")
-    r.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    r.add_argument("--methods", default="madr,vanilla,isaacs")
-    r.add_argument("--extra-pursuers", default="zero", help="pursuer floors beside the learned ones")
-    r.add_argument("--starts-method", default="madr", help="whose value picks the near starts (the least "
+def _run_arguments(p) -> None:
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--methods", default="madr,vanilla,isaacs")
+    p.add_argument("--extra-pursuers", default="zero", help="pursuer floors beside the learned ones")
+    p.add_argument("--starts-method", default="madr", help="whose value picks the near starts (the least "
                    "exploitable method in benchmarks/results/exploitability.json)")
-    r.add_argument("--n", type=int, default=300)
-    r.add_argument("--duration", type=float, default=1.0)
-    r.add_argument("--dt", type=float, default=0.02)
-    r.set_defaults(func=run)
-    t = sub.add_parser("table")
-    t.set_defaults(func=table)
-    args = ap.parse_args()
-    args.func(args)
+    p.add_argument("--n", type=int, default=300)
+    p.add_argument("--duration", type=float, default=1.0)
+    p.add_argument("--dt", type=float, default=0.02)
+
+
+def main() -> None:
+    subcommands(__doc__.splitlines()[0], {"run": (run, _run_arguments), "table": (table, None)})
 
 
 if __name__ == "__main__":

@@ -21,7 +21,6 @@ deviation over seeds, MADR minus vanilla with its standard error, and the certif
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -34,7 +33,7 @@ import numpy as np
 if not __package__:  # run as a file: make the `benchmarks` package importable
     import _bootstrap
     _bootstrap.repo_on_path()
-from benchmarks.harness import MADR, REPO, sh, store  # noqa: E402
+from benchmarks.harness import MADR, REPO, sh, store, subcommands  # noqa: E402
 
 RESULTS = REPO / "benchmarks" / "results" / "reach_avoid.json"
 ROOT = REPO / "runs" / "reach_avoid"
@@ -155,32 +154,30 @@ def table(_args=None) -> None:
                   + ("-" if mpc is None else f"{100 * mpc:.2f}% (n {r['closed_loop_mpc_n']})") + " |")
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    sub = ap.add_subparsers(dest="cmd", required=True)
-    g = sub.add_parser("grid")
-    g.add_argument("--system", required=True)
-    g.add_argument("--points", type=int, default=101)
-    g.set_defaults(func=grid)
-    r = sub.add_parser("run")
-    r.add_argument("--system", required=True)
-    r.add_argument("--grid-points", type=int, default=101, help="0: no grid (iou null)")
-    r.add_argument("--methods", default="vanilla,madr")
-    r.add_argument("--budgets", default="quick")
-    r.add_argument("--steps", type=int, default=0, help="train this many steps instead of the preset's (the "
+def _grid_arguments(p) -> None:
+    p.add_argument("--system", required=True)
+    p.add_argument("--points", type=int, default=101)
+
+
+def _run_arguments(p) -> None:
+    p.add_argument("--system", required=True)
+    p.add_argument("--grid-points", type=int, default=101, help="0: no grid (iou null)")
+    p.add_argument("--methods", default="vanilla,madr")
+    p.add_argument("--budgets", default="quick")
+    p.add_argument("--steps", type=int, default=0, help="train this many steps instead of the preset's (the "
                    "curriculum keeps its shape); the budget is recorded as PRESET-<steps>steps")
-    r.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    r.add_argument("--samples", type=int, default=200_000, help="uniform box samples for the IOU")
-    r.add_argument("--n", type=int, default=5000, help="closed-loop rollouts")
-    r.add_argument("--dt", type=float, default=0.01, help="closed-loop time step [s]")
-    r.add_argument("--mpc-n", type=int, default=0, help="also this many rollouts against the online MPC adversary")
-    r.add_argument("--mpc-dt", type=float, default=0.02, help="time step of the MPC-adversary rollouts [s]")
-    r.add_argument("--verify", action="store_true", help="also madr verify at epsilon 1e-3, beta 1e-10")
-    r.set_defaults(func=run)
-    t = sub.add_parser("table")
-    t.set_defaults(func=table)
-    args = ap.parse_args()
-    args.func(args)
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--samples", type=int, default=200_000, help="uniform box samples for the IOU")
+    p.add_argument("--n", type=int, default=5000, help="closed-loop rollouts")
+    p.add_argument("--dt", type=float, default=0.01, help="closed-loop time step [s]")
+    p.add_argument("--mpc-n", type=int, default=0, help="also this many rollouts against the online MPC adversary")
+    p.add_argument("--mpc-dt", type=float, default=0.02, help="time step of the MPC-adversary rollouts [s]")
+    p.add_argument("--verify", action="store_true", help="also madr verify at epsilon 1e-3, beta 1e-10")
+
+
+def main() -> None:
+    subcommands(__doc__.splitlines()[0], {"grid": (grid, _grid_arguments), "run": (run, _run_arguments),
+                                          "table": (table, None)})
 
 
 if __name__ == "__main__":
