@@ -81,7 +81,7 @@ def _verify_record(args, run_dir: Path, grid: Path, refined: bool, wall_before: 
 
 def _store(rec: dict) -> None:
     """Add or replace ``rec`` in the results file (under a lock: several benchmark processes may share it)."""
-    store(RESULTS, rec, ("system", "method", "refined", "refine_labels", "refine_policy", "seed", "controller",
+    store(RESULTS, rec, ("system", "method", "refined", "refine_labels", "refine_policy", "refine_search", "seed", "controller",
                          "adversary", "epsilon", "beta"))
     print({k: rec[k] for k in KEYS}, flush=True)
 
@@ -91,7 +91,7 @@ def refine(args) -> None:
     grid = REPO / "runs" / f"grid_{args.grid_system}_101.npz"
     for seed in args.seeds:
         base = REPO / "runs" / "certified" / f"{args.system}-{args.method}-s{seed}"
-        tag = "" if args.labels == "method" else f"-{args.labels}"
+        tag = ("" if args.labels == "method" else f"-{args.labels}") + (f"-search{args.search}" if args.search else "")
         out = REPO / "runs" / "certified" / f"{args.system}-{args.method}-s{seed}-refined{tag}"
         cmd = [MADR, "refine", str(base), "--out", str(out), "--rounds", str(args.rounds), "--steps-per-round",
                str(args.steps_per_round), "--policy", args.policy, "--adversary", args.adversary, "--epsilon",
@@ -101,12 +101,15 @@ def refine(args) -> None:
             cmd += ["--target-share", str(args.target_share)]
         if args.labels != "method":
             cmd += ["--labels", args.labels]
+        if args.search:
+            cmd += ["--search", str(args.search), "--search-band", str(args.search_band)]
         if (out / "refine.json").exists() or list(out.glob("checkpoint_*.npz")):
             cmd.append("--resume")
         state = json.loads(sh(cmd, OK).stdout)
         summary = json.loads((out / "summary.json").read_text())
         hist = state["history"]
-        extra = {"refine_labels": args.labels, "refine_policy": args.policy, "rounds": len(hist) - 1, "selected_round": state["selected_round"],
+        extra = {"refine_labels": args.labels, "refine_policy": args.policy,
+                 **({"refine_search": args.search, "refine_search_band": args.search_band} if args.search else {}), "rounds": len(hist) - 1, "selected_round": state["selected_round"],
                  "stop_reason": state["stop_reason"], "refine_wall_s": round(state["wall_s"], 1),
                  "round_certified_share": [h["certified_share"] for h in hist],
                  "round_delta": [h["delta"] for h in hist], "round_failures": [h["failures_by_region"] for h in hist]}
@@ -138,7 +141,9 @@ def table(_args=None) -> None:
     records = json.loads(RESULTS.read_text())
     groups: dict[tuple, list[dict]] = {}
     for r in records:
-        refined = (f"yes ({r.get('refine_labels', 'method')} labels, {r.get('refine_policy', 'gradient')} loop)"
+        search = (f", search {r['refine_search']:,} in 0 <= V <= {r['refine_search_band']:g}"
+                  if r.get("refine_search") else "")
+        refined = (f"yes ({r.get('refine_labels', 'method')} labels, {r.get('refine_policy', 'gradient')} loop{search})"
                    if r["refined"] else "no")
         groups.setdefault((r["system"], r["method"], refined, r["controller"], r["adversary"], r["epsilon"],
                            r["beta"]), []).append(r)
@@ -198,6 +203,8 @@ def main() -> None:
     f.add_argument("--steps-per-round", type=int, default=500)
     f.add_argument("--target-share", type=float)
     f.add_argument("--labels", default="method", help="madr refine --labels: method or outcome")
+    f.add_argument("--search", type=int, default=0, help="madr refine --search: band rollouts per round")
+    f.add_argument("--search-band", type=float, default=0.1)
     f.add_argument("--certify-policy", help="the certificate's controller (default: the refinement's --policy)")
     f.set_defaults(func=refine)
     sub.add_parser("table").set_defaults(func=table)

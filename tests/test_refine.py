@@ -70,6 +70,31 @@ def test_refinement_leaves_a_correct_values_certified_share(runs, capsys):
     assert abs(shares[0] - 0.5) < 0.01 and all(abs(s - shares[0]) < 0.01 for s in shares)
 
 
+def test_the_band_search_adds_counterexamples_but_never_moves_delta(runs):
+    """``search`` rollouts start in 0 <= V(x, T) <= search_band; their failures join the pool, while delta, k and
+    the share come from the uniform calibration alone (identical with and without the search)."""
+    import jax.numpy as jnp
+
+    from madr import load_value
+    from madr.refine import Refinement, calibrate
+
+    trained = load_value(runs["optimistic"])
+    box = np.asarray(trained.system.sample_states(__import__("jax").random.PRNGKey(5), 20_000))
+    base = dict(epsilon=0.01, beta=0.001, n=3000, calibration=3000)
+    plain = calibrate(trained, Refinement(**base), 11, box)
+    band = calibrate(trained, Refinement(**base, search=2000, search_band=0.3), 11, box)
+    for key in ("delta", "k", "certified_share", "uncorrected_share", "n_calibration"):
+        assert band["stats"][key] == plain["stats"][key], key
+    assert band["stats"]["search"] == 2000 and band["stats"]["search_failures"] > 0
+    n_plain = len(plain["pool"][0])
+    assert band["stats"]["counterexample_states"] == len(band["pool"][0]) > n_plain
+    np.testing.assert_array_equal(band["pool"][0][:n_plain], plain["pool"][0])  # the calibration's come first
+    xs, taus = band["pool"][0][n_plain:], band["pool"][1][n_plain:]
+    starts = xs[np.isclose(taus, 1.0)]                                          # tau = T: a search rollout's start
+    v = np.asarray(trained.value(jnp.asarray(starts), jnp.ones(len(starts))))
+    assert len(starts) == band["stats"]["search_failures"] and np.all((v >= 0) & (v <= 0.3 + 1e-6))
+
+
 def test_certificate_seed_is_fresh(runs, capsys):
     out = runs["dir"] / "opt-refined"
     state = json.loads((out / "refine.json").read_text())
@@ -135,6 +160,8 @@ def test_a_killed_refinement_resumed_equals_the_uninterrupted_one(runs, capsys, 
     (["--epsilon", "0"], "--epsilon must be in (0, 1)"),
     (["--n", "10"], "--n=10 is too small"),
     (["--adversary", "nowhere"], "--adversary must be value, mpc or a run directory"),
+    (["--search", "-1"], "--search must be an integer >= 0"),
+    (["--search-band", "0"], "--search-band must be a finite number > 0"),
 ])
 def test_bad_refine_input_is_one_line_and_writes_nothing(runs, capsys, argv, msg):
     out = runs["dir"] / "never"

@@ -750,6 +750,9 @@ def build_parser() -> argparse.ArgumentParser:
     rf.add_argument("--n", type=int, default=100_000, help="the certificate's N (chooses delta)")
     rf.add_argument("--attempts", type=int, default=3, help="the certificate's attempts")
     rf.add_argument("--calibration", type=int, default=20_000, help="calibration rollouts per round")
+    rf.add_argument("--search", type=int, default=0, help="more rollouts per round from the band 0 <= V <= "
+                    "--search-band, for counterexamples only (never delta); default 0")
+    rf.add_argument("--search-band", type=float, default=0.1, help="upper end of the search band (default 0.1)")
     rf.add_argument("--dt", type=float, default=0.05, help="rollout step, seconds")
     rf.add_argument("--pool", type=int, default=20_000, help="counterexample states kept for training")
     rf.add_argument("--pool-share", type=float, default=0.5, help="share of each PDE batch taken from the pool")

@@ -11,6 +11,9 @@ Round ``r`` (``r = 0, 1, ..``):
    a certificate at (``epsilon``, ``beta``, ``n``) would start from is chosen from these rollouts exactly as
    ``verify.certify`` chooses it, and the *estimated certified share* = share of a fixed box sample with
    ``V >= delta`` is logged with the uncorrected share (``V >= 0``);
+   With ``search > 0``, ``search`` more starts uniform in the band ``{0 <= V(x, T) <= search_band}`` (where
+   a nearly right value's failures concentrate) are rolled out too; their failures are counterexamples like
+   the calibration's, but they never enter ``delta`` or the share (those need uniform draws from ``V >= 0``);
 2. **data where it failed**: the states of every failing trajectory from its start up to its first failing
    step, each at its remaining time-to-go ``T - t``, join a fixed-capacity *counterexample pool* (the newest
    first; older rounds' states fill what is left). Every training step replaces ``pool_share`` of the PDE
@@ -77,6 +80,8 @@ class Refinement:
     n: int = 100_000
     attempts: int = 3
     calibration: int = 20_000
+    search: int = 0
+    search_band: float = 0.1
     dt: float = 0.05
     pool: int = 20_000
     pool_share: float = 0.5
@@ -101,6 +106,10 @@ class Refinement:
             count(name)
         if self.target_share is not None and not 0.0 < self.target_share <= 1.0:
             raise ValueError(f"target_share must be in (0, 1], got {self.target_share}")
+        if not isinstance(self.search, int) or isinstance(self.search, bool) or self.search < 0:
+            raise ValueError(f"search must be an integer >= 0, got {self.search!r}")
+        if not (np.isfinite(self.search_band) and self.search_band > 0):
+            raise ValueError(f"search_band must be a finite number > 0, got {self.search_band}")
         if not 0.0 <= self.pool_share <= 1.0:
             raise ValueError(f"pool_share must be in [0, 1], got {self.pool_share}")
         for name in ("dt", "lr", "mpc_dt"):
@@ -176,26 +185,12 @@ def calibrate(trained: TrainedValue, st: Refinement, seed: int, box: np.ndarray)
     value_T = jax.jit(lambda xs: model.batch_value(params, xs, jnp.full(xs.shape[0], T, xs.dtype)))
     key = jax.random.PRNGKey(seed)
     x_cal, v_cal = Vf.sample_level_set(system, value_T, 0.0, st.calibration, jax.random.fold_in(key, 1))
-    xs_all, ls_all = [], []
-    for i in range(0, len(x_cal), st.chunk):  # simulate compiles once per shape: the chunks share one
-        part = x_cal[i:i + st.chunk]
-        pad = st.chunk - len(part) if len(x_cal) > st.chunk else 0
-        game = simulate(system, u, d, np.concatenate([part, np.repeat(part[-1:], pad, 0)]), T, st.dt)
-        xs_all.append(game.xs[:, :len(part)])
-        ls_all.append(game.ls[:, :len(part)])
-    xs, ls = np.concatenate(xs_all, axis=1), np.concatenate(ls_all, axis=1)  # (steps + 1, N, n), (steps + 1, N)
-    fail = ls <= 0
-    bad = fail.any(axis=0)
-    first = np.where(bad, np.argmax(fail, axis=0), -1)
+    xs, ls = _rollouts(system, u, d, x_cal, T, st)
+    bad = (ls <= 0).any(axis=0)
     k_allowed = S.max_violations(st.n, st.epsilon, st.beta / st.attempts)
     delta = Vf.choose_level(v_cal, bad, 0.0, st.n, k_allowed)
     v_box = np.asarray(value_T(box))
-    steps = np.arange(xs.shape[0])
-    keep = steps[:, None] <= first[None, :]                                  # up to and with the first failure
-    ce_x = np.swapaxes(xs, 0, 1)[keep.T]
-    ce_tau = np.broadcast_to(T - steps[None, :] * st.dt, keep.T.shape)[keep.T]
-    outcome = np.minimum.accumulate(ls[::-1], axis=0)[::-1]                  # min of l from step j to the end
-    ce_o = np.maximum(outcome.T[keep.T], -1e3)                                # -inf (non-finite) as a large loss
+    ce_x, ce_tau, ce_o = _counterexamples(xs, ls, T, st.dt)
     regions = {name: int(mask[bad].sum()) for name, (mask, _) in system.evaluation_subsets(x_cal).items()}
     stats = {
         "seed": int(seed), "controller": controller, "adversary": described,
@@ -205,8 +200,45 @@ def calibrate(trained: TrainedValue, st: Refinement, seed: int, box: np.ndarray)
         "certified_share": float(np.mean(v_box >= delta)), "uncorrected_share": float(np.mean(v_box >= 0)),
         "failures_by_region": {**regions, "total": int(bad.sum())}, "counterexample_states": int(len(ce_x)),
     }
+    if st.search:  # more rollouts near the boundary: counterexamples only, never delta (that needs uniform draws)
+        x_s, _ = Vf.sample_level_set(system, value_T, 0.0, st.search, jax.random.fold_in(key, 2),
+                                     upper=st.search_band)
+        xs_s, ls_s = _rollouts(system, u, d, x_s, T, st)
+        bad_s = (ls_s <= 0).any(axis=0)
+        extra = _counterexamples(xs_s, ls_s, T, st.dt)
+        ce_x, ce_tau, ce_o = (np.concatenate([a, b]) for a, b in zip((ce_x, ce_tau, ce_o), extra))
+        stats.update(search=int(len(x_s)), search_band=float(st.search_band), search_failures=int(bad_s.sum()),
+                     counterexample_states=int(len(ce_x)))
     return {"stats": stats, "pool": (ce_x.astype(np.float32), np.clip(ce_tau, 0.0, T).astype(np.float32),
                                      ce_o.astype(np.float32))}
+
+
+def _rollouts(system, u, d, x0: np.ndarray, T: float, st: Refinement):
+    """States (steps + 1, N, n) and margins l (steps + 1, N) of the closed loop from ``x0``, in chunks of
+    ``st.chunk`` (``simulate`` compiles once per shape: the chunks share one)."""
+    xs_all, ls_all = [], []
+    for i in range(0, len(x0), st.chunk):
+        part = x0[i:i + st.chunk]
+        pad = st.chunk - len(part) if len(x0) > st.chunk else 0
+        game = simulate(system, u, d, np.concatenate([part, np.repeat(part[-1:], pad, 0)]), T, st.dt)
+        xs_all.append(game.xs[:, :len(part)])
+        ls_all.append(game.ls[:, :len(part)])
+    return np.concatenate(xs_all, axis=1), np.concatenate(ls_all, axis=1)
+
+
+def _counterexamples(xs: np.ndarray, ls: np.ndarray, T: float, dt: float):
+    """The failing trajectories' states up to and with their first failure (``l <= 0``), their remaining
+    times-to-go, and the outcome from each (min of ``l`` from that step to the end; ``-inf`` as -1e3)."""
+    fail = ls <= 0
+    bad = fail.any(axis=0)
+    first = np.where(bad, np.argmax(fail, axis=0), -1)
+    steps = np.arange(xs.shape[0])
+    keep = steps[:, None] <= first[None, :]
+    ce_x = np.swapaxes(xs, 0, 1)[keep.T]
+    ce_tau = np.broadcast_to(T - steps[None, :] * dt, keep.T.shape)[keep.T]
+    outcome = np.minimum.accumulate(ls[::-1], axis=0)[::-1]
+    ce_o = np.maximum(outcome.T[keep.T], -1e3)
+    return ce_x, ce_tau, ce_o
 
 
 # ----- the refinement's training step ------------------------------------------------------------
@@ -530,8 +562,8 @@ def _stop(history: list[dict], st: Refinement) -> str | None:
     last = history[-1]
     if st.target_share is not None and last["certified_share"] >= st.target_share:
         return f"target share {st.target_share:g} reached ({last['certified_share']:.4f})"
-    if last["k"] == 0:
-        return "no counterexample among the calibration rollouts"
+    if last["k"] == 0 and not last.get("search_failures"):
+        return "no counterexample among the calibration rollouts" + (" and the search's" if st.search else "")
     if len(history) > st.patience:
         before = max(h["certified_share"] for h in history[:-st.patience])
         if max(h["certified_share"] for h in history[-st.patience:]) <= before + st.min_gain:
@@ -568,6 +600,7 @@ def _check_out(out: Path, resume: bool, settings: dict, cfg):
             raise RunDirError(f"nothing to resume: {out} holds no refinement checkpoint")
         strip = lambda d: {k: v for k, v in d.items() if k not in STOP_RULES}
         had = saved["meta"]["refine"]["settings"]
+        had = {**{k: v for k, v in asdict(Refinement()).items() if k not in had}, **had}  # fields added since
         if strip(had) != strip(settings):
             diff = R.config_diff(strip(had), strip(settings))
             raise RunDirError(f"--resume continues the refinement's own settings (only its stopping rules "

@@ -52,15 +52,15 @@ ADVERSARIES = ("value", "mpc")
 
 
 def sample_level_set(system: System, value_batch: Callable, delta: float, n: int, key, batch: int = 50_000,
-                     max_samples: int = 100_000_000):
-    """n states uniform in ``{x in box : V(x) >= delta}`` by rejection, with their values (at most
+                     max_samples: int = 100_000_000, upper: float = np.inf):
+    """n states uniform in ``{x in box : delta <= V(x) <= upper}`` by rejection, with their values (at most
     ``max_samples`` box samples: a level set below ~n / max_samples of the box is refused)."""
     xs_out, vs_out, total = [], [], 0
     rounds = -(-max_samples // batch)
     for r in range(rounds):
         xs = np.asarray(system.sample_states(jax.random.fold_in(key, r), batch))
         v = np.asarray(value_batch(xs))
-        keep = v >= delta
+        keep = (v >= delta) & (v <= upper)
         xs_out.append(xs[keep])
         vs_out.append(v[keep])
         total += int(keep.sum())
@@ -68,7 +68,8 @@ def sample_level_set(system: System, value_batch: Callable, delta: float, n: int
             return np.concatenate(xs_out)[:n], np.concatenate(vs_out)[:n]
         if r == 9 and total * rounds < 10 * n:  # at this acceptance the budget cannot be met: stop early
             break
-    raise ValueError(f"only {total} of {(r + 1) * batch:,} box samples have V >= {delta:.4g} (share "
+    where = f"V >= {delta:.4g}" if upper == np.inf else f"{delta:.4g} <= V <= {upper:.4g}"
+    raise ValueError(f"only {total} of {(r + 1) * batch:,} box samples have {where} (share "
                      f"{total / ((r + 1) * batch):.2e}); the level set is too small to draw {n} states from "
                      f"within {max_samples:,} samples")
 
