@@ -226,7 +226,8 @@ def test_drone_near_starts_by_a_learned_value(tmp_path, capsys):
     assert "needs --grid or --initial-value RUN" in capsys.readouterr().err
     from madr.evaluate.matchup import initial_states  # the same protocol from Python: the seed picks the starts
 
-    value = lambda xs: np.asarray(trained.value(jnp.asarray(xs), jnp.full(len(xs), s.horizon)))
+    at_T = jax.jit(lambda xs: trained.value(xs, jnp.full(xs.shape[0], s.horizon, jnp.float32)))
+    value = lambda xs: np.asarray(at_T(jnp.asarray(xs, jnp.float32)))
     np.testing.assert_array_equal(initial_states(s, "near", 5, 0, value=value)[0], x0)
     assert not np.array_equal(initial_states(s, "near", 5, 1, value=value)[0], x0)
     assert not (tmp_path / "x").exists()

@@ -139,7 +139,7 @@ def test_devices_field_and_flags_are_checked():
     assert training_mesh(config_from_dict({})) is None  # one device: the plain jit path
     with pytest.raises(ValueError, match="go together"):
         par.initialize(coordinator="localhost:1234")
-    with pytest.raises(ValueError, match=r"--process-id must be in \[0, 2\)"):
+    with pytest.raises(ValueError, match=r"process_id must be in \[0, 2\)"):
         par.initialize("localhost:1234", 2, 2)
 
 

@@ -61,17 +61,22 @@ def _flags(names: str, quoted: str = "", **flags):
     (space-separated), the one its message starts with and each it names in backquotes become their flags
     (``--`` and the name with ``-`` for ``_``; ``flags``: parameter -> flag for others); of ``quoted``, only
     those in backquotes (a message that starts with the word is another's: ``grid is for ...``)."""
-    import re
-
     from madr.training.config import ConfigError
 
     try:
         yield
     except ValueError as exc:
-        known = {n: "--" + n.replace("_", "-") for n in f"{names} {quoted}".split()} | flags
-        lead = {k: v for k, v in known.items() if k not in quoted.split()}
-        msg = re.sub(r"`(\w+)`", lambda m: known.get(m.group(1), m.group(0)), str(exc))
-        raise ConfigError(re.sub(r"^(\w+)(?=[ :=])", lambda m: lead.get(m.group(1), m.group(0)), msg)) from None
+        raise ConfigError(_flag_names(str(exc), names, quoted, **flags)) from None
+
+
+def _flag_names(msg: str, names: str, quoted: str = "", **flags) -> str:
+    """``msg`` with parameter names as flags (the rules of ``_flags``)."""
+    import re
+
+    known = {n: "--" + n.replace("_", "-") for n in f"{names} {quoted}".split()} | flags
+    lead = {k: v for k, v in known.items() if k not in quoted.split()}
+    msg = re.sub(r"`(\w+)`", lambda m: known.get(m.group(1), m.group(0)), msg)
+    return re.sub(r"^(\w+)(?=[ :=])", lambda m: lead.get(m.group(1), m.group(0)), msg)
 
 
 SYSTEM_CARD_USES = {"parameters": "--set system_params.NAME=V, madr grid --param NAME=V", "brt_panels": "plot brt",
@@ -108,16 +113,17 @@ def cmd_train(args) -> int:
     from madr.training import config as C
     from madr.training.run import settings_line, train
 
-    with _flags(""):  # its messages name the flags
+    with _flags("coordinator num_processes process_id"):
         parallel.initialize(args.coordinator, args.num_processes, args.process_id)
     main_process = parallel.is_main_process()  # the others train silently
     args.quiet = args.quiet or not main_process
     overrides = _parse_set(args.set or []) | {k: v for k, v in (("train.seed", args.seed),
                                                                ("objective", args.objective)) if v is not None}
     out = Path(args.out)
-    cfg = C.run_config(args.system, args.method, preset=args.preset, preset_dirs=args.preset_dir or (),
-                       config_file=args.config, resume_dir=out if args.resume else None, overrides=overrides,
-                       steps=args.steps)
+    with _flags("", resume_dir="--resume", config_file="--config", preset_dirs="--preset-dir"):
+        cfg = C.run_config(args.system, args.method, preset=args.preset, preset_dirs=args.preset_dir or (),
+                           config_file=args.config, resume_dir=out if args.resume else None, overrides=overrides,
+                           steps=args.steps)
     with _flags(""):  # several processes: the same config, seed, process count and resume flag, or none trains
         parallel.check_agreement(json_text({"config": cfg.to_dict(), "resume": args.resume,
                                             "processes": args.num_processes}, indent=None),
@@ -154,7 +160,7 @@ def cmd_grid(args) -> int:
     _check_count("--times", args.times, 2)
     _check_seconds("--max-hours", args.max_hours, "hours")
     _check_seconds("--horizon", args.horizon)
-    with _flags(GRID_PARAMETERS, points="--grid"):
+    with _flags(GRID_PARAMETERS, points="--grid", params="--param"):
         res = solve_to_file(args.system, args.out, points=args.grid, params=params, objective=args.objective,
                             times=args.times, horizon=args.horizon, accuracy=args.accuracy, max_hours=args.max_hours,
                             progress=not args.no_progress, log=lambda m: print(m, file=sys.stderr))
@@ -521,8 +527,7 @@ def cmd_export(args) -> int:
                          certificate=Path(args.certificate) if args.certificate else None,
                          progress=None if args.json else lambda m: print(m, file=sys.stderr))
     except ExportError as exc:
-        raise C.ConfigError(str(exc).replace("trust must", "--trust must").replace("format must", "--format must")
-                            .replace("threshold must", "--threshold must").replace("platforms must", "--platforms must")) from None
+        raise C.ConfigError(_flag_names(str(exc), "trust format threshold lookahead platforms out certificate")) from None
     if args.json:
         print(res.to_json(), end="")
         return 0
@@ -930,10 +935,10 @@ def _dispatch(args) -> int:
         print(f"madr: error: {str(exc).removeprefix('config error: ')}", file=sys.stderr)
         return 2
     except RunDirError as exc:  # the request does not fit the run directory
-        print(f"madr: error: {exc}", file=sys.stderr)
+        print(f"madr: error: {_flag_names(str(exc), 'out resume')}", file=sys.stderr)
         return 2
     except (TrainingDiverged, OutOfMemory) as exc:  # the run itself failed
-        print(f"madr: error: {exc}", file=sys.stderr)
+        print(f"madr: error: {_flag_names(str(exc), 'lr')}", file=sys.stderr)
         return 1
     except MemoryError:
         print("madr: error: out of memory; ask for fewer states or samples (--n, --samples, --grid)",

@@ -258,7 +258,7 @@ def manifest(trained, run_dir, specs: dict, files: dict, threshold, lookahead, t
 # ----- the export ---------------------------------------------------------------------------------
 def check_out(out: Path) -> None:
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise ExportError(f"--out {out} exists and is not an empty directory: choose a new one (nothing is "
+        raise ExportError(f"out {out} exists and is not an empty directory: choose a new one (nothing is "
                           f"overwritten)")
 
 
@@ -275,7 +275,7 @@ def export_run(trained, out, run_dir=None, formats=FORMATS, threshold: float = 0
     if bad or not formats:
         raise ExportError(f"format must be one or more of {', '.join(FORMATS)}, got {','.join(formats) or 'none'}")
     if not np.isfinite(threshold) or not (np.isfinite(lookahead) and lookahead >= 0):
-        raise ExportError(f"threshold must be finite and lookahead a finite number of seconds >= 0, got "
+        raise ExportError(f"threshold must be finite and `lookahead` a finite number of seconds >= 0, got "
                           f"{threshold}, {lookahead}")
     unknown = [p for p in platforms if p not in PLATFORMS]
     if unknown or not platforms:

@@ -445,12 +445,12 @@ def split_grid_params(spec: str, params: dict):
     options = {k: v for k, v in params.items() if k not in system_params}
     for key in options:
         if key not in system.reduction_options():
-            raise ValueError(f"--param {key}: not a parameter of {spec} (allowed: "
+            raise ValueError(f"params {key}: not a parameter of {spec} (allowed: "
                              f"{', '.join(list(allowed or []) + list(system.reduction_options()))})")
     try:
         system.reduction(**options)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"--param: {exc}") from None
+        raise ValueError(f"params: {exc}") from None
     return system, system_params, options
 
 

@@ -196,13 +196,13 @@ def initialize(coordinator: str | None = None, num_processes: int | None = None,
     explicit = (coordinator, num_processes, process_id)
     if any(v is not None for v in explicit):
         if coordinator is None or num_processes is None or process_id is None:
-            raise ValueError("--coordinator, --num-processes and --process-id go together (or none: cluster autodetect)")
+            raise ValueError("`coordinator`, `num_processes` and `process_id` go together (or none: cluster autodetect)")
         if num_processes < 1 or not 0 <= process_id < num_processes:
-            raise ValueError(f"--process-id must be in [0, {num_processes}) with --num-processes >= 1, "
+            raise ValueError(f"process_id must be in [0, {num_processes}) with `num_processes` >= 1, "
                              f"got {process_id} of {num_processes}")
         m = _ADDRESS.match(coordinator)
         if not m or not 1 <= int(m.group(2)) <= 65535:
-            raise ValueError(f"--coordinator must be HOST:PORT (a host name or address and a port in 1..65535), "
+            raise ValueError(f"coordinator must be HOST:PORT (a host name or address and a port in 1..65535), "
                              f"got {coordinator!r}")
         _join(timeout_s, coordinator, coordinator_address=coordinator, num_processes=num_processes,
               process_id=process_id)

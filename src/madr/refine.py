@@ -412,7 +412,7 @@ def refine(run: str | Path, out: str | Path, st: Refinement, resume: bool = Fals
 
         base_ckpt, base_saved = run, read_checkpoint(run)
     if out.resolve() == (run if run.is_dir() else run.parent).resolve():
-        raise RunDirError(f"--out {out} is the run being refined; refinement writes a new run directory")
+        raise RunDirError(f"out {out} is the run being refined; refinement writes a new run directory")
     lr = default_lr(cfg) if st.lr is None else st.lr
     settings = {**asdict(st), "lr": lr}
     saved = _check_out(out, resume, settings, cfg)
@@ -489,7 +489,7 @@ def refine(run: str | Path, out: str | Path, st: Refinement, resume: bool = Fals
                     losses.append(float(m["loss"]))
                     if not np.isfinite(losses[-1]):
                         raise TrainingDiverged(f"refinement diverged at step {k + 1} (loss {losses[-1]}); lower "
-                                               f"--lr (now {lr:g}); the last round's checkpoint is kept")
+                                               f"`lr` (now {lr:g}); the last round's checkpoint is kept")
                     bar.update(1)
                     if (k + 1) % 50 == 0:
                         bar.set_postfix(loss=f"{np.mean(losses[-50:]):.3e}", share=f"{rec['certified_share']:.3f}",
@@ -593,7 +593,7 @@ def _labels(method: DeepReach, pool_x, pool_t, seed: int):
 
 def _check_out(out: Path, resume: bool, settings: dict, cfg):
     if out.exists() and not out.is_dir():
-        raise RunDirError(f"--out {out} is a file, not a directory")
+        raise RunDirError(f"out {out} is a file, not a directory")
     if resume:
         latest, saved = newest_good_checkpoint(out)
         if latest is None or "refine" not in saved["meta"]:
@@ -603,17 +603,17 @@ def _check_out(out: Path, resume: bool, settings: dict, cfg):
         had = {**{k: v for k, v in asdict(Refinement()).items() if k not in had}, **had}  # fields added since
         if strip(had) != strip(settings):
             diff = R.config_diff(strip(had), strip(settings))
-            raise RunDirError(f"--resume continues the refinement's own settings (only its stopping rules "
+            raise RunDirError(f"resume continues the refinement's own settings (only its stopping rules "
                               f"{', '.join(STOP_RULES)} may change); these differ: {diff}")
         if saved["config"] != cfg.to_dict():
             raise RunDirError(f"{out} refines another run's config: {R.config_diff(saved['config'], cfg.to_dict())}")
         return saved
     if out.exists() and any(out.iterdir()):
-        raise RunDirError(f"--out {out} is not empty; pass --resume to continue a refinement there or choose a "
-                          f"new --out")
+        raise RunDirError(f"out {out} is not empty; pass `resume` to continue a refinement there or choose a "
+                          f"new `out`")
     parent = next((p for p in [out, *out.parents] if p.exists()), Path("."))
     if not os.access(parent, os.W_OK | os.X_OK):
-        raise RunDirError(f"--out {out}: {parent} is not writable")
+        raise RunDirError(f"out {out}: {parent} is not writable")
     return None
 
 

@@ -61,7 +61,7 @@ def check_grid_matches(system, grid: GridSolution, objective: str | None = None)
     (``settings["game"]``; ``GridSolution.load`` accepts them only when asked) are checked by system name only."""
     if objective is not None and grid.objective != objective:
         raise ValueError(f"the grid solves the {grid.objective} objective, the value is of the {objective} "
-                         f"objective: they are different games (solve the grid with --objective {objective})")
+                         f"objective: they are different games (solve the grid for objective {objective})")
     reduced = grid.settings.get("reduction", {}).get("game") if is_lifted(grid) else None
     try:
         red = system.reduction(**grid.settings["reduction"].get("options", {})) if reduced else None

@@ -77,6 +77,7 @@ def _start_value(path, system: System, game: dict):
     it; (None, "") without ``path``."""
     if not path:
         return None, ""
+    import jax
     import jax.numpy as jnp
 
     from madr.systems import fingerprint, game_difference
@@ -88,5 +89,6 @@ def _start_value(path, system: System, game: dict):
         raise ValueError(f"initial_value describes a different game: {diff}")
     require_learned_value(tv, "initial_value needs a learned value", path)
     T = system.horizon
-    value = lambda xs: np.asarray(tv.value(jnp.asarray(xs, jnp.float32), jnp.full(len(xs), T, jnp.float32)))
+    at_T = jax.jit(lambda xs: tv.value(xs, jnp.full(xs.shape[0], T, jnp.float32)))
+    value = lambda xs: np.asarray(at_T(jnp.asarray(xs, jnp.float32)))
     return value, f" (V: {tv.config.method} run {path}, step {tv.step})"

@@ -31,7 +31,7 @@ def initial_states(system: System, protocol: str | None, n: int = 100, seed: int
                          f"offers 'random'; a system can declare initial_state_protocols)")
     protocol = protocol or offered[0]
     if protocol not in offered:
-        raise ValueError(f"--initial must be one of {', '.join(offered)} for {system.name}, got {protocol!r}")
+        raise ValueError(f"protocol must be one of {', '.join(offered)} for {system.name}, got {protocol!r}")
     options = None
     if grid is not None:
         if value is None:

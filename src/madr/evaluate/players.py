@@ -31,7 +31,7 @@ def find_run(runs, method: str, objective: str = "avoid"):
         if tv.config.method == method and tv.config.objective == objective:
             return tv
     have = ", ".join(f"{tv.config.method}/{tv.config.objective}" for tv in runs) or "none"
-    raise PlayerError(f"player {method} needs a run with method {method} and objective {objective} in --runs "
+    raise PlayerError(f"player {method} needs a run with method {method} and objective {objective} in `runs` "
                       f"(have: {have})")
 
 
@@ -42,7 +42,7 @@ def make_player(name: str, side: str, system, grid=None, runs=(), eps: float = 0
         return _lookahead_player(name.removesuffix("-lookahead"), side, system, grid, runs)
     if name in ("dp", "dp-walls"):
         if grid is None:
-            raise PlayerError(f"player {name} needs --grid")
+            raise PlayerError(f"player {name} needs `grid`")
         try:
             return P.grid_player(system, grid, side, walls=name == "dp-walls")
         except ValueError as exc:
@@ -54,12 +54,12 @@ def make_player(name: str, side: str, system, grid=None, runs=(), eps: float = 0
             raise PlayerError("madr-follow is a pursuer")
         follow = next((tv for tv in runs if tv.config.objective == "follow"), None)
         if follow is None:
-            raise PlayerError("player madr-follow needs a run with objective follow in --runs")
+            raise PlayerError("player madr-follow needs a run with objective follow in `runs`")
         return P.follow_pursuer(system, find_run(runs, "madr"), follow, eps)
     if name == "online-mpc":
         src = next((tv for tv in runs if tv.config.objective == "avoid" and isinstance(tv, LearnedValue)), None)
         if src is None:
-            raise PlayerError("player online-mpc needs a learned-value avoid run (not isaacs) in --runs")
+            raise PlayerError("player online-mpc needs a learned-value avoid run (not isaacs) in `runs`")
         player = P.mpc_player(src, side, dt=dt)
         if log:
             log(f"online-mpc ({side}): {player.budget} value gradients per state per step, from the "
@@ -76,7 +76,7 @@ def _lookahead_player(base: str, side: str, system, grid, runs):
     try:
         if base in ("dp", "dp-walls"):
             if grid is None:
-                raise PlayerError(f"player {base}-lookahead needs --grid")
+                raise PlayerError(f"player {base}-lookahead needs `grid`")
             return P.grid_lookahead_player(system, grid, side, LOOKAHEAD_HOLD, walls=base == "dp-walls")
         tv = find_run(runs, base)
         if not isinstance(tv, LearnedValue):

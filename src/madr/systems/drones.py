@@ -95,15 +95,17 @@ class Drone20D(PursuitEvasionGame):
         def draw(r):
             return np.asarray(self.sample_states(jax.random.fold_in(jax.random.PRNGKey(seed), r), 50 * n))
 
-        def accept(x):
-            xs = jnp.asarray(x)
-            inside = both_in_arena(self, xs)
+        @jax.jit
+        def pursuer_first(xs):  # in the arena, not captured, the downwash nearer than the walls
             xe, xp = jax.vmap(self.split)(xs)
-            capture = np.asarray(jax.vmap(self.capture_distance)(xe, xp))
-            walls = np.asarray(jax.vmap(self.arena_distance)(xe))
-            pursuer_first = inside & (capture > 0) & (capture <= walls - self.near_wall)
-            v = np.asarray(value(xs))  # every candidate: one batch shape, so a jitted value compiles once
-            return pursuer_first & (v > 0) & (v < 0.1)
+            capture = jax.vmap(self.capture_distance)(xe, xp)
+            walls = jax.vmap(self.arena_distance)(xe)
+            return both_in_arena(self, xs) & (capture > 0) & (capture <= walls - self.near_wall)
+
+        def accept(x):
+            ok = np.asarray(pursuer_first(jnp.asarray(x)))
+            v = np.asarray(value(x))  # every candidate: one batch shape, so a jitted value compiles once
+            return ok & (v > 0) & (v < 0.1)
 
         what = "near initial states (0 < V < 0.1, downwash nearer than the walls)"
         return rejection_sample(draw, accept, n, 200, what)[0]

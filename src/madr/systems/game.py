@@ -173,17 +173,18 @@ def random_initial_states(system: PursuitEvasionGame, n: int = 100, seed: int = 
         return np.asarray(system.sample_states(jax.random.fold_in(jax.random.PRNGKey(seed), r), 20 * n))
 
     def accept(x):
-        return both_in_arena(system, x) & (np.asarray(system.batch_boundary(jnp.asarray(x))) > 0)
+        return np.asarray(both_in_arena(system, x)) & (np.asarray(system.batch_boundary(jnp.asarray(x))) > 0)
 
     return rejection_sample(draw, accept, n, max_rounds, "initial states inside the arena")[0]
 
 
-def both_in_arena(system: PursuitEvasionGame, xs) -> np.ndarray:
-    """(B,) bool: both players' positions inside the arena box (walls included)."""
+def both_in_arena(system: PursuitEvasionGame, xs):
+    """(B,) bool: both players' positions inside the arena box (walls included); traceable under ``jax.jit``
+    (a JAX array), so ``np.asarray`` it where a NumPy mask is needed."""
     import jax
 
     lo, hi = system.arena
     xe, xp = jax.vmap(system.split)(jnp.asarray(xs))
-    pe = np.asarray(jax.vmap(system.evader.position)(xe))
-    pp = np.asarray(jax.vmap(system.pursuer.position)(xp))
-    return np.all((pe >= lo) & (pe <= hi) & (pp >= lo) & (pp <= hi), axis=1)
+    pe = jax.vmap(system.evader.position)(xe)
+    pp = jax.vmap(system.pursuer.position)(xp)
+    return jnp.all((pe >= lo) & (pe <= hi) & (pp >= lo) & (pp <= hi), axis=1)

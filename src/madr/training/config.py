@@ -444,7 +444,7 @@ def load_preset(system: str, preset: str, dirs=()) -> RunConfig:
         where = ", ".join(str(d) for d in preset_dirs(dirs)[:-1]) or "none given"
         raise ConfigError(
             f"config error: no preset {preset!r} for {system} (available: {', '.join(have) or 'none'}; "
-            f"searched --preset-dir/MADR_PRESET_PATH ({where}) and the package; or use --config FILE)")
+            f"searched `preset_dirs`/MADR_PRESET_PATH ({where}) and the package; or give a config file, `config_file`)")
     data = _inherited(load_yaml(path), path, dirs)
     data.setdefault("system", system)
     if data["system"] != system:
@@ -526,12 +526,12 @@ def run_config(system: str, method: str | None = None, preset: str = "quick", pr
             raise ConfigError(f"nothing to resume: {cfg_file} does not exist")
         cfg = config_from_dict(load_yaml(cfg_file))
         if cfg.system != system:
-            raise ConfigError(f"--resume: {resume_dir} is a {cfg.system} run, not {system}")
+            raise ConfigError(f"`resume_dir`: {resume_dir} is a {cfg.system} run, not {system}")
     elif config_file:
         data = load_yaml(Path(config_file))
         data.setdefault("system", system)
         if data["system"] != system:
-            raise ConfigError(f"--config {config_file} is for system {data['system']!r}, but the command line "
+            raise ConfigError(f"`config_file` {config_file} is for system {data['system']!r}, but the command line "
                               f"names {system!r}")
         cfg = config_from_dict(data)
     else:

@@ -155,13 +155,13 @@ def check_run_dir(cfg: RunConfig, out: Path, resume: bool, warn=None):
     """
     out = Path(out)
     if out.exists() and not out.is_dir():
-        raise RunDirError(f"--out {out} is a file, not a directory")
+        raise RunDirError(f"out {out} is a file, not a directory")
     parent = out if out.exists() else next((p for p in out.parents if p.exists()), Path("."))
     if not os.access(parent, os.W_OK | os.X_OK):
-        raise RunDirError(f"--out {out}: {parent} is not writable")
+        raise RunDirError(f"out {out}: {parent} is not writable")
     if out.is_dir() and any(out.iterdir()) and not is_run_dir(out):
-        raise RunDirError(f"--out {out} is a non-empty directory that is not a madr run; refusing to write into "
-                          f"it (choose a new or empty --out)")
+        raise RunDirError(f"out {out} is a non-empty directory that is not a madr run; refusing to write into "
+                          f"it (choose a new or empty `out`)")
     if resume:
         latest, saved = newest_good_checkpoint(out, warn)
         if latest is None:
@@ -170,11 +170,11 @@ def check_run_dir(cfg: RunConfig, out: Path, resume: bool, warn=None):
         saved_cfg = config_from_dict(saved["config"])
         if saved_cfg != cfg:
             diff = config_diff(saved_cfg.to_dict(), cfg.to_dict())
-            raise RunDirError(f"--resume continues the run's own config; these differ: {diff}")
+            raise RunDirError(f"resume continues the run's own config; these differ: {diff}")
         return saved, latest
     latest = latest_checkpoint(out)
     if latest is not None:
-        raise RunDirError(f"{out} already holds a run ({latest.name}); pass --resume to continue it or choose a new --out")
+        raise RunDirError(f"{out} already holds a run ({latest.name}); pass `resume` to continue it or choose a new `out`")
     return None, None
 
 
@@ -199,7 +199,7 @@ class RunLock:
             holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
             os.close(fd)
             raise RunDirError(f"{self.path.parent} is in use by another madr process (pid {holder}); wait for it "
-                              f"to finish or choose another --out") from None
+                              f"to finish or choose another `out`") from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
         self.fd = fd
