@@ -59,6 +59,10 @@ def _verify_record(args, run_dir: Path, grid: Path, refined: bool, wall_before: 
     verify = [MADR, "verify", str(run_dir), "--grid", str(grid), "--epsilon", str(args.epsilon), "--beta",
               str(args.beta), "--adversary", args.adversary, "--policy", policy, "--json", "--no-progress",
               "--n", str(args.n), "--out", str(run_dir / f"verify-{args.adversary}-{policy}")]
+    mpc = getattr(args, "mpc", None)  # certify: the MPC adversary's (N, K, H) when it is the adversary
+    if mpc:
+        verify += ["--mpc-samples", str(mpc[0]), "--mpc-iterations", str(mpc[1]), "--mpc-horizon", str(mpc[2])]
+        verify[verify.index("--out") + 1] += f"-eps{args.epsilon:g}"
     t0 = time.perf_counter()
     m = json.loads(sh(verify, OK).stdout)
     verify_s = time.perf_counter() - t0
@@ -118,6 +122,27 @@ def refine(args) -> None:
     table(args)
 
 
+def certify(args) -> None:
+    """Certify runs that ``run`` / ``refine`` made against another closed loop (``--adversary mpc``: the online
+    MPC adversary, N x K x H from ``--mpc``), one record each; nothing is trained."""
+    grid = REPO / "runs" / f"grid_{args.grid_system}_101.npz"
+    for seed in args.seeds:
+        name = f"{args.system}-{args.method}-s{seed}" + (f"-{args.refined}" if args.refined else "")
+        run_dir = REPO / "runs" / "certified" / name
+        summary = json.loads((run_dir / "summary.json").read_text())
+        extra = {}
+        if args.refined:
+            st = json.loads((run_dir / "refine.json").read_text())["settings"]
+            extra = {"refine_labels": st["labels"], "refine_policy": st["policy"],
+                     **({"refine_search": st["search"], "refine_search_band": st["search_band"]}
+                        if st.get("search") else {})}
+        if args.mpc:
+            extra["mpc_adversary"] = dict(zip(("samples", "iterations", "horizon_steps"), args.mpc))
+        args.seed_now = seed
+        _store(_verify_record(args, run_dir, grid, bool(args.refined), float(summary["wall_s"]), [], extra))
+    table(args)
+
+
 def _fmt(values, pct=True, digits=2):
     vals = [v for v in values if v is not None]
     if not vals:
@@ -130,6 +155,8 @@ def _fmt(values, pct=True, digits=2):
 
 def _short(text: str) -> str:
     """The name a closed-loop description starts from: gradient, lookahead, online-mpc, value, mpc or a run."""
+    if text.startswith("mpc:") and "(" in text:  # its size is part of the adversary
+        return "mpc " + text[text.index("("):text.index(")") + 1].split(" x ")[0] + ")"
     for key, name in (("lookahead", "lookahead"), ("online-mpc", "online-mpc"), ("optimal control", "gradient"),
                       ("value:", "value"), ("mpc:", "mpc")):
         if key in text:
@@ -207,6 +234,17 @@ def main() -> None:
     f.add_argument("--search-band", type=float, default=0.1)
     f.add_argument("--certify-policy", help="the certificate's controller (default: the refinement's --policy)")
     f.set_defaults(func=refine)
+    c = sub.add_parser("certify", help="certify existing runs against another adversary or at other levels")
+    for a, d in (("--system", "dubins6d_nowalls"), ("--grid-system", "dubins6d"), ("--method", "madr"),
+                 ("--preset", "quick"), ("--adversary", "mpc"), ("--policy", "gradient")):
+        c.add_argument(a, default=d)
+    c.add_argument("--refined", default="", help="the refined run's suffix, e.g. refined-outcome-search20000")
+    c.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    c.add_argument("--epsilon", type=float, default=0.02)
+    c.add_argument("--beta", type=float, default=1e-6)
+    c.add_argument("--n", type=int, default=1_500)
+    c.add_argument("--mpc", type=int, nargs=3, default=[50, 5, 10], metavar=("N", "K", "H"))
+    c.set_defaults(func=certify)
     sub.add_parser("table").set_defaults(func=table)
     args = ap.parse_args()
     args.func(args)
