@@ -54,6 +54,9 @@ def test_tutorial_runs_outside_the_repository(tutorial):
     assert (work / "matchup/capture_rate.md").is_file()
     assert "safe-set IOU" in log
     assert "madr: error: the run and the grid describe different games" in log
+    # A game that is not pursuit-evasion: matchup and plot game refuse in one line, naming the missing hook.
+    assert log.count("madr: error: gusty_boat declares no matchup initial states") == 2, log
+    assert not (work / "boat_matchup").exists() and not (work / "plots/boat_games.png").exists()
     assert "Traceback" not in log
     assert "usergames" not in log and "mygames:GustyBoat" in (work / "runs/boat/config.yaml").read_text()
     # The reach-avoid game: trained, checked against its grid, and its closed loop reaches the dock safely.
