@@ -398,6 +398,37 @@ def test_a_signal_ends_a_command_with_one_line(world, tmp_path, sig):
         assert not list(tmp_path.rglob(".*.tmp"))
 
 
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_ends_the_command_inside_a_long_compiled_call(sig):
+    """Python runs a signal handler only between the main thread's bytecodes; waiting on a long XLA computation
+    (``np.asarray`` of a pending result) is one call, so without the watcher thread this process ran on for the
+    whole computation (measured: still running 15 s after SIGTERM). With it, one line and the exit code at once."""
+    code = ("import numpy as np, jax, jax.numpy as jnp\n"
+            "from madr.cli import install_signal_handlers\n"
+            "install_signal_handlers()\n"
+            "m = jnp.eye(256) * 0.5\n"
+            "f = jax.jit(lambda x: jax.lax.fori_loop(0, 10_000_000, lambda i, a: jnp.tanh(a @ m + 1.0), x))\n"
+            "print('computing', flush=True)\n"
+            "print(np.asarray(f(jnp.ones((256, 256))))[0, 0])\n")
+    p = subprocess.Popen([sys.executable, "-c", code], env={**os.environ, "JAX_PLATFORMS": "cpu"},
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "computing"
+    time.sleep(2.0)  # compiled and computing (the loop takes minutes)
+    t0 = time.perf_counter()
+    p.send_signal(sig)
+    try:
+        out, err = p.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.communicate()
+        pytest.fail("the process was still running 20 s after the signal")
+    assert time.perf_counter() - t0 < 5.0
+    assert p.returncode == (130 if sig == signal.SIGINT else 143), err
+    assert err.strip().splitlines() == [f"madr: error: {'interrupted' if sig == signal.SIGINT else 'terminated'}; "
+                                        "nothing was left half-written"], err
+    assert out == ""
+
+
 # ----- edges (the one-line table for bad numbers and flags is tests/test_failures.py's CASES) ---------------------
 def test_a_header_that_does_not_fit_its_arrays_and_odd_metrics_lines(world, tmp_path, capsys):
     import shutil

@@ -16,6 +16,7 @@ import argparse
 import contextlib
 import os
 import sys
+import threading
 from pathlib import Path
 
 import yaml
@@ -856,8 +857,11 @@ def _on_signal(signum, frame):
 
     from madr.files import remove_pending_temporaries
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    if not _LEAVING.acquire(blocking=False):  # the watcher and the main thread both saw it: one of them speaks
+        threading.Event().wait()
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
     remove_pending_temporaries()
     what = "terminated" if signum == signal.SIGTERM else "interrupted"
     train = len(sys.argv) > 1 and sys.argv[1] == "train"
@@ -870,14 +874,36 @@ def _on_signal(signum, frame):
     os._exit(143 if signum == signal.SIGTERM else 130)
 
 
-def main(argv: list[str] | None = None) -> int:
+_LEAVING = threading.Lock()  # taken by the first thread to act on a signal
+
+
+def install_signal_handlers() -> None:
+    """SIGINT / SIGTERM end the process through ``_on_signal``, also while the main thread is inside a long
+    compiled call: Python runs a handler only between bytecodes of the main thread, so the C-level handler's
+    wakeup byte (``signal.set_wakeup_fd``) is also read by a daemon thread, which acts at once (XLA releases
+    the interpreter while it compiles and computes). Main thread only."""
     import signal
     import threading
 
+    r, w = os.pipe()
+    os.set_blocking(w, False)
+    signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+    signal.signal(signal.SIGINT, _on_signal)
+    signal.signal(signal.SIGTERM, _on_signal)
+
+    def watch():
+        while True:
+            for signum in os.read(r, 16):
+                if signum in (signal.SIGINT, signal.SIGTERM):
+                    _on_signal(signum, None)
+
+    threading.Thread(target=watch, name="madr-signals", daemon=True).start()
+
+
+def main(argv: list[str] | None = None) -> int:
     if argv is None and threading.current_thread() is threading.main_thread():
         # the command itself (not a call from Python): first, since building the parser imports JAX (seconds)
-        signal.signal(signal.SIGINT, _on_signal)
-        signal.signal(signal.SIGTERM, _on_signal)
+        install_signal_handlers()
     try:
         args = build_parser().parse_args(argv)
         code = _dispatch(args)
