@@ -3,7 +3,7 @@
 The public API, imported on first use (``import madr`` stays light, so the command line can install its
 signal handlers before JAX loads)::
 
-    from madr import System, Box, Ball, make_system, train, load_value, solve_grid, certify, simulate
+    from madr import System, Box, Ball, make_system, train, load_value, solve_grid, solve_game, certify, simulate
     from madr.refine import Refinement, refine     # the module madr.refine holds the function refine
 """
 
@@ -13,7 +13,7 @@ _API = {
     "System": "madr.systems.base", "Reduction": "madr.systems.base", "make_system": "madr.systems",
     "register_system": "madr.systems", "Box": "madr.sets", "Ball": "madr.sets",
     "RunConfig": "madr.training.config", "load_preset": "madr.training.config", "train": "madr.training.run",
-    "load_value": "madr.training.run", "GridSolution": "madr.grid", "solve_grid": "madr.grid",
+    "load_value": "madr.training.run", "GridSolution": "madr.grid", "solve_grid": "madr.grid", "solve_game": "madr.grid",
     "certify": "madr.evaluate.verify", "Refinement": "madr.refine",
     "simulate": "madr.simulate", "least_restrictive": "madr.filters", "minimal_change": "madr.filters",
 }
