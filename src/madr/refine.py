@@ -106,8 +106,7 @@ class Refinement:
             count(name)
         if self.target_share is not None and not 0.0 < self.target_share <= 1.0:
             raise ValueError(f"target_share must be in (0, 1], got {self.target_share}")
-        if not isinstance(self.search, int) or isinstance(self.search, bool) or self.search < 0:
-            raise ValueError(f"search must be an integer >= 0, got {self.search!r}")
+        count("search", 0)
         if not (np.isfinite(self.search_band) and self.search_band > 0):
             raise ValueError(f"search_band must be a finite number > 0, got {self.search_band}")
         if not 0.0 <= self.pool_share <= 1.0:
