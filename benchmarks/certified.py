@@ -59,7 +59,7 @@ def _verify_record(args, run_dir: Path, grid: Path, refined: bool, wall_before: 
     verify = [MADR, "verify", str(run_dir), "--grid", str(grid), "--epsilon", str(args.epsilon), "--beta",
               str(args.beta), "--adversary", args.adversary, "--policy", policy, "--json", "--no-progress",
               "--n", str(args.n), "--out", str(run_dir / f"verify-{args.adversary}-{policy}")]
-    mpc = getattr(args, "mpc", None)  # certify: the MPC adversary's (N, K, H) when it is the adversary
+    mpc = getattr(args, "mpc", None) if args.adversary == "mpc" else None  # certify: the MPC adversary's N, K, H
     if mpc:
         verify += ["--mpc-samples", str(mpc[0]), "--mpc-iterations", str(mpc[1]), "--mpc-horizon", str(mpc[2])]
         verify[verify.index("--out") + 1] += f"-eps{args.epsilon:g}"
@@ -112,14 +112,19 @@ def refine(args) -> None:
         state = json.loads(sh(cmd, OK).stdout)
         summary = json.loads((out / "summary.json").read_text())
         hist = state["history"]
-        extra = {"refine_labels": args.labels, "refine_policy": args.policy,
-                 **({"refine_search": args.search, "refine_search_band": args.search_band} if args.search else {}), "rounds": len(hist) - 1, "selected_round": state["selected_round"],
+        extra = {**_refine_keys(args.labels, args.policy, args.search, args.search_band), "rounds": len(hist) - 1, "selected_round": state["selected_round"],
                  "stop_reason": state["stop_reason"], "refine_wall_s": round(state["wall_s"], 1),
                  "round_certified_share": [h["certified_share"] for h in hist],
                  "round_delta": [h["delta"] for h in hist], "round_failures": [h["failures_by_region"] for h in hist]}
         args.seed_now = seed
         _store(_verify_record(args, out, grid, True, float(summary["wall_s"]), [" ".join(cmd)], extra))
     table(args)
+
+
+def _refine_keys(labels: str, policy: str, search: int, search_band) -> dict:
+    """The record's keys that say how a run was refined (the search's only where it searched)."""
+    return {"refine_labels": labels, "refine_policy": policy,
+            **({"refine_search": search, "refine_search_band": search_band} if search else {})}
 
 
 def certify(args) -> None:
@@ -133,10 +138,8 @@ def certify(args) -> None:
         extra = {}
         if args.refined:
             st = json.loads((run_dir / "refine.json").read_text())["settings"]
-            extra = {"refine_labels": st["labels"], "refine_policy": st["policy"],
-                     **({"refine_search": st["search"], "refine_search_band": st["search_band"]}
-                        if st.get("search") else {})}
-        if args.mpc:
+            extra = _refine_keys(st["labels"], st["policy"], st.get("search", 0), st.get("search_band"))
+        if args.adversary == "mpc":
             extra["mpc_adversary"] = dict(zip(("samples", "iterations", "horizon_steps"), args.mpc))
         args.seed_now = seed
         _store(_verify_record(args, run_dir, grid, bool(args.refined), float(summary["wall_s"]), [], extra))
