@@ -185,11 +185,10 @@ def calibrate(trained: TrainedValue, st: Refinement, seed: int, box: np.ndarray)
     key = jax.random.PRNGKey(seed)
     x_cal, v_cal = Vf.sample_level_set(system, value_T, 0.0, st.calibration, jax.random.fold_in(key, 1))
     xs, ls = _rollouts(system, u, d, x_cal, T, st)
-    bad = (ls <= 0).any(axis=0)
+    bad, (ce_x, ce_tau, ce_o) = _counterexamples(xs, ls, T, st.dt)
     k_allowed = S.max_violations(st.n, st.epsilon, st.beta / st.attempts)
     delta = Vf.choose_level(v_cal, bad, 0.0, st.n, k_allowed)
     v_box = np.asarray(value_T(box))
-    ce_x, ce_tau, ce_o = _counterexamples(xs, ls, T, st.dt)
     regions = {name: int(mask[bad].sum()) for name, (mask, _) in system.evaluation_subsets(x_cal).items()}
     stats = {
         "seed": int(seed), "controller": controller, "adversary": described,
@@ -203,8 +202,7 @@ def calibrate(trained: TrainedValue, st: Refinement, seed: int, box: np.ndarray)
         x_s, _ = Vf.sample_level_set(system, value_T, 0.0, st.search, jax.random.fold_in(key, 2),
                                      upper=st.search_band)
         xs_s, ls_s = _rollouts(system, u, d, x_s, T, st)
-        bad_s = (ls_s <= 0).any(axis=0)
-        extra = _counterexamples(xs_s, ls_s, T, st.dt)
+        bad_s, extra = _counterexamples(xs_s, ls_s, T, st.dt)
         ce_x, ce_tau, ce_o = (np.concatenate([a, b]) for a, b in zip((ce_x, ce_tau, ce_o), extra))
         stats.update(search=int(len(x_s)), search_band=float(st.search_band), search_failures=int(bad_s.sum()),
                      counterexample_states=int(len(ce_x)))
@@ -226,8 +224,9 @@ def _rollouts(system, u, d, x0: np.ndarray, T: float, st: Refinement):
 
 
 def _counterexamples(xs: np.ndarray, ls: np.ndarray, T: float, dt: float):
-    """The failing trajectories' states up to and with their first failure (``l <= 0``), their remaining
-    times-to-go, and the outcome from each (min of ``l`` from that step to the end; ``-inf`` as -1e3)."""
+    """``(failed (N,), (states, times-to-go, outcomes))``: which rollouts failed (``l <= 0`` at some step), and
+    the failing trajectories' states up to and with their first failure, their remaining times-to-go, and the
+    outcome from each (min of ``l`` from that step to the end; ``-inf`` as -1e3)."""
     fail = ls <= 0
     bad = fail.any(axis=0)
     first = np.where(bad, np.argmax(fail, axis=0), -1)
@@ -237,7 +236,7 @@ def _counterexamples(xs: np.ndarray, ls: np.ndarray, T: float, dt: float):
     ce_tau = np.broadcast_to(T - steps[None, :] * dt, keep.T.shape)[keep.T]
     outcome = np.minimum.accumulate(ls[::-1], axis=0)[::-1]
     ce_o = np.maximum(outcome.T[keep.T], -1e3)
-    return ce_x, ce_tau, ce_o
+    return bad, (ce_x, ce_tau, ce_o)
 
 
 # ----- the refinement's training step ------------------------------------------------------------
