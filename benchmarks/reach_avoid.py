@@ -16,7 +16,7 @@ deviation over seeds, MADR minus vanilla with its standard error, and the certif
 
     .venv/bin/python benchmarks/reach_avoid.py grid --system dubins_goal3d --points 101
     .venv/bin/python benchmarks/reach_avoid.py run --system dubins_goal3d --grid-points 101 --seeds 0 1 2
-    .venv/bin/python benchmarks/reach_avoid.py run --system quadrotor13d_goal --grid-points 0 --mpc-n 500 --verify
+    .venv/bin/python benchmarks/reach_avoid.py run --system quadrotor13d_goal --grid-points 0 --mpc-n 500 --verify --verify-n 25000
     .venv/bin/python benchmarks/reach_avoid.py table
 """
 from __future__ import annotations
@@ -95,8 +95,8 @@ def run(args) -> None:
                     rec.update(closed_loop_success_mpc=cm["success_rate"], closed_loop_mpc_n=cm["n"],
                                closed_loop_mpc_dt=cm["dt"])
                 if args.verify:  # the certificate at epsilon 1e-3, beta 1e-10 against the value adversary
-                    ver = [MADR, "verify", str(run_dir), "--epsilon", "1e-3", "--beta", "1e-10", "--seed",
-                           str(seed + 1000), "--no-progress", "--json", "--out", str(run_dir / "verify")]
+                    ver = [MADR, "verify", str(run_dir), "--epsilon", "1e-3", "--beta", "1e-10", "--n",
+                           str(args.verify_n), "--seed", str(seed + 1000), "--no-progress", "--json", "--out", str(run_dir / "verify")]
                     res = subprocess.run(ver, cwd=REPO, capture_output=True, text=True)
                     print("$", " ".join(ver), flush=True)
                     if res.returncode not in (0, 1):  # 1: not certified, still a result
@@ -173,6 +173,8 @@ def _run_arguments(p) -> None:
     p.add_argument("--mpc-n", type=int, default=0, help="also this many rollouts against the online MPC adversary")
     p.add_argument("--mpc-dt", type=float, default=0.02, help="time step of the MPC-adversary rollouts [s]")
     p.add_argument("--verify", action="store_true", help="also madr verify at epsilon 1e-3, beta 1e-10")
+    p.add_argument("--verify-n", type=int, default=100_000, help="the certificate's calibration samples (a small "
+                   "set needs fewer: madr verify names the largest n it can draw)")
 
 
 def main() -> None:
