@@ -16,11 +16,18 @@ deviation over seeds, MADR minus vanilla with its standard error, and the certif
 
     .venv/bin/python benchmarks/reach_avoid.py grid --system dubins_goal3d --points 101
     .venv/bin/python benchmarks/reach_avoid.py run --system dubins_goal3d --grid-points 101 --seeds 0 1 2
-    .venv/bin/python benchmarks/reach_avoid.py run --system quadrotor13d_goal --grid-points 0 --mpc-n 500 --verify --verify-n 25000
+    .venv/bin/python benchmarks/reach_avoid.py run --system quadrotor13d_goal --grid-points 0 --mpc-n 500 --verify \\
+        --verify-n 25000
+    .venv/bin/python benchmarks/reach_avoid.py converge --system dubins_goal3d --points 101 151
     .venv/bin/python benchmarks/reach_avoid.py table
+
+``converge`` asks whether the grid is the truth at the IOU the issue asks for: each coarser grid's set against the
+finest grid's on the same uniform samples, and every stored run of the system against the coarsest and the
+finest (``benchmarks/results/reach_avoid_grid_convergence.json``).
 """
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import platform
@@ -36,6 +43,7 @@ if not __package__:  # run as a file: make the `benchmarks` package importable
 from benchmarks.harness import MADR, REPO, sh, store, subcommands  # noqa: E402
 
 RESULTS = REPO / "benchmarks" / "results" / "reach_avoid.json"
+CONVERGENCE = REPO / "benchmarks" / "results" / "reach_avoid_grid_convergence.json"
 ROOT = REPO / "runs" / "reach_avoid"
 IDENTITY = ("system", "method", "objective", "budget", "seed", "grid_points")
 
@@ -96,7 +104,8 @@ def run(args) -> None:
                                closed_loop_mpc_dt=cm["dt"])
                 if args.verify:  # the certificate at epsilon 1e-3, beta 1e-10 against the value adversary
                     ver = [MADR, "verify", str(run_dir), "--epsilon", "1e-3", "--beta", "1e-10", "--n",
-                           str(args.verify_n), "--seed", str(seed + 1000), "--no-progress", "--json", "--out", str(run_dir / "verify")]
+                           str(args.verify_n), "--seed", str(seed + 1000), "--no-progress", "--json", "--out",
+                           str(run_dir / "verify")]
                     res = subprocess.run(ver, cwd=REPO, capture_output=True, text=True)
                     print("$", " ".join(ver), flush=True)
                     if res.returncode not in (0, 1):  # 1: not certified, still a result
@@ -114,6 +123,57 @@ def run(args) -> None:
                 print({k: rec[k] for k in ("system", "method", "budget", "seed", "iou", "closed_loop_success",
                                            "wall_s")}, flush=True)
     table(args)
+
+
+def converge(args) -> None:
+    """How far the grid truth itself is from a finer grid's, and each stored run against both."""
+    import jax
+
+    from madr.evaluate.brt import check_grid_matches, set_metrics
+    from madr.grid import GridSolution, lifted_value
+    from madr.systems import make_system
+
+    points = sorted(args.points)
+    for p in points:
+        grid(argparse.Namespace(system=args.system, points=p))
+    system = make_system(args.system)
+    grids = {p: GridSolution.load(grid_path(args.system, p)) for p in points}
+    for g in grids.values():
+        check_grid_matches(system, g, "reach_avoid")  # one game, or refused
+    xs = np.asarray(system.sample_states(jax.random.PRNGKey(args.seed), args.samples))
+    values = {p: lifted_value(g, xs, -1, system) for p, g in grids.items()}
+    finest = points[-1]
+    rows = []
+    for p in points[:-1]:
+        m = set_metrics(values[p], values[finest])
+        rows.append({"system": args.system, "objective": "reach_avoid", "compared": f"grid{p}",
+                     "reference": f"grid{finest}", "iou": m["iou"], "false_safe": m["false_safe"],
+                     "false_unsafe": m["false_unsafe"], "set_share": 1.0 - m["learned_unsafe_volume"],
+                     "reference_set_share": 1.0 - m["grid_unsafe_volume"], "samples": args.samples,
+                     "seed": args.seed})
+    for rec in json.loads(RESULTS.read_text()):
+        run_dir = ROOT / f"{args.system}-{rec['method']}-{rec['budget']}-s{rec['seed']}"
+        if rec["system"] != args.system or rec.get("iou") is None or not run_dir.exists():
+            continue
+        for p in (points[0], finest):
+            cmd = [MADR, "evaluate", "brt", str(run_dir), "--grid", str(grid_path(args.system, p)), "--samples",
+                   str(args.samples), "--json"]
+            b = json.loads(sh(cmd).stdout)
+            rows.append({"system": args.system, "objective": "reach_avoid", "compared": run_dir.name,
+                         "method": rec["method"], "budget": rec["budget"], "run_seed": rec["seed"],
+                         "reference": f"grid{p}", "iou": b["iou"], "false_safe": b["false_safe"],
+                         "false_unsafe": b["false_unsafe"], "set_share": 1.0 - b["learned_unsafe_volume"],
+                         "reference_set_share": 1.0 - b["grid_unsafe_volume"], "samples": args.samples, "seed": 0,
+                         "command": " ".join(cmd)})
+    machine = f"{platform.machine()}, {os.cpu_count()} cores"
+    for r in rows:
+        r["machine"] = machine
+        store(CONVERGENCE, r, ("system", "objective", "compared", "reference", "samples"))
+    print("| compared | reference | IOU | false safe % | false unsafe % | set % | reference set % |")
+    print("|---|---|---:|---:|---:|---:|---:|")
+    for r in rows:
+        print(f"| {r['compared']} | {r['reference']} | {r['iou']:.4f} | {100 * r['false_safe']:.2f} | "
+              f"{100 * r['false_unsafe']:.2f} | {100 * r['set_share']:.2f} | {100 * r['reference_set_share']:.2f} |")
 
 
 def table(_args=None) -> None:
@@ -159,6 +219,13 @@ def _grid_arguments(p) -> None:
     p.add_argument("--points", type=int, default=101)
 
 
+def _converge_arguments(p) -> None:
+    p.add_argument("--system", required=True)
+    p.add_argument("--points", type=int, nargs="+", default=[101, 151], help="grid sizes; the largest is the reference")
+    p.add_argument("--samples", type=int, default=200_000, help="uniform box samples (those of evaluate brt)")
+    p.add_argument("--seed", type=int, default=0, help="the grids' samples' seed (the runs' are evaluate brt's: 0)")
+
+
 def _run_arguments(p) -> None:
     p.add_argument("--system", required=True)
     p.add_argument("--grid-points", type=int, default=101, help="0: no grid (iou null)")
@@ -179,7 +246,7 @@ def _run_arguments(p) -> None:
 
 def main() -> None:
     subcommands(__doc__.splitlines()[0], {"grid": (grid, _grid_arguments), "run": (run, _run_arguments),
-                                          "table": (table, None)})
+                                          "converge": (converge, _converge_arguments), "table": (table, None)})
 
 
 if __name__ == "__main__":
