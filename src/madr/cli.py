@@ -109,6 +109,16 @@ def cmd_systems(args) -> int:
     return 0
 
 
+def _check_processes_agree(cfg, args) -> None:
+    """Several processes train one run only with the same config, seed, process count and resume flag."""
+    from madr import parallel
+
+    with _flags(""):
+        parallel.check_agreement(json_text({"config": cfg.to_dict(), "resume": args.resume,
+                                            "processes": args.num_processes}, indent=None),
+                                 "config (seed, learning rate, ...), --resume or --num-processes")
+
+
 def cmd_train(args) -> int:
     from madr import parallel
     from madr.training import config as C
@@ -125,10 +135,7 @@ def cmd_train(args) -> int:
         cfg = C.run_config(args.system, args.method, preset=args.preset, preset_dirs=args.preset_dir or (),
                            config_file=args.config, resume_dir=out if args.resume else None, overrides=overrides,
                            steps=args.steps)
-    with _flags(""):  # several processes: the same config, seed, process count and resume flag, or none trains
-        parallel.check_agreement(json_text({"config": cfg.to_dict(), "resume": args.resume,
-                                            "processes": args.num_processes}, indent=None),
-                                 "config (seed, learning rate, ...), --resume or --num-processes")
+    _check_processes_agree(cfg, args)
     if not args.quiet:
         print(f"madr train {cfg.system} {settings_line(cfg)} -> {out}", file=sys.stderr)
     if args.tensorboard:
@@ -416,21 +423,26 @@ def cmd_verify(args) -> int:
     return 0 if cert.certified else 1
 
 
+def _check_refine_args(args):
+    """The counts' memory bound and the CLI's units, before ``Refinement.check`` (which names parameters)."""
+    for flag in ("rounds", "steps_per_round", "patience", "calibration", "pool", "n", "attempts", "chunk",
+                 "truth_samples"):
+        _check_count("--" + flag.replace("_", "-"), getattr(args, flag))
+    _check_seconds("--dt", args.dt)
+    _check_seconds("--lr", args.lr, "(a rate)")
+    _check_mpc_args(args)
+
+
 def cmd_refine(args) -> int:
     from dataclasses import fields
 
     from madr import refine as Rf
 
-    for flag in ("rounds", "steps_per_round", "patience", "calibration", "pool", "n", "attempts", "chunk"):
-        _check_count("--" + flag.replace("_", "-"), getattr(args, flag))
-    _check_seconds("--dt", args.dt)
-    _check_seconds("--lr", args.lr, "(a rate)")
-    _check_mpc_args(args)
+    _check_refine_args(args)
     names = [f.name for f in fields(Rf.Refinement)]
     st = Rf.Refinement(**{k: getattr(args, k) for k in names if hasattr(args, k)})
     with _flags(" ".join(names)):
         st.check()
-    _check_count("--truth-samples", args.truth_samples)
     run = Path(args.run)
     out = Path(args.out) if args.out else run.parent / f"{(run if run.is_dir() else run.parent).name}-refined"
     args.out = str(out)  # what this command writes (commands.jsonl)
