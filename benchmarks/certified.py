@@ -18,15 +18,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import time
 from pathlib import Path
 
 if not __package__:  # run as a file: make the `benchmarks` package importable
     import _bootstrap
     _bootstrap.repo_on_path()
-from benchmarks.harness import MADR, REPO, mean_std, sh, store  # noqa: E402
+from benchmarks.harness import MADR, REPO, mean_std, provenance, sh, store  # noqa: E402
 
 RESULTS = REPO / "benchmarks" / "results" / "certified.json"
 KEYS = ("system", "method", "refined", "seed", "controller", "adversary", "epsilon", "beta", "delta", "k", "n",
@@ -79,7 +77,7 @@ def _verify_record(args, run_dir: Path, grid: Path, refined: bool, wall_before: 
             "uncorrected_recovery": t.get("uncorrected_recovery"),
             "uncorrected_boundary_recovery": t.get("uncorrected_boundary_recovery"),
             "uncorrected_false_safe": t.get("uncorrected_false_safe"), "preset": args.preset,
-            "machine": f"{platform.machine()}, {os.cpu_count()} cores", "date": time.strftime("%Y-%m-%d"),
+            **provenance(), "date": time.strftime("%Y-%m-%d"),
             "verify_s": round(verify_s, 1), **extra, "commands": [*commands, " ".join(verify)]}
 
 

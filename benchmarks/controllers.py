@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import time
 from pathlib import Path
 
@@ -23,6 +21,11 @@ import numpy as np
 
 from madr.evaluate import verify as Vf
 from madr.training import load_value
+
+if not __package__:  # run as a file: make the `benchmarks` package importable
+    import _bootstrap
+    _bootstrap.repo_on_path()
+from benchmarks.harness import provenance  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 OUT = REPO / "benchmarks" / "results"
@@ -79,7 +82,7 @@ def main() -> None:
                    "certified_share": m["certified_volume"], "uncorrected_share": m["uncorrected_volume"],
                    "decision_batch1000_ms": round(1e3 * batch_s, 3), "decision_one_ms": round(1e3 * one_s, 3),
                    "certify_s": round(time.perf_counter() - t0, 1),
-                   "machine": f"{platform.machine()}, {os.cpu_count()} cores", "date": time.strftime("%Y-%m-%d")}
+                   **provenance(), "date": time.strftime("%Y-%m-%d")}
             print(json.dumps(rec), flush=True)
             records = [r for r in records if (r["run"], r["controller"], r["epsilon"], r["beta"], r["n"]) !=
                        (rec["run"], name, rec["epsilon"], rec["beta"], rec["n"])] + [rec]

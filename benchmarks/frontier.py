@@ -36,7 +36,7 @@ if not __package__:  # run as a file: make the `benchmarks` package importable
     import _bootstrap
     _bootstrap.repo_on_path()
 from benchmarks.harness import (REPO, difference, fmt, load_results, load_variants, mean_std, percent,  # noqa: E402
-                                save_results, scale_overrides)
+                                provenance, save_results, scale_overrides)
 
 OUT = REPO / "benchmarks" / "frontier"
 GRID = REPO / "runs" / "grid_dubins_101.npz"
@@ -157,7 +157,7 @@ class Evaluator:
                 **{k: m[k] for k in METRICS},
                 "capture_vs_dp": self.capture_vs_dp(value_player(tv, "evader")),
                 "capture_vs_dp_lookahead": self.lookahead_capture(tv),
-                "steps": tv.step, "resolution": m["resolution"], "tau": m["tau"]}
+                "steps": tv.step, "resolution": m["resolution"], "tau": m["tau"], **provenance()}
 
 
 def key(r: dict) -> tuple:

@@ -18,15 +18,13 @@ seeds per cell, and each pursuer's column mean over the learned evaders with its
 from __future__ import annotations
 
 import json
-import os
-import platform
 
 import numpy as np
 
 if not __package__:  # run as a file: make the `benchmarks` package importable
     import _bootstrap
     _bootstrap.repo_on_path()
-from benchmarks.harness import MADR, REPO, se_mean, sh, store, subcommands  # noqa: E402
+from benchmarks.harness import MADR, REPO, provenance, se_mean, sh, store, subcommands  # noqa: E402
 
 RESULTS = REPO / "benchmarks" / "results" / "matchup_drones_near.json"
 OUT = REPO / "benchmarks" / "matchup_drones_near"
@@ -59,7 +57,7 @@ def run(args) -> None:
                        "starts_method": args.starts_method, "duration": played["duration"], "dt": played["dt"],
                        "captures": captures, "exits": played["exits"][e][p], "nonfinite": played["nonfinite"][e][p],
                        "capture_rate": played["capture_rate"][e][p], "command": " ".join(cmd),
-                       "machine": f"{platform.machine()}, {os.cpu_count()} cores"}
+                       **provenance()}
                 store(RESULTS, rec, IDENTITY)
     table(args)
 

@@ -29,8 +29,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import subprocess
 import sys
 from pathlib import Path
@@ -40,7 +38,7 @@ import numpy as np
 if not __package__:  # run as a file: make the `benchmarks` package importable
     import _bootstrap
     _bootstrap.repo_on_path()
-from benchmarks.harness import MADR, REPO, sh, store, subcommands  # noqa: E402
+from benchmarks.harness import MADR, REPO, provenance, sh, store, subcommands  # noqa: E402
 
 RESULTS = REPO / "benchmarks" / "results" / "reach_avoid.json"
 CONVERGENCE = REPO / "benchmarks" / "results" / "reach_avoid_grid_convergence.json"
@@ -118,7 +116,7 @@ def run(args) -> None:
                                controller=v["policy"], certificate_event=v["event"])
                 summary = json.loads((run_dir / "summary.json").read_text())
                 rec.update(wall_s=summary.get("wall_s"), commands=[" ".join(x) for x in commands],
-                           machine=f"{platform.machine()}, {os.cpu_count()} cores")
+                           **provenance())
                 store(RESULTS, rec, IDENTITY)
                 print({k: rec[k] for k in ("system", "method", "budget", "seed", "iou", "closed_loop_success",
                                            "wall_s")}, flush=True)
@@ -165,9 +163,9 @@ def converge(args) -> None:
                          "false_unsafe": b["false_unsafe"], "set_share": 1.0 - b["learned_unsafe_volume"],
                          "reference_set_share": 1.0 - b["grid_unsafe_volume"], "samples": args.samples, "seed": 0,
                          "command": " ".join(cmd)})
-    machine = f"{platform.machine()}, {os.cpu_count()} cores"
+    made = provenance()
     for r in rows:
-        r["machine"] = machine
+        r.update(made)
         store(CONVERGENCE, r, ("system", "objective", "compared", "reference", "samples"))
     print("| compared | reference | IOU | false safe % | false unsafe % | set % | reference set % |")
     print("|---|---|---:|---:|---:|---:|---:|")

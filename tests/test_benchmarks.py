@@ -237,6 +237,30 @@ def test_load_and_save_results(tmp_path):
     assert load_results(path) == [{"a": 1}] and path.read_text() == '[\n {\n  "a": 1\n }\n]\n'
 
 
+
+def test_provenance_marks_a_record_made_from_uncommitted_code(tmp_path, monkeypatch):
+    import subprocess
+
+    import benchmarks.harness.commands as commands
+
+    git = lambda *a: subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *a], cwd=tmp_path,
+                                    check=True, capture_output=True, text=True).stdout.strip()
+    (tmp_path / "src").mkdir()
+    (tmp_path / "benchmarks" / "results").mkdir(parents=True)
+    (tmp_path / "src" / "a.py").write_text("x = 1\n")
+    (tmp_path / "benchmarks" / "results" / "r.json").write_text("[]\n")
+    git("init", "-q")
+    git("add", ".")
+    git("commit", "-q", "-m", "one")
+    monkeypatch.setattr(commands, "REPO", tmp_path)
+    head = git("rev-parse", "--short=12", "HEAD")
+    assert commands.provenance()["commit"] == head
+    (tmp_path / "benchmarks" / "results" / "r.json").write_text("[1]\n")  # a results file the script writes
+    assert commands.provenance()["commit"] == head
+    (tmp_path / "src" / "a.py").write_text("x = 2\n")
+    p = commands.provenance()
+    assert p["commit"] == head + "-dirty" and "cores" in p["machine"] and p["jax"]
+
 # -- the scripts ------------------------------------------------------------------------------------------------
 
 def test_only_the_bootstrap_touches_sys_path():

@@ -1,8 +1,10 @@
 """Running madr commands from a benchmark script: the installed ``madr`` beside this interpreter, echoed, and
-a failure that stops the script with the command's last error lines."""
+a failure that stops the script with the command's last error lines; where a record was made."""
 from __future__ import annotations
 
 import argparse
+import os
+import platform
 import subprocess
 import sys
 from pathlib import Path
@@ -10,6 +12,30 @@ from typing import Callable
 
 REPO = Path(__file__).resolve().parents[2]
 MADR = str(Path(sys.executable).parent / "madr")
+
+
+def machine() -> str:
+    """This machine in words: architecture, CPU model, cores (XLA:CPU compiles for the host CPU, so a float32
+    result is reproduced to the bit only on the same kind of CPU)."""
+    model = platform.processor() or "cpu"
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), model)
+    except OSError:
+        pass
+    return f"{platform.machine()}, {model}, {os.cpu_count()} cores"
+
+
+def provenance() -> dict:
+    """What made a record: ``machine()``, the JAX version and the commit, ``-dirty`` where the working tree had
+    uncommitted changes (such a record cannot be regenerated from any commit)."""
+    from importlib.metadata import version
+
+    git = lambda *a: subprocess.run(["git", *a], cwd=REPO, capture_output=True, text=True).stdout.strip()
+    commit = git("rev-parse", "--short=12", "HEAD") or "unknown"
+    code = ("src", "pyproject.toml", "benchmarks/*.py", "benchmarks/variants")  # not the results files it writes
+    dirty = bool(git("status", "--porcelain", "--untracked-files=no", "--", *code))
+    return {"machine": machine(), "jax": version("jax"), "commit": commit + ("-dirty" if dirty else "")}
 
 
 def sh(args: list[str], ok: tuple[int, ...] = (0,)) -> subprocess.CompletedProcess:
