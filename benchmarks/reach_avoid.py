@@ -106,14 +106,18 @@ def run(args) -> None:
                            str(run_dir / "verify")]
                     res = subprocess.run(ver, cwd=REPO, capture_output=True, text=True)
                     print("$", " ".join(ver), flush=True)
-                    if res.returncode not in (0, 1):  # 1: not certified, still a result
-                        sys.exit(f"failed ({res.returncode}): {' '.join(ver)}\n{res.stderr[-2000:]}")
-                    v = json.loads(res.stdout)
                     commands.append(ver)
-                    rec.update(certified=v["certified"], epsilon=v["epsilon"], beta=v["beta"], delta=v["delta"],
-                               k=v["k"], n=v["n"], epsilon_hat=v["epsilon_hat"], certified_share=v["certified_volume"],
-                               uncorrected_share=v["uncorrected_volume"], adversary=v["adversary"],
-                               controller=v["policy"], certificate_event=v["event"])
+                    if res.returncode == 2 and "level set is too small" in res.stderr:  # the certified set is
+                        rec.update(certified=False, epsilon=1e-3, beta=1e-10, certified_share=None,  # empty
+                                   certificate_refused=res.stderr.strip(), adversary="value", controller="gradient")
+                    elif res.returncode not in (0, 1):  # 1: not certified, still a result
+                        sys.exit(f"failed ({res.returncode}): {' '.join(ver)}\n{res.stderr[-2000:]}")
+                    else:
+                        v = json.loads(res.stdout)
+                        rec.update(certified=v["certified"], epsilon=v["epsilon"], beta=v["beta"], delta=v["delta"],
+                                   k=v["k"], n=v["n"], epsilon_hat=v["epsilon_hat"],
+                                   certified_share=v["certified_volume"], uncorrected_share=v["uncorrected_volume"],
+                                   adversary=v["adversary"], controller=v["policy"], certificate_event=v["event"])
                 summary = json.loads((run_dir / "summary.json").read_text())
                 rec.update(wall_s=summary.get("wall_s"), commands=[" ".join(x) for x in commands],
                            **provenance())
@@ -206,6 +210,12 @@ def table(_args=None) -> None:
         print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
         for r in sorted(nogrid, key=lambda r: (r["system"], r["method"], r["seed"])):
             mpc = r.get("closed_loop_success_mpc")
+            if r["certified_share"] is None:  # refused: the calibrated level set is too small to sample
+                cert = f"empty ({r['epsilon']:g}, {r['beta']:g}): {r['certificate_refused'].split('; ')[0][13:]}"
+                print(f"| {r['system']} | {r['method']} | {r['seed']} | {100 * r['value_set_share']:.2f}% | {cert} | "
+                      f"- | - | {100 * r['closed_loop_success']:.2f}% | "
+                      + ("-" if mpc is None else f"{100 * mpc:.2f}% (n {r['closed_loop_mpc_n']})") + " |")
+                continue
             print(f"| {r['system']} | {r['method']} | {r['seed']} | {100 * r['uncorrected_share']:.2f}% | "
                   f"{100 * r['certified_share']:.2f}% ({r['epsilon']:g}, {r['beta']:g}) | {r['delta']:.4g} | "
                   f"{r['k']} / {r['n']} | {100 * r['closed_loop_success']:.2f}% | "
