@@ -19,6 +19,6 @@ from .records import load_results, save_results, store
 from .stats import difference, fmt, mean_std, percent, se_mean
 from .variants import METHODS, VARIANTS_DIR, Comparison, Variant, VariantFile, load_variants, scale_overrides
 
-__all__ = ["MADR", "REPO", "machine", "provenance", "sh", "subcommands", "load_results", "save_results", "store", "difference", "fmt", "mean_std",
-           "percent", "se_mean", "METHODS", "VARIANTS_DIR", "Comparison", "Variant", "VariantFile", "load_variants",
-           "scale_overrides"]
+__all__ = ["MADR", "REPO", "machine", "provenance", "sh", "subcommands", "load_results", "save_results", "store",
+           "difference", "fmt", "mean_std", "percent", "se_mean", "METHODS", "VARIANTS_DIR", "Comparison", "Variant",
+           "VariantFile", "load_variants", "scale_overrides"]

@@ -31,7 +31,12 @@ def provenance() -> dict:
     uncommitted changes (such a record cannot be regenerated from any commit)."""
     from importlib.metadata import version
 
-    git = lambda *a: subprocess.run(["git", *a], cwd=REPO, capture_output=True, text=True).stdout.strip()
+    def git(*a) -> str:
+        try:
+            return subprocess.run(["git", *a], cwd=REPO, capture_output=True, text=True).stdout.strip()
+        except OSError:  # no git: the commit is unknown
+            return ""
+
     commit = git("rev-parse", "--short=12", "HEAD") or "unknown"
     code = ("src", "pyproject.toml", "benchmarks/*.py", "benchmarks/variants")  # not the results files it writes
     dirty = bool(git("status", "--porcelain", "--untracked-files=no", "--", *code))
