@@ -142,17 +142,17 @@ def converge(args) -> None:
     grids = {p: GridSolution.load(grid_path(args.system, p)) for p in points}
     for g in grids.values():
         check_grid_matches(system, g, "reach_avoid")  # one game, or refused
-    xs = np.asarray(system.sample_states(jax.random.PRNGKey(args.seed), args.samples))
+    xs = np.asarray(system.sample_states(jax.random.PRNGKey(0), args.samples))  # evaluate brt's samples (seed 0)
     values = {p: lifted_value(g, xs, -1, system) for p, g in grids.items()}
     finest = points[-1]
-    rows = []
-    for p in points[:-1]:
-        m = set_metrics(values[p], values[finest])
-        rows.append({"system": args.system, "objective": "reach_avoid", "compared": f"grid{p}",
-                     "reference": f"grid{finest}", "iou": m["iou"], "false_safe": m["false_safe"],
-                     "false_unsafe": m["false_unsafe"], "set_share": 1.0 - m["learned_unsafe_volume"],
-                     "reference_set_share": 1.0 - m["grid_unsafe_volume"], "samples": args.samples,
-                     "seed": args.seed})
+
+    def row(compared: str, reference: int, m: dict, **extra) -> dict:
+        return {"system": args.system, "objective": "reach_avoid", "compared": compared, **extra,
+                "reference": f"grid{reference}", "iou": m["iou"], "false_safe": m["false_safe"],
+                "false_unsafe": m["false_unsafe"], "set_share": 1.0 - m["learned_unsafe_volume"],
+                "reference_set_share": 1.0 - m["grid_unsafe_volume"], "samples": args.samples, "seed": 0}
+
+    rows = [row(f"grid{p}", finest, set_metrics(values[p], values[finest])) for p in points[:-1]]
     for rec in json.loads(RESULTS.read_text()):
         run_dir = ROOT / f"{args.system}-{rec['method']}-{rec['budget']}-s{rec['seed']}"
         if rec["system"] != args.system or rec.get("iou") is None or not run_dir.exists():
@@ -160,13 +160,8 @@ def converge(args) -> None:
         for p in (points[0], finest):
             cmd = [MADR, "evaluate", "brt", str(run_dir), "--grid", str(grid_path(args.system, p)), "--samples",
                    str(args.samples), "--json"]
-            b = json.loads(sh(cmd).stdout)
-            rows.append({"system": args.system, "objective": "reach_avoid", "compared": run_dir.name,
-                         "method": rec["method"], "budget": rec["budget"], "run_seed": rec["seed"],
-                         "reference": f"grid{p}", "iou": b["iou"], "false_safe": b["false_safe"],
-                         "false_unsafe": b["false_unsafe"], "set_share": 1.0 - b["learned_unsafe_volume"],
-                         "reference_set_share": 1.0 - b["grid_unsafe_volume"], "samples": args.samples, "seed": 0,
-                         "command": " ".join(cmd)})
+            rows.append(row(run_dir.name, p, json.loads(sh(cmd).stdout), method=rec["method"], budget=rec["budget"],
+                            run_seed=rec["seed"], command=" ".join(cmd)))
     made = provenance()
     for r in rows:
         r.update(made)
@@ -210,15 +205,15 @@ def table(_args=None) -> None:
         print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
         for r in sorted(nogrid, key=lambda r: (r["system"], r["method"], r["seed"])):
             mpc = r.get("closed_loop_success_mpc")
+            levels = f"({r['epsilon']:g}, {r['beta']:g})"
             if r["certified_share"] is None:  # refused: the calibrated level set is too small to sample
-                cert = f"empty ({r['epsilon']:g}, {r['beta']:g}): {r['certificate_refused'].split('; ')[0][13:]}"
-                print(f"| {r['system']} | {r['method']} | {r['seed']} | {100 * r['value_set_share']:.2f}% | {cert} | "
-                      f"- | - | {100 * r['closed_loop_success']:.2f}% | "
-                      + ("-" if mpc is None else f"{100 * mpc:.2f}% (n {r['closed_loop_mpc_n']})") + " |")
-                continue
-            print(f"| {r['system']} | {r['method']} | {r['seed']} | {100 * r['uncorrected_share']:.2f}% | "
-                  f"{100 * r['certified_share']:.2f}% ({r['epsilon']:g}, {r['beta']:g}) | {r['delta']:.4g} | "
-                  f"{r['k']} / {r['n']} | {100 * r['closed_loop_success']:.2f}% | "
+                why = r["certificate_refused"].removeprefix("madr: error: ").split("; ")[0]
+                cells = [f"{100 * r['value_set_share']:.2f}%", f"empty {levels}: {why}", "-", "-"]
+            else:
+                cells = [f"{100 * r['uncorrected_share']:.2f}%", f"{100 * r['certified_share']:.2f}% {levels}",
+                         f"{r['delta']:.4g}", f"{r['k']} / {r['n']}"]
+            print(f"| {r['system']} | {r['method']} | {r['seed']} | " + " | ".join(cells) + " | "
+                  f"{100 * r['closed_loop_success']:.2f}% | "
                   + ("-" if mpc is None else f"{100 * mpc:.2f}% (n {r['closed_loop_mpc_n']})") + " |")
 
 
@@ -230,8 +225,7 @@ def _grid_arguments(p) -> None:
 def _converge_arguments(p) -> None:
     p.add_argument("--system", required=True)
     p.add_argument("--points", type=int, nargs="+", default=[101, 151], help="grid sizes; the largest is the reference")
-    p.add_argument("--samples", type=int, default=200_000, help="uniform box samples (those of evaluate brt)")
-    p.add_argument("--seed", type=int, default=0, help="the grids' samples' seed (the runs' are evaluate brt's: 0)")
+    p.add_argument("--samples", type=int, default=200_000, help="uniform box samples (those of evaluate brt, seed 0)")
 
 
 def _run_arguments(p) -> None:
