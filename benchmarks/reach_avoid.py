@@ -44,6 +44,7 @@ RESULTS = REPO / "benchmarks" / "results" / "reach_avoid.json"
 CONVERGENCE = REPO / "benchmarks" / "results" / "reach_avoid_grid_convergence.json"
 ROOT = REPO / "runs" / "reach_avoid"
 IDENTITY = ("system", "method", "objective", "budget", "seed", "grid_points")
+EPSILON, BETA = "1e-3", "1e-10"  # the certificate's levels (--verify), as madr verify is given them
 
 
 def grid_path(system: str, points: int) -> Path:
@@ -101,14 +102,14 @@ def run(args) -> None:
                     rec.update(closed_loop_success_mpc=cm["success_rate"], closed_loop_mpc_n=cm["n"],
                                closed_loop_mpc_dt=cm["dt"])
                 if args.verify:  # the certificate at epsilon 1e-3, beta 1e-10 against the value adversary
-                    ver = [MADR, "verify", str(run_dir), "--epsilon", "1e-3", "--beta", "1e-10", "--n",
+                    ver = [MADR, "verify", str(run_dir), "--epsilon", EPSILON, "--beta", BETA, "--n",
                            str(args.verify_n), "--seed", str(seed + 1000), "--no-progress", "--json", "--out",
                            str(run_dir / "verify")]
                     res = subprocess.run(ver, cwd=REPO, capture_output=True, text=True)
                     print("$", " ".join(ver), flush=True)
                     commands.append(ver)
-                    if res.returncode == 2 and "level set is too small" in res.stderr:  # the certified set is
-                        rec.update(certified=False, epsilon=1e-3, beta=1e-10, certified_share=None,  # empty
+                    if res.returncode == 2 and "level set is too small" in res.stderr:  # the certified set is empty
+                        rec.update(certified=False, epsilon=float(EPSILON), beta=float(BETA), certified_share=None,
                                    certificate_refused=res.stderr.strip(), adversary="value", controller="gradient")
                     elif res.returncode not in (0, 1):  # 1: not certified, still a result
                         sys.exit(f"failed ({res.returncode}): {' '.join(ver)}\n{res.stderr[-2000:]}")
