@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -28,8 +29,16 @@ from madr.training.config import apply_overrides, load_preset, steps_overrides
 from madr.training.trainer import build_model, make_loss, make_optimizer, sample_batch
 
 
-def train_one(cfg, grid: GridSolution, mode: str, label_batch: int = 2048):
-    system, model = build_model(cfg)
+def train_one(cfg, grid: GridSolution, mode: str, label_batch: int = 2048, system=None, progress=None):
+    """Train ``cfg``'s network for ``cfg.train.steps`` steps in ``mode`` (``pde``, ``pde+oracle``, ``oracle``).
+
+    The PDE part is the trainer's vanilla step (``sample_batch`` with the run's collocation, the same
+    initialisation and optimiser). The oracle part is mean |V - V_grid| on ``label_batch`` uniform states
+    at one stored grid time per step, drawn uniformly among those <= the curriculum's tau_max; the grid's
+    values enter the compiled step as an argument (not a constant). ``system``: the game to train (default
+    ``cfg.system``); states are lifted through its ``reduction()`` when it has one. ``progress(k)`` is
+    called every 1,000 steps. Returns ``(system, model, params, wall_s, final_loss)``."""
+    system, model = build_model(cfg, system)
     tc = cfg.train
     optimizer = make_optimizer(tc)
     params = model.init(jax.random.PRNGKey(tc.seed))
@@ -38,27 +47,28 @@ def train_one(cfg, grid: GridSolution, mode: str, label_batch: int = 2048):
     values = jnp.asarray(grid.values)
     taus = jnp.asarray(grid.taus, jnp.float32)
     red = system.reduction()
+    lift = (lambda x: x) if red is None else red.lift
 
-    def oracle(params, k, tau_max):
+    def oracle(params, k, tau_max, values):
         key = jax.random.fold_in(jax.random.PRNGKey(tc.seed + 1), k)
         kx, kt = jax.random.split(key)
         xs = system.sample_states(kx, label_batch)
         n_ok = jnp.sum(taus <= tau_max + 1e-6)
         i = jax.random.randint(kt, (), 0, n_ok)
-        target = grid.interpolate_values(values[i], jax.vmap(red.lift)(xs))
+        target = grid.interpolate_values(values[i], jax.vmap(lift)(xs))
         v = model.batch_value(params, xs, jnp.full(label_batch, taus[i]))
         return jnp.mean(jnp.abs(v - target))
 
     @jax.jit
-    def step(params, opt_state, k):
-        xs, ts, tau_max = sample_batch(system, tc, k)
+    def step(params, opt_state, k, values):
+        xs, ts, tau_max = sample_batch(system, tc, k, None, partial(model.batch_value, params))
 
         def loss(p):
             total = 0.0
             if mode != "oracle":
                 total = total + pde(p, xs, ts)
             if mode != "pde":
-                total = total + oracle(p, k, tau_max)
+                total = total + oracle(p, k, tau_max, values)
             return total
 
         l, g = jax.value_and_grad(loss)(params)
@@ -67,7 +77,9 @@ def train_one(cfg, grid: GridSolution, mode: str, label_batch: int = 2048):
 
     t0 = time.perf_counter()
     for k in range(tc.steps):
-        params, opt_state, l = step(params, opt_state, jnp.asarray(k, jnp.int32))
+        params, opt_state, l = step(params, opt_state, jnp.asarray(k, jnp.int32), values)
+        if progress is not None and (k + 1) % 1000 == 0:
+            progress(k + 1)
     jax.block_until_ready(params)
     return system, model, params, time.perf_counter() - t0, float(l)
 

@@ -1,0 +1,63 @@
+"""benchmarks/oracle_labels.py's training: its ``pde`` mode is the trainer's vanilla step to the bit, and grid
+labels pull the value onto the grid's (the ceiling benchmarks/reach_avoid_oracle.py measures)."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:  # `import benchmarks` from the repository root, however pytest was started
+    sys.path.insert(0, str(ROOT))
+
+from benchmarks.oracle_labels import train_one  # noqa: E402
+from madr.grid import lifted_value, solve_grid  # noqa: E402
+from madr.systems import ReachIntegrator1D  # noqa: E402
+from madr.training.config import config_from_dict  # noqa: E402
+from madr.training.trainer import build_model, make_optimizer, make_train_step  # noqa: E402
+
+SYS = ReachIntegrator1D()
+
+
+def _cfg(steps: int, collocation: str = "boundary"):
+    return config_from_dict({"system": "reach_integrator1d", "objective": "reach_avoid", "method": "vanilla",
+                             "model": {"width": 32, "depth": 2, "omega0": 10.0},
+                             "train": {"steps": steps, "batch_size": 256, "lr": 1e-3, "curriculum_steps": steps // 2,
+                                       "collocation": collocation, "seed": 3}})
+
+
+def _grid():
+    return solve_grid(SYS, 101, np.linspace(0.0, 1.0, 5), objective="reach_avoid", progress=False)
+
+
+def test_pde_mode_is_the_trainers_vanilla_step():
+    cfg = _cfg(20)
+    _, _, ours, _, loss = train_one(cfg, _grid(), "pde", system=SYS)
+    _, model = build_model(cfg, SYS)
+    optimizer = make_optimizer(cfg.train)
+    params = model.init(jax.random.PRNGKey(cfg.train.seed))
+    opt_state = optimizer.init(params)
+    step = make_train_step(cfg, model, optimizer)
+    for k in range(cfg.train.steps):
+        params, opt_state, m = step(params, opt_state, jnp.asarray(k, jnp.int32))
+    for a, b in zip(jax.tree_util.tree_leaves(ours), jax.tree_util.tree_leaves(params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert loss == float(m["loss"])
+
+
+def test_grid_labels_pull_the_value_onto_the_grid():
+    grid = _grid()
+    cfg = _cfg(1000, "uniform")
+    xs = jnp.asarray(SYS.sample_states(jax.random.PRNGKey(9), 2000))
+    errors = {}
+    for mode in ("pde", "oracle"):
+        _, model, params, _, _ = train_one(cfg, grid, mode, label_batch=256, system=SYS)
+        v = model.batch_value(params, xs, jnp.full(xs.shape[0], 1.0, jnp.float32))
+        errors[mode] = float(jnp.mean(jnp.abs(v - lifted_value(grid, xs, -1, SYS))))
+    assert np.isfinite(list(errors.values())).all()
+    # Measured at this seed: pde 0.066, oracle 0.007 (the PDE alone leaves V above the target's largest margin
+    # inside the reach-avoid set: a residual-free ramp that is not the viscosity solution; its sign is right).
+    assert errors["oracle"] < 0.3 * errors["pde"], errors
