@@ -3,6 +3,8 @@
     .venv/bin/python benchmarks/reach_avoid_oracle.py run --system double_integrator_goal4d --grid-points 41 \\
         --budget hold --seeds 0 1 2 --modes pde+oracle oracle
     .venv/bin/python benchmarks/reach_avoid_oracle.py table
+    .venv/bin/python benchmarks/reach_avoid_oracle.py labels runs/reach_avoid/double_integrator_goal4d-madr-hold-s0 \
+        --grid-points 41 --mpc 10x0.05:50:5 10x0.05:100:10 30x0.1:50:5 30x0.1:100:10
 
 Issue 29 asks for a reach-avoid set IOU >= 0.98 against the grid. MADR's labels come from short MPC rollouts
 that bootstrap on the network's own value, so they can only be as good as a perfect label. This trains the
@@ -18,6 +20,14 @@ Scored as ``madr evaluate brt`` scores the stored runs: IOU of ``{V(x, T) > 0}``
 ``benchmarks/results/reach_avoid_oracle.json`` keyed by ``system, objective, mode, budget, seed,
 grid_points``; the labels are the grid's own values, so the IOU at label times is not an independent test
 of generalisation: only of fit.
+
+``labels`` asks how far from the grid the labels are that MADR's MPC makes: from a trained run's network (its
+``u*`` / ``d*`` as the opponent, at the final tau = T), one dataset of ``--starts`` uniform starts per
+perspective for each MPC setting ``HxDT:N:K`` (horizon steps x step, samples, iterations; the run's other MPC
+fields), trajectory labels included, each compared with the grid value linearly interpolated between the
+grid's stored times. Printed and stored (``benchmarks/results/reach_avoid_labels.json``): mean label - V_grid
+(negative: pessimistic for player I) and mean |label - V_grid| near the set's edge (|V_grid| < 0.2), and the
+network's own V - V_grid at the same label states.
 """
 from __future__ import annotations
 
@@ -35,6 +45,7 @@ from benchmarks.harness import REPO, fmt, mean_std, provenance, store, subcomman
 from benchmarks.harness.records import load_results  # noqa: E402
 
 RESULTS = REPO / "benchmarks" / "results" / "reach_avoid_oracle.json"
+LABELS = REPO / "benchmarks" / "results" / "reach_avoid_labels.json"
 STORED = REPO / "benchmarks" / "results" / "reach_avoid.json"
 IDENTITY = ("system", "objective", "mode", "budget", "seed", "grid_points")
 MODES = ("pde", "pde+oracle", "oracle")
@@ -112,6 +123,79 @@ def table(_args=None) -> None:
                   f"{100 * share.mean():.2f} |")
 
 
+def grid_in_time(grid, system, xs, taus):
+    """The grid's value at states ``xs`` (B, n) and times-to-go ``taus`` (B,): linear between stored times."""
+    from madr.grid import lifted_value
+
+    stored = np.asarray(grid.taus, float)
+    i = np.clip(np.searchsorted(stored, taus, side="right") - 1, 0, len(stored) - 2)
+    w = np.clip((taus - stored[i]) / (stored[i + 1] - stored[i]), 0.0, 1.0)
+    out = np.empty(len(xs))
+    for k in np.unique(i):
+        sel = i == k
+        a, b = (np.asarray(lifted_value(grid, xs[sel], j, system)) for j in (k, k + 1))
+        out[sel] = (1 - w[sel]) * a + w[sel] * b
+    return out
+
+
+def labels(args) -> None:
+    import jax
+
+    from madr import load_value
+    from madr.evaluate.brt import check_grid_matches
+    from madr.grid import GridSolution
+    from madr.mpc import MPC, generate_dataset
+
+    tv = load_value(args.run)
+    system, m = tv.system, tv.config.mpc
+    grid = GridSolution.load(REPO / "runs" / "reach_avoid" / f"{system.name}_grid{args.grid_points}.npz")
+    check_grid_matches(system, grid, tv.config.objective)
+    T = float(system.horizon)
+    print(f"# {args.run}: MPC labels at tau_c = T = {T:g} s, {args.starts} uniform starts per perspective, against "
+          f"the {args.grid_points}-point grid; near: |V_grid| < {args.near}")
+    print("| MPC (H x dt, N, K) | perspective | near labels | label - V_grid | abs | network - V_grid | abs | s |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|")
+    for setting in args.mpc:
+        try:
+            hd, n_s, n_k = setting.split(":")
+            h, dt = hd.split("x")
+            H, DT, N, K = int(h), float(dt), int(n_s), int(n_k)
+        except ValueError:
+            sys.exit(f"--mpc: each must be HxDT:N:K, e.g. 10x0.05:50:5; got {setting!r}")
+        for perspective in ("control", "disturbance"):
+            mpc = MPC(system, tv.model.value, perspective=perspective, objective=tv.config.objective, samples=N,
+                      iterations=K, horizon_steps=H, dt=DT, integrator=m.integrator, mode=m.mode,
+                      temperature=m.temperature, std_decay=m.std_decay, opponent_time=m.opponent_time,
+                      trajectory_labels=m.trajectory_labels)
+            t0 = time.perf_counter()
+            d = generate_dataset(mpc, tv.params, jax.random.PRNGKey(args.seed), args.starts, T, T, m.chunk)
+            wall = time.perf_counter() - t0
+            vg = grid_in_time(grid, system, d["xs"], d["taus"])
+            vn = np.asarray(tv.value(d["xs"], d["taus"]))
+            near = np.abs(vg) < args.near
+            err, net = d["values"][near] - vg[near], vn[near] - vg[near]
+            rec = {"system": system.name, "run": str(args.run), "grid_points": args.grid_points, "horizon_steps": H,
+                   "dt": DT, "samples": N, "iterations": K, "perspective": perspective, "starts": args.starts,
+                   "seed": args.seed, "near": args.near, "near_labels": int(near.sum()),
+                   "label_bias": float(err.mean()), "label_abs": float(np.abs(err).mean()),
+                   "network_bias": float(net.mean()), "network_abs": float(np.abs(net).mean()),
+                   "wall_s": round(wall, 1), **provenance()}
+            store(LABELS, rec, ("system", "run", "grid_points", "horizon_steps", "dt", "samples", "iterations",
+                                "perspective", "starts", "seed", "near"))
+            print(f"| {H} x {DT:g} s, {N}, {K} | {perspective} | {rec['near_labels']} | {rec['label_bias']:+.4f} | "
+                  f"{rec['label_abs']:.4f} | {rec['network_bias']:+.4f} | {rec['network_abs']:.4f} | {wall:.0f} |",
+                  flush=True)
+
+
+def _labels_arguments(p) -> None:
+    p.add_argument("run", help="a trained run directory")
+    p.add_argument("--grid-points", type=int, required=True, help="the grid runs/reach_avoid/<system>_grid<N>.npz")
+    p.add_argument("--mpc", nargs="+", default=["10x0.05:50:5"], help="HxDT:N:K settings")
+    p.add_argument("--starts", type=int, default=300)
+    p.add_argument("--seed", type=int, default=5)
+    p.add_argument("--near", type=float, default=0.2)
+
+
 def _run_arguments(p) -> None:
     p.add_argument("--system", required=True)
     p.add_argument("--grid-points", type=int, required=True, help="the grid runs/reach_avoid/<system>_grid<N>.npz")
@@ -125,7 +209,7 @@ def _run_arguments(p) -> None:
 
 
 def main() -> None:
-    subcommands(__doc__, {"run": (run, _run_arguments), "table": (table, None)})
+    subcommands(__doc__, {"run": (run, _run_arguments), "table": (table, None), "labels": (labels, _labels_arguments)})
 
 
 if __name__ == "__main__":
