@@ -5,6 +5,8 @@
     .venv/bin/python benchmarks/reach_avoid_oracle.py table
     .venv/bin/python benchmarks/reach_avoid_oracle.py labels runs/reach_avoid/double_integrator_goal4d-madr-hold-s0 \
         --grid-points 41 --mpc 10x0.05:50:5 10x0.05:100:10 30x0.1:50:5 30x0.1:100:10
+    .venv/bin/python benchmarks/reach_avoid_oracle.py errors runs/reach_avoid/double_integrator_goal4d-madr-hold-s0 \
+        --grid-points 41
 
 Issue 29 asks for a reach-avoid set IOU >= 0.98 against the grid. MADR's labels come from short MPC rollouts
 that bootstrap on the network's own value, so they can only be as good as a perfect label. This trains the
@@ -28,6 +30,12 @@ fields), trajectory labels included, each compared with the grid value linearly 
 grid's stored times. Printed and stored (``benchmarks/results/reach_avoid_labels.json``): mean label - V_grid
 (negative: pessimistic for player I) and mean |label - V_grid| near the set's edge (|V_grid| < 0.2), and the
 network's own V - V_grid at the same label states.
+
+``errors`` says where a trained run's set is wrong (printed only): on ``--samples`` uniform box samples (seed 0)
+at tau = T, for each class of state (false unsafe: the grid's set, not the value's; true safe; true unsafe; false
+safe) its share of the box, the mean value error, dV/dtau, |HJI residual|, target margin h = -g and failure
+margin l; and, at three times-to-go, how often the value breaks the bounds every reach-avoid value obeys,
+``min(h, l) = V(x, 0) <= V(x, tau) <= l``.
 """
 from __future__ import annotations
 
@@ -187,6 +195,50 @@ def labels(args) -> None:
                   flush=True)
 
 
+def errors(args) -> None:
+    import jax
+    import jax.numpy as jnp
+
+    from madr import load_value
+    from madr.evaluate.brt import check_grid_matches
+    from madr.grid import GridSolution, lifted_value
+    from madr.objectives import get_objective
+    from madr.pde import hji_residual
+
+    tv = load_value(args.run)
+    system, objective = tv.system, tv.config.objective
+    grid = GridSolution.load(REPO / "runs" / "reach_avoid" / f"{system.name}_grid{args.grid_points}.npz")
+    check_grid_matches(system, grid, objective)
+    xs = jnp.asarray(system.sample_states(jax.random.PRNGKey(0), args.samples))
+    l, h = (np.asarray(a) for a in jax.vmap(lambda x: get_objective(objective).margins(system, x))(xs))
+    T = float(grid.taus[-1])
+    v, dvdtau, dvdx = tv.value_and_grads(xs, jnp.full(xs.shape[0], T, jnp.float32))
+    res = np.abs(np.asarray(hji_residual(system, objective, xs, v, dvdtau, dvdx)))
+    v, dvdtau, vg = np.asarray(v), np.asarray(dvdtau), np.asarray(lifted_value(grid, xs, -1, system))
+    print(f"# {args.run} at tau = T = {T:g} s against the {args.grid_points}-point grid, {args.samples} box samples")
+    print("| states | share of box | V - V_grid | dV/dtau | abs residual | h | l |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    G, L = vg > 0, v > 0
+    for name, sel in (("false unsafe (grid set, not V's)", G & ~L), ("true safe", G & L), ("true unsafe", ~G & ~L),
+                      ("false safe (V's set, not the grid's)", L & ~G)):
+        if sel.any():
+            print(f"| {name} | {100 * sel.mean():.2f}% | {np.mean(v[sel] - vg[sel]):+.4f} | {dvdtau[sel].mean():.3f} | "
+                  f"{res[sel].mean():.4f} | {h[sel].mean():+.3f} | {l[sel].mean():+.3f} |")
+    print("\n| tau s | V < min(h, l) | V > l | max V (grid's max) |")
+    print("|---:|---:|---:|---:|")
+    for i in sorted({len(grid.taus) // 5, len(grid.taus) // 2, len(grid.taus) - 1}):
+        tau = float(grid.taus[i])
+        vt = np.asarray(tv.value(xs, jnp.full(xs.shape[0], tau, jnp.float32)))
+        print(f"| {tau:g} | {100 * np.mean(vt < np.minimum(h, l) - 1e-3):.2f}% | {100 * np.mean(vt > l + 1e-3):.2f}% | "
+              f"{vt.max():.3f} ({float(np.max(lifted_value(grid, xs, i, system))):.3f}) |")
+
+
+def _errors_arguments(p) -> None:
+    p.add_argument("run", help="a trained run directory")
+    p.add_argument("--grid-points", type=int, required=True, help="the grid runs/reach_avoid/<system>_grid<N>.npz")
+    p.add_argument("--samples", type=int, default=100_000)
+
+
 def _labels_arguments(p) -> None:
     p.add_argument("run", help="a trained run directory")
     p.add_argument("--grid-points", type=int, required=True, help="the grid runs/reach_avoid/<system>_grid<N>.npz")
@@ -209,7 +261,8 @@ def _run_arguments(p) -> None:
 
 
 def main() -> None:
-    subcommands(__doc__, {"run": (run, _run_arguments), "table": (table, None), "labels": (labels, _labels_arguments)})
+    subcommands(__doc__, {"run": (run, _run_arguments), "table": (table, None), "labels": (labels, _labels_arguments),
+                           "errors": (errors, _errors_arguments)})
 
 
 if __name__ == "__main__":
