@@ -3,13 +3,14 @@
     .venv/bin/python benchmarks/reach_avoid_oracle.py run --system double_integrator_goal4d --grid-points 41 \\
         --budget hold --seeds 0 1 2 --modes pde+oracle oracle
     .venv/bin/python benchmarks/reach_avoid_oracle.py table
-    .venv/bin/python benchmarks/reach_avoid_oracle.py labels runs/reach_avoid/double_integrator_goal4d-madr-hold-s0 \
+    .venv/bin/python benchmarks/reach_avoid_oracle.py labels runs/reach_avoid/double_integrator_goal4d-madr-hold-s0 \\
         --grid-points 41 --mpc 10x0.05:50:5 10x0.05:100:10 30x0.1:50:5 30x0.1:100:10
-    .venv/bin/python benchmarks/reach_avoid_oracle.py errors runs/reach_avoid/double_integrator_goal4d-madr-hold-s0 \
+    .venv/bin/python benchmarks/reach_avoid_oracle.py errors runs/reach_avoid/double_integrator_goal4d-madr-hold-s0 \\
         --grid-points 41
 
 Issue 29 asks for a reach-avoid set IOU >= 0.98 against the grid. MADR's labels come from short MPC rollouts
-that bootstrap on the network's own value, so they can only be as good as a perfect label. This trains the
+that bootstrap on the network's own value; no label can be better than the exact one, so this measures what
+exact labels would give: it trains the
 preset's network (method ``vanilla``'s config: same architecture, steps, curriculum, collocation) with the
 PDE loss plus mean |V - V_grid| on 2,048 uniform states per step at one stored grid time (``pde+oracle``:
 the MPC loss's shape with perfect labels, weight 1), or with the labels alone (``oracle``: regression, no
@@ -39,10 +40,8 @@ margin l; and, at three times-to-go, how often the value breaks the bounds every
 """
 from __future__ import annotations
 
-import argparse
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -51,6 +50,7 @@ if not __package__:  # run as a file: make the `benchmarks` package importable
     _bootstrap.repo_on_path()
 from benchmarks.harness import REPO, fmt, mean_std, provenance, store, subcommands  # noqa: E402
 from benchmarks.harness.records import load_results  # noqa: E402
+from benchmarks.reach_avoid import grid_path  # noqa: E402
 
 RESULTS = REPO / "benchmarks" / "results" / "reach_avoid_oracle.json"
 LABELS = REPO / "benchmarks" / "results" / "reach_avoid_labels.json"
@@ -69,8 +69,7 @@ def run(args) -> None:
     from madr.systems.registry import make_system
     from madr.training.config import apply_overrides, load_preset, steps_overrides
 
-    grid_file = REPO / "runs" / "reach_avoid" / f"{args.system}_grid{args.grid_points}.npz"
-    grid = GridSolution.load(grid_file)
+    grid = GridSolution.load(grid_path(args.system, args.grid_points))
     budget = args.budget if not args.steps else f"{args.budget}-{args.steps}steps"
     for mode in args.modes:
         if mode not in MODES:
@@ -146,18 +145,26 @@ def grid_in_time(grid, system, xs, taus):
     return out
 
 
-def labels(args) -> None:
-    import jax
-
+def run_and_grid(args):
+    """The trained run ``args.run`` and its game's grid of ``args.grid_points`` points (refused if they describe
+    different games)."""
     from madr import load_value
     from madr.evaluate.brt import check_grid_matches
     from madr.grid import GridSolution
-    from madr.mpc import MPC, generate_dataset
 
     tv = load_value(args.run)
+    grid = GridSolution.load(grid_path(tv.system.name, args.grid_points))
+    check_grid_matches(tv.system, grid, tv.config.objective)
+    return tv, grid
+
+
+def labels(args) -> None:
+    import jax
+
+    from madr.mpc import MPC, generate_dataset
+
+    tv, grid = run_and_grid(args)
     system, m = tv.system, tv.config.mpc
-    grid = GridSolution.load(REPO / "runs" / "reach_avoid" / f"{system.name}_grid{args.grid_points}.npz")
-    check_grid_matches(system, grid, tv.config.objective)
     T = float(system.horizon)
     print(f"# {args.run}: MPC labels at tau_c = T = {T:g} s, {args.starts} uniform starts per perspective, against "
           f"the {args.grid_points}-point grid; near: |V_grid| < {args.near}")
@@ -199,16 +206,12 @@ def errors(args) -> None:
     import jax
     import jax.numpy as jnp
 
-    from madr import load_value
-    from madr.evaluate.brt import check_grid_matches
-    from madr.grid import GridSolution, lifted_value
+    from madr.grid import lifted_value
     from madr.objectives import get_objective
     from madr.pde import hji_residual
 
-    tv = load_value(args.run)
+    tv, grid = run_and_grid(args)
     system, objective = tv.system, tv.config.objective
-    grid = GridSolution.load(REPO / "runs" / "reach_avoid" / f"{system.name}_grid{args.grid_points}.npz")
-    check_grid_matches(system, grid, objective)
     xs = jnp.asarray(system.sample_states(jax.random.PRNGKey(0), args.samples))
     l, h = (np.asarray(a) for a in jax.vmap(lambda x: get_objective(objective).margins(system, x))(xs))
     T = float(grid.taus[-1])
