@@ -29,7 +29,8 @@ from madr.training.config import apply_overrides, load_preset, steps_overrides
 from madr.training.trainer import build_model, make_loss, make_optimizer, sample_batch
 
 
-def train_one(cfg, grid: GridSolution, mode: str, label_batch: int = 2048, system=None, progress=None):
+def train_one(cfg, grid: GridSolution, mode: str, label_batch: int = 2048, system=None, progress=None,
+              label_pool: int | None = None):
     """Train ``cfg``'s network for ``cfg.train.steps`` steps in ``mode`` (``pde``, ``pde+oracle``, ``oracle``).
 
     The PDE part is the trainer's vanilla step (``sample_batch`` with the run's collocation, the same
@@ -37,7 +38,10 @@ def train_one(cfg, grid: GridSolution, mode: str, label_batch: int = 2048, syste
     at one stored grid time per step, drawn uniformly among those <= the curriculum's tau_max; the grid's
     values enter the compiled step as an argument (not a constant). ``system``: the game to train (default
     ``cfg.system``); states are lifted through its ``reduction()`` when it has one. ``progress(k)`` is
-    called every 1,000 steps. Returns ``(system, model, params, wall_s, final_loss)``."""
+    called every 1,000 steps. ``label_pool``: instead of fresh states, labels from a fixed pool of that many
+    (state, stored time) pairs drawn once (uniform states, uniform stored times; the pairs with a time above
+    tau_max are masked), the sparse coverage of a fixed label dataset. Returns ``(system, model, params,
+    wall_s, final_loss)``."""
     system, model = build_model(cfg, system)
     tc = cfg.train
     optimizer = make_optimizer(tc)
@@ -49,9 +53,23 @@ def train_one(cfg, grid: GridSolution, mode: str, label_batch: int = 2048, syste
     red = system.reduction()
     lift = (lambda x: x) if red is None else red.lift
 
+    if label_pool:
+        kx, ki = jax.random.split(jax.random.PRNGKey(tc.seed + 2))
+        pool_x = system.sample_states(kx, label_pool)
+        pool_i = jax.random.randint(ki, (label_pool,), 0, len(grid.taus))
+        pool_v = jnp.zeros(label_pool)
+        for j in range(len(grid.taus)):
+            pool_v = jnp.where(pool_i == j, grid.interpolate_values(values[j], jax.vmap(lift)(pool_x)), pool_v)
+        values = (pool_x, taus[pool_i], pool_v)  # what the step takes instead of the grid
+
     def oracle(params, k, tau_max, values):
         key = jax.random.fold_in(jax.random.PRNGKey(tc.seed + 1), k)
         kx, kt = jax.random.split(key)
+        if label_pool:
+            xs, ts, target = (a[jax.random.randint(kx, (label_batch,), 0, label_pool)] for a in values)
+            ok = (ts <= tau_max + 1e-6).astype(target.dtype)
+            v = model.batch_value(params, xs, ts)
+            return jnp.sum(ok * jnp.abs(v - target)) / jnp.maximum(jnp.sum(ok), 1.0)
         xs = system.sample_states(kx, label_batch)
         n_ok = jnp.sum(taus <= tau_max + 1e-6)
         i = jax.random.randint(kt, (), 0, n_ok)

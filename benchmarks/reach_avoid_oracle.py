@@ -55,7 +55,7 @@ from benchmarks.reach_avoid import grid_path  # noqa: E402
 RESULTS = REPO / "benchmarks" / "results" / "reach_avoid_oracle.json"
 LABELS = REPO / "benchmarks" / "results" / "reach_avoid_labels.json"
 STORED = REPO / "benchmarks" / "results" / "reach_avoid.json"
-IDENTITY = ("system", "objective", "mode", "budget", "seed", "grid_points")
+IDENTITY = ("system", "objective", "mode", "budget", "seed", "grid_points", "label_pool")
 MODES = ("pde", "pde+oracle", "oracle")
 
 
@@ -86,7 +86,8 @@ def run(args) -> None:
             t0 = time.perf_counter()
             tick = lambda k: print(f"  {mode} seed {seed}: step {k}/{cfg.train.steps}, "
                                    f"{time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
-            system, model, params, wall, loss = train_one(cfg, grid, mode, args.label_batch, system, tick)
+            system, model, params, wall, loss = train_one(cfg, grid, mode, args.label_batch, system, tick,
+                                                          args.label_pool)
             xs = jnp.asarray(system.sample_states(jax.random.PRNGKey(0), args.samples))
             by_tau = {}
             for i, tau in enumerate(np.asarray(grid.taus)):
@@ -100,11 +101,11 @@ def run(args) -> None:
                    "seed": seed, "grid_points": args.grid_points, "iou": m["iou"], "false_safe": m["false_safe"],
                    "false_unsafe": m["false_unsafe"], "learned_set_share": 1.0 - m["learned_unsafe_volume"],
                    "grid_set_share": 1.0 - m["grid_unsafe_volume"], "iou_by_tau": by_tau, "samples": args.samples,
-                   "label_batch": args.label_batch, "steps": cfg.train.steps, "final_loss": loss,
+                   "label_batch": args.label_batch, "label_pool": args.label_pool, "steps": cfg.train.steps, "final_loss": loss,
                    "wall_s": round(wall, 1), "command": " ".join(["benchmarks/reach_avoid_oracle.py", *sys.argv[1:]]),
                    **provenance()}
             store(RESULTS, rec, IDENTITY)
-            print({k: rec[k] for k in ("system", "mode", "budget", "seed", "iou", "learned_set_share", "wall_s")},
+            print({k: rec[k] for k in ("system", "mode", "label_pool", "budget", "seed", "iou", "learned_set_share", "wall_s")},
                   flush=True)
 
 
@@ -117,7 +118,10 @@ def table(_args=None) -> None:
     print("|---|---|---:|---|---:|---:|---:|")
     for system, budget, points in keys:
         same = lambda r: r["system"] == system and r["budget"] == budget and r["grid_points"] == points
-        groups = [(f"`{mode}` (grid labels)", [r for r in rows if same(r) and r["mode"] == mode]) for mode in MODES]
+        pools = sorted({r.get("label_pool") or 0 for r in rows if same(r)})
+        groups = [(f"`{mode}` (grid labels{f', a fixed pool of {pool:,}' if pool else ''})",
+                   [r for r in rows if same(r) and r["mode"] == mode and (r.get("label_pool") or 0) == pool])
+                  for mode in MODES for pool in pools]
         groups += [(f"{method} (stored)", [r for r in stored if same(r) and r["method"] == method
                                            and r.get("iou") is not None]) for method in ("vanilla", "madr")]
         for name, rs in groups:
@@ -260,6 +264,8 @@ def _run_arguments(p) -> None:
     p.add_argument("--steps", type=int, help="override the preset's steps, curriculum scaled alike (recorded as "
                    "budget <budget>-<steps>steps)")
     p.add_argument("--label-batch", type=int, default=2048)
+    p.add_argument("--label-pool", type=int, help="labels from a fixed pool of this many (state, stored time) pairs "
+                   "instead of fresh states every step (a fixed dataset's coverage)")
     p.add_argument("--samples", type=int, default=200_000, help="uniform box samples for the IOU (seed 0)")
 
 
