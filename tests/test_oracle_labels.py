@@ -53,11 +53,12 @@ def test_grid_labels_pull_the_value_onto_the_grid():
     cfg = _cfg(1000, "uniform")
     xs = jnp.asarray(SYS.sample_states(jax.random.PRNGKey(9), 2000))
     errors = {}
-    for mode in ("pde", "oracle"):
-        _, model, params, _, _ = train_one(cfg, grid, mode, label_batch=256, system=SYS)
+    for mode, pool in (("pde", None), ("oracle", None), ("oracle", 512)):
+        _, model, params, _, _ = train_one(cfg, grid, mode, label_batch=256, system=SYS, label_pool=pool)
         v = model.batch_value(params, xs, jnp.full(xs.shape[0], 1.0, jnp.float32))
-        errors[mode] = float(jnp.mean(jnp.abs(v - lifted_value(grid, xs, -1, SYS))))
+        errors[(mode, pool)] = float(jnp.mean(jnp.abs(v - lifted_value(grid, xs, -1, SYS))))
     assert np.isfinite(list(errors.values())).all()
-    # Measured at this seed: pde 0.066, oracle 0.007 (the PDE alone leaves V above the target's largest margin
+    # Measured at this seed: pde 0.066, oracle 0.007, oracle from a pool of 512 0.005 (the PDE alone leaves V above the target's largest margin
     # inside the reach-avoid set: a residual-free ramp that is not the viscosity solution; its sign is right).
-    assert errors["oracle"] < 0.3 * errors["pde"], errors
+    assert errors[("oracle", None)] < 0.3 * errors[("pde", None)], errors
+    assert errors[("oracle", 512)] < 0.3 * errors[("pde", None)], errors
