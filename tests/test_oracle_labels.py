@@ -58,7 +58,8 @@ def test_grid_labels_pull_the_value_onto_the_grid():
         v = model.batch_value(params, xs, jnp.full(xs.shape[0], 1.0, jnp.float32))
         errors[(mode, pool)] = float(jnp.mean(jnp.abs(v - lifted_value(grid, xs, -1, SYS))))
     assert np.isfinite(list(errors.values())).all()
-    # Measured at this seed: pde 0.066, oracle 0.007, oracle from a pool of 512 0.005 (the PDE alone leaves V above the target's largest margin
-    # inside the reach-avoid set: a residual-free ramp that is not the viscosity solution; its sign is right).
+    # Measured at this seed: pde 0.066, oracle 0.007, oracle from a pool of 512 0.005 (the PDE alone leaves V above
+    # the target's largest margin inside the reach-avoid set: a residual-free ramp that is not the viscosity
+    # solution; its sign is right).
     assert errors[("oracle", None)] < 0.3 * errors[("pde", None)], errors
     assert errors[("oracle", 512)] < 0.3 * errors[("pde", None)], errors
