@@ -101,12 +101,13 @@ def run(args) -> None:
                    "seed": seed, "grid_points": args.grid_points, "iou": m["iou"], "false_safe": m["false_safe"],
                    "false_unsafe": m["false_unsafe"], "learned_set_share": 1.0 - m["learned_unsafe_volume"],
                    "grid_set_share": 1.0 - m["grid_unsafe_volume"], "iou_by_tau": by_tau, "samples": args.samples,
-                   "label_batch": args.label_batch, "label_pool": args.label_pool, "steps": cfg.train.steps, "final_loss": loss,
+                   "label_batch": args.label_batch, "label_pool": args.label_pool, "steps": cfg.train.steps,
+                   "final_loss": loss,
                    "wall_s": round(wall, 1), "command": " ".join(["benchmarks/reach_avoid_oracle.py", *sys.argv[1:]]),
                    **provenance()}
             store(RESULTS, rec, IDENTITY)
-            print({k: rec[k] for k in ("system", "mode", "label_pool", "budget", "seed", "iou", "learned_set_share", "wall_s")},
-                  flush=True)
+            shown = ("system", "mode", "label_pool", "budget", "seed", "iou", "learned_set_share", "wall_s")
+            print({k: rec[k] for k in shown}, flush=True)
 
 
 def table(_args=None) -> None:
