@@ -57,9 +57,10 @@ def train_one(cfg, grid: GridSolution, mode: str, label_batch: int = 2048, syste
         kx, ki = jax.random.split(jax.random.PRNGKey(tc.seed + 2))
         pool_x = system.sample_states(kx, label_pool)
         pool_i = jax.random.randint(ki, (label_pool,), 0, len(grid.taus))
+        lifted = jax.vmap(lift)(pool_x)
         pool_v = jnp.zeros(label_pool)
         for j in range(len(grid.taus)):
-            pool_v = jnp.where(pool_i == j, grid.interpolate_values(values[j], jax.vmap(lift)(pool_x)), pool_v)
+            pool_v = jnp.where(pool_i == j, grid.interpolate_values(values[j], lifted), pool_v)
         values = (pool_x, taus[pool_i], pool_v)  # what the step takes instead of the grid
 
     def oracle(params, k, tau_max, values):

@@ -8,6 +8,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # `import benchmarks` from the repository root, however pytest was started
@@ -29,13 +30,15 @@ def _cfg(steps: int, collocation: str = "boundary"):
                                        "collocation": collocation, "seed": 3}})
 
 
-def _grid():
+@pytest.fixture(scope="module")
+def grid():
+    """The 1D game's reach-avoid grid, solved once for both tests."""
     return solve_grid(SYS, 101, np.linspace(0.0, 1.0, 5), objective="reach_avoid", progress=False)
 
 
-def test_pde_mode_is_the_trainers_vanilla_step():
+def test_pde_mode_is_the_trainers_vanilla_step(grid):
     cfg = _cfg(20)
-    _, _, ours, _, loss = train_one(cfg, _grid(), "pde", system=SYS)
+    _, _, ours, _, loss = train_one(cfg, grid, "pde", system=SYS)
     _, model = build_model(cfg, SYS)
     optimizer = make_optimizer(cfg.train)
     params = model.init(jax.random.PRNGKey(cfg.train.seed))
@@ -48,8 +51,7 @@ def test_pde_mode_is_the_trainers_vanilla_step():
     assert loss == float(m["loss"])
 
 
-def test_grid_labels_pull_the_value_onto_the_grid():
-    grid = _grid()
+def test_grid_labels_pull_the_value_onto_the_grid(grid):
     cfg = _cfg(1000, "uniform")
     xs = jnp.asarray(SYS.sample_states(jax.random.PRNGKey(9), 2000))
     errors = {}
