@@ -44,6 +44,24 @@ def test_labels_match_the_true_value_from_both_perspectives(horizon_steps, tol_u
             assert np.all(err >= -1e-4)
 
 
+def test_a_policy_warm_start_makes_the_long_search_exact_and_never_loses_to_the_policy():
+    # The 10-step disturbance search from the centre misses V by up to 0.2 (above); started from the exact
+    # value's own gradient policy (bang-bang on the bound) both perspectives are exact, and elitism keeps
+    # every label at least as good for the searcher as the policy's own closed loop.
+    for perspective in ("control", "disturbance"):
+        mpc = _mpc(perspective, horizon_steps=10, warm_start="policy")
+        init = jax.vmap(lambda x, t: mpc.policy_sequence(None, x, t, 1.0))(X0, T0)
+        policy_J = np.asarray(jax.vmap(lambda x, t, s: mpc.rollout(None, x, t, s, 1.0))(X0, T0, init))
+        lab = mpc.labels(None, jax.random.PRNGKey(0), X0, T0, 1.0)
+        J = np.asarray(lab.values).reshape(len(X0), -1)[:, 0]
+        assert np.abs(J - TRUE).max() < 0.005, (perspective, J - TRUE)
+        assert np.all(J >= policy_J) if perspective == "control" else np.all(J <= policy_J)
+        # The policy pair's closed loop against the exact value is itself optimal here.
+        assert np.abs(policy_J - TRUE).max() < 0.005, (perspective, policy_J - TRUE)
+    with pytest.raises(ValueError, match="warm_start must be one of centre, policy"):
+        _mpc("control", warm_start="best")
+
+
 def test_labels_are_values_some_rollout_achieved():
     mpc = _mpc("control", horizon_steps=8)
     seqs, J = mpc.solve(None, jax.random.PRNGKey(1), X0, T0, 1.0)

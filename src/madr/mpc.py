@@ -16,7 +16,12 @@ after the last step when the rollout ends before the remaining horizon (cost
 to go). ``K`` refinement
 iterations are elitist: the best sequence so far is sample 0 of every
 iteration, so the best J never gets worse and is always a value some rollout
-achieved. ``mode='mppi'`` moves the nominal to the softmax-weighted mean
+achieved. ``warm_start='policy'`` makes the first nominal and incumbent the
+optimising player's own value-gradient policy (played at each state's
+remaining time-to-go, against the same opponent), so the label is never worse
+for that player than the network's own closed loop; with a horizon that
+covers the whole game (no cost to go) such a label is a payoff achieved
+without the network's value, only its policies. ``mode='mppi'`` moves the nominal to the softmax-weighted mean
 (temperature ``temperature``) instead of the best sample.
 
 With ``trajectory_labels`` every state of the best rollout is labelled with
@@ -43,6 +48,7 @@ from madr.systems.base import System
 
 PERSPECTIVES = ("control", "disturbance")
 MODES = ("sbmpc", "mppi")
+WARM_STARTS = ("centre", "policy")
 
 
 class Labels(NamedTuple):
@@ -88,6 +94,7 @@ class MPC:
     opponent_time: str = "curriculum"
     trajectory_labels: bool = True
     opponent: Callable | None = None
+    warm_start: str = "centre"
 
     def __post_init__(self):
         checks = [
@@ -96,6 +103,7 @@ class MPC:
             (self.mode in MODES, f"mode must be one of {', '.join(MODES)}"),
             (self.integrator in INTEGRATORS, f"integrator must be one of {', '.join(INTEGRATORS)}"),
             (self.opponent_time in ("curriculum", "remaining"), "opponent_time must be curriculum or remaining"),
+            (self.warm_start in WARM_STARTS, f"warm_start must be one of {', '.join(WARM_STARTS)}"),
             (self.samples >= 2 and self.iterations >= 1 and self.horizon_steps >= 1, "need samples >= 2, iterations >= 1, horizon_steps >= 1"),
             (self.dt > 0 and self.temperature > 0 and 0 < self.std_decay <= 1, "need dt > 0, temperature > 0, 0 < std_decay <= 1"),
         ]
@@ -151,6 +159,25 @@ class MPC:
         if not record:
             return suffix[0]
         return suffix[0], Labels(xs_all, tau0 - steps * dt, suffix, valid)
+
+    def policy_sequence(self, params, x0, tau0, tau_opp):
+        """The optimising player's own value-gradient inputs (H, m) along the rollout ``rollout`` makes of
+        them from ``x0``: at step h the gradient of V at the remaining time-to-go ``tau0 - h dt``."""
+        H, dt = self.horizon_steps, self.dt
+        n_steps = jnp.round(tau0 / dt).astype(jnp.int32)
+
+        def body(x, h):
+            p = jax.grad(self.value, argnums=1)(params, x, jnp.maximum(tau0 - h * dt, 0.0))
+            own = (self.system.optimal_control(x, p) if self.perspective == "control"
+                   else self.system.optimal_disturbance(x, p))
+            own = self._own_set.clip(own)
+            t_opp = tau_opp if self.opponent_time == "curriculum" else tau0 - h * dt
+            u, d = self._inputs(params, x, own, t_opp)
+            x_next = jnp.where(h < n_steps, integrate(self.system, x, u, d, dt, self.integrator), x)
+            return x_next, own
+
+        _, seq = jax.lax.scan(body, x0, jnp.arange(H))
+        return seq
 
     # ----- Algorithm 1 -----------------------------------------------------
     def solve(self, params, key, x0s, tau0s, tau_opp, noise_rows: int | None = None, init=None):
@@ -219,7 +246,10 @@ class MPC:
 
     def labels(self, params, key, x0s, tau0s, tau_opp, noise_rows: int | None = None) -> Labels:
         """Value labels for a batch of start states (padded: (M (H+1),) with ``valid``, or (M,))."""
-        best_seq, best_J = self.solve(params, key, x0s, tau0s, tau_opp, noise_rows)
+        init = None
+        if self.warm_start == "policy":
+            init = jax.vmap(lambda x, t: self.policy_sequence(params, x, t, tau_opp))(x0s, tau0s)
+        best_seq, best_J = self.solve(params, key, x0s, tau0s, tau_opp, noise_rows, init)
         if not self.trajectory_labels:
             return Labels(x0s, tau0s, best_J, jnp.ones_like(best_J, bool))
         _, lab = jax.vmap(lambda x, t, s: self.rollout(params, x, t, s, tau_opp, record=True))(x0s, tau0s, best_seq)

@@ -20,6 +20,7 @@ from typing import Any
 
 import yaml
 
+from madr.mpc import WARM_STARTS
 from madr.pde import OBJECTIVES
 from madr.systems.registry import SystemSpecError, check_system_params, is_import_path, spec_problem
 
@@ -187,6 +188,9 @@ class MPCConfig:
     std_decay: float = field(default=0.7, metadata={"check": _decay})
     opponent_time: str = field(default="curriculum", metadata={"check": _one_of(("curriculum", "remaining"))})
     trajectory_labels: bool = field(default=True, metadata={"check": _boolean})
+    # The search's first nominal and incumbent: "centre" (paper: the input set's centre) or "policy" (the
+    # optimising player's own value-gradient closed loop, which the label then never falls below, madr.mpc).
+    warm_start: str = field(default="centre", metadata={"check": _one_of(WARM_STARTS)})
     # Left out (None): sized from train.steps like the presets (see mpc_auto_values), and named in ``auto``.
     dataset_size: int | None = field(default=None, metadata={"check": _int_or_auto(1)})
     chunk: int = field(default=500, metadata={"check": _int_at_least(1)})

@@ -77,7 +77,7 @@ class MPCSupervisor:
             p: MPC(model.system, model.value, perspective=p, objective=cfg.objective, samples=m.samples,
                    iterations=m.iterations, horizon_steps=m.horizon_steps, dt=m.dt, integrator=m.integrator,
                    mode=m.mode, temperature=m.temperature, std_decay=m.std_decay, opponent_time=m.opponent_time,
-                   trajectory_labels=m.trajectory_labels)
+                   trajectory_labels=m.trajectory_labels, warm_start=m.warm_start)
             for p in self.perspectives
         }
         self.capacity = m.dataset_size * (m.horizon_steps + 1 if m.trajectory_labels else 1)
