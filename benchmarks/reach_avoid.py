@@ -174,6 +174,19 @@ def converge(args) -> None:
               f"{100 * r['false_unsafe']:.2f} | {100 * r['set_share']:.2f} | {100 * r['reference_set_share']:.2f} |")
 
 
+def same_but_mpc(system: str, a: str, b: str) -> bool:
+    """Presets ``a`` and ``b`` of ``system`` give one vanilla run: their configs differ at most in ``mpc:``."""
+    import dataclasses
+
+    from madr.training.config import load_preset
+
+    try:
+        ca, cb = (dataclasses.asdict(load_preset(system, p)) for p in (a, b))
+    except (ValueError, FileNotFoundError):  # a budget that is no preset (e.g. a compute-matched run)
+        return False
+    return {k: v for k, v in ca.items() if k != "mpc"} == {k: v for k, v in cb.items() if k != "mpc"}
+
+
 def table(_args=None) -> None:
     records = json.loads(RESULTS.read_text()) if RESULTS.exists() else []
     groups: dict = {}
@@ -193,11 +206,17 @@ def table(_args=None) -> None:
             deep_cell = "-" if np.isnan(deep).any() else f"{deep.mean():.2f}%{sd(deep)}"
             print(f"| {system} ({f'grid {points}' if points else 'no grid'}) | {budget} | {method} | {len(rs)} | "
                   f"{cell} | {ok.mean():.2f}%{sd(ok)} | {deep_cell} | {np.mean([r['wall_s'] for r in rs]):.0f} |")
-        if {"madr", "vanilla"} <= set(by_method) and points:
-            m, v = (np.array([r["iou"] for r in by_method[k]]) for k in ("madr", "vanilla"))
+        vanilla, against = by_method.get("vanilla"), budget
+        if "madr" in by_method and vanilla is None and points:  # vanilla ignores `mpc:`: a budget alike but for it
+            against = next((b for (s, b, p), ms in groups.items() if s == system and p == points and "vanilla" in ms
+                            and b != budget and same_but_mpc(system, b, budget)), None)
+            vanilla = groups[(system, against, points)]["vanilla"] if against else None
+        if "madr" in by_method and vanilla and points:
+            m, v = (np.array([r["iou"] for r in rs]) for rs in (by_method["madr"], vanilla))
             se = np.sqrt(m.var(ddof=1) / m.size + v.var(ddof=1) / v.size) if min(m.size, v.size) > 1 else float("nan")
+            of = "" if against == budget else f" (vanilla: the `{against}` runs; the presets differ only in `mpc:`)"
             diffs.append(f"{system} {budget}: MADR - vanilla IOU = {m.mean() - v.mean():+.4f} (SE {se:.4f}, "
-                         f"{m.size} and {v.size} seeds)")
+                         f"{m.size} and {v.size} seeds){of}")
     print("\n".join([""] + diffs) if diffs else "")
     nogrid = [r for r in records if r.get("certified") is not None]
     if nogrid:

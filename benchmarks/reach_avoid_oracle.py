@@ -173,6 +173,7 @@ def labels(args) -> None:
     T = float(system.horizon)
     print(f"# {args.run}: MPC labels at tau_c = T = {T:g} s, {args.starts} uniform starts per perspective, against "
           f"the {args.grid_points}-point grid; near: |V_grid| < {args.near}")
+    print(f"# search start: {args.warm_start}; opponent's gradient at: {args.opponent_time or m.opponent_time}")
     print("| MPC (H x dt, N, K) | perspective | near labels | label - V_grid | abs | network - V_grid | abs | s |")
     print("|---|---|---:|---:|---:|---:|---:|---:|")
     for setting in args.mpc:
@@ -185,8 +186,9 @@ def labels(args) -> None:
         for perspective in ("control", "disturbance"):
             mpc = MPC(system, tv.model.value, perspective=perspective, objective=tv.config.objective, samples=N,
                       iterations=K, horizon_steps=H, dt=DT, integrator=m.integrator, mode=m.mode,
-                      temperature=m.temperature, std_decay=m.std_decay, opponent_time=m.opponent_time,
-                      trajectory_labels=m.trajectory_labels)
+                      temperature=m.temperature, std_decay=m.std_decay,
+                      opponent_time=args.opponent_time or m.opponent_time, trajectory_labels=m.trajectory_labels,
+                      warm_start=args.warm_start)
             t0 = time.perf_counter()
             d = generate_dataset(mpc, tv.params, jax.random.PRNGKey(args.seed), args.starts, T, T, m.chunk)
             wall = time.perf_counter() - t0
@@ -196,12 +198,13 @@ def labels(args) -> None:
             err, net = d["values"][near] - vg[near], vn[near] - vg[near]
             rec = {"system": system.name, "run": str(args.run), "grid_points": args.grid_points, "horizon_steps": H,
                    "dt": DT, "samples": N, "iterations": K, "perspective": perspective, "starts": args.starts,
+                   "warm_start": mpc.warm_start, "opponent_time": mpc.opponent_time,
                    "seed": args.seed, "near": args.near, "near_labels": int(near.sum()),
                    "label_bias": float(err.mean()), "label_abs": float(np.abs(err).mean()),
                    "network_bias": float(net.mean()), "network_abs": float(np.abs(net).mean()),
                    "wall_s": round(wall, 1), **provenance()}
             store(LABELS, rec, ("system", "run", "grid_points", "horizon_steps", "dt", "samples", "iterations",
-                                "perspective", "starts", "seed", "near"))
+                                "perspective", "starts", "seed", "near", "warm_start", "opponent_time"))
             print(f"| {H} x {DT:g} s, {N}, {K} | {perspective} | {rec['near_labels']} | {rec['label_bias']:+.4f} | "
                   f"{rec['label_abs']:.4f} | {rec['network_bias']:+.4f} | {rec['network_abs']:.4f} | {wall:.0f} |",
                   flush=True)
@@ -254,6 +257,10 @@ def _labels_arguments(p) -> None:
     p.add_argument("--starts", type=int, default=300)
     p.add_argument("--seed", type=int, default=5)
     p.add_argument("--near", type=float, default=0.2)
+    p.add_argument("--warm-start", choices=("centre", "policy"), default="centre",
+                   help="the search's first nominal (madr.mpc's warm_start)")
+    p.add_argument("--opponent-time", choices=("curriculum", "remaining"),
+                   help="the opponent's gradient at tau_c (= T) or at the remaining time (default: the run's)")
 
 
 def _run_arguments(p) -> None:

@@ -292,3 +292,13 @@ def test_script_runs_as_a_file(script):
     assert res.returncode == 0, res.stderr[-2000:]
     if "--help" in cmd:
         assert res.stdout.startswith("usage:"), res.stdout[:200]
+
+
+def test_a_madr_budget_is_compared_with_the_vanilla_runs_of_a_preset_alike_but_for_mpc():
+    """vanilla ignores `mpc:`, so MADR's `warm` runs (hold + other MPC labels) are ranked against vanilla `hold`."""
+    from benchmarks.reach_avoid import same_but_mpc
+
+    for system in ("dubins_goal3d", "double_integrator_goal4d"):
+        assert same_but_mpc(system, "hold", "warm") and same_but_mpc(system, "warm", "hold")
+        assert not same_but_mpc(system, "medium", "warm")  # collocation and curriculum differ
+        assert not same_but_mpc(system, "hold", "hold-11000steps")  # a budget that is no preset
