@@ -21,15 +21,17 @@ optimising player's own value-gradient policy (played at each state's
 remaining time-to-go, against the same opponent), so the label is never worse
 for that player than the network's own closed loop; with a horizon that
 covers the whole game (no cost to go) such a label is a payoff achieved
-without the network's value, only its policies. ``mode='mppi'`` moves the nominal to the softmax-weighted mean
-(temperature ``temperature``) instead of the best sample.
+without the network's value, only its policies. ``mode='mppi'`` moves the
+nominal to the softmax-weighted mean (temperature ``temperature``) instead of
+the best sample.
 
 With ``trajectory_labels`` every state of the best rollout is labelled with
 its remaining time and the J of its own suffix (again a value achieved by the
 rollout), which gives ``H + 1`` labels per start state for one extra rollout.
 
 Network evaluations per start state: ``K N H`` value gradients (opponent) +
-``K N`` values (cost to go) + ``H`` gradients for the final labelled rollout.
+``K N`` values (cost to go) + ``H`` gradients for the final labelled rollout
+(+ ``H`` own and ``H`` opponent gradients for a ``policy`` warm start).
 """
 from __future__ import annotations
 
