@@ -135,6 +135,13 @@ class MPC:
             return a, self.system.optimal_disturbance(x, p)
         return self.system.optimal_control(x, p), a
 
+    def _step(self, params, x, a, h, tau0, tau_opp, n_steps):
+        """State after step ``h`` of a rollout from time-to-go ``tau0``, the searcher playing ``a``; a state
+        past the game's end (``h >= n_steps``) stays where it is."""
+        t_opp = tau_opp if self.opponent_time == "curriculum" else tau0 - h * self.dt
+        u, d = self._inputs(params, x, a, t_opp)
+        return jnp.where(h < n_steps, integrate(self.system, x, u, d, self.dt, self.integrator), x)
+
     def rollout(self, params, x0, tau0, seq, tau_opp, record: bool = False):
         """J of one input sequence ``seq`` (H, m) from ``x0``; with ``record`` also the suffix labels."""
         H, dt = self.horizon_steps, self.dt
@@ -143,9 +150,7 @@ class MPC:
 
         def body(x, inp):
             h, a = inp
-            t_opp = tau_opp if self.opponent_time == "curriculum" else tau0 - h * dt
-            u, d = self._inputs(params, x, a, t_opp)
-            x_next = jnp.where(h < n_steps, integrate(self.system, x, u, d, dt, self.integrator), x)
+            x_next = self._step(params, x, a, h, tau0, tau_opp, n_steps)
             return x_next, x_next
 
         x_end, xs = jax.lax.scan(body, x0, (jnp.arange(H), seq))
@@ -173,10 +178,7 @@ class MPC:
             own = (self.system.optimal_control(x, p) if self.perspective == "control"
                    else self.system.optimal_disturbance(x, p))
             own = self._own_set.clip(own)
-            t_opp = tau_opp if self.opponent_time == "curriculum" else tau0 - h * dt
-            u, d = self._inputs(params, x, own, t_opp)
-            x_next = jnp.where(h < n_steps, integrate(self.system, x, u, d, dt, self.integrator), x)
-            return x_next, own
+            return self._step(params, x, own, h, tau0, tau_opp, n_steps), own
 
         _, seq = jax.lax.scan(body, x0, jnp.arange(H))
         return seq
