@@ -73,6 +73,23 @@ def test_presets_load_and_paper_matches_the_paper():
     assert apply_overrides(paper, {"train.steps": 7}).train.steps == 7
 
 
+def test_inherit_merges_field_by_field_down_a_chain_and_refuses_a_cycle(tmp_path):
+    d = tmp_path / "presets" / "dubins6d"
+    d.mkdir(parents=True)
+    (d / "a.yaml").write_text("inherit: dubins6d/quick\ntrain: {steps: 7}\n")
+    (d / "b.yaml").write_text("inherit: dubins6d/a\ntrain: {lr: 0.5}\nmpc: {samples: 3}\n")
+    quick, b = load_preset("dubins6d", "quick"), load_preset("dubins6d", "b", [tmp_path / "presets"])
+    assert (b.train.steps, b.train.lr, b.mpc.samples) == (7, 0.5, 3)
+    assert (b.train.batch_size, b.mpc.iterations, b.model) == (quick.train.batch_size, quick.mpc.iterations,
+                                                              quick.model)
+    (d / "a.yaml").write_text("inherit: dubins6d/b\n")
+    with pytest.raises(ConfigError, match=r"inherit chains more than 8 presets deep \(a cycle\?\)"):
+        load_preset("dubins6d", "b", [tmp_path / "presets"])
+    (d / "a.yaml").write_text("inherit: quick\n")
+    with pytest.raises(ConfigError, match="inherit must name one preset as SYSTEM/PRESET, got 'quick'"):
+        load_preset("dubins6d", "a", [tmp_path / "presets"])
+
+
 def test_steps_option_scales_the_curriculum(capsys, tmp_path):
     code, _, _ = run_cli(capsys, "train", "point2d", "--config", str(_tiny_yaml(tmp_path)), "--steps", "4",
                          "--out", str(tmp_path / "s"), "--no-progress")

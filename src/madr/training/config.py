@@ -463,15 +463,21 @@ def _merged(base: dict, over: dict) -> dict:
     return out
 
 
+INHERIT_DEPTH = 8
+
+
 def _inherited(data: dict, path: Path, dirs=(), depth: int = 0) -> dict:
     """A preset's fields over those of the preset its ``inherit: SYSTEM/PRESET`` names (found like any preset,
-    so a user's directory may hold either), field by field; chains up to 4 deep."""
+    so a user's directory may hold either), field by field; chains up to ``INHERIT_DEPTH`` deep (a longer chain
+    is taken for a cycle)."""
     if "inherit" not in data:
         return data
     name = data.pop("inherit")
-    if not isinstance(name, str) or name.count("/") != 1 or depth >= 4:
-        raise ConfigError(f"config error: {path}: inherit must name one preset as SYSTEM/PRESET (at most 4 deep), "
-                          f"got {name!r}")
+    if not isinstance(name, str) or name.count("/") != 1:
+        raise ConfigError(f"config error: {path}: inherit must name one preset as SYSTEM/PRESET, got {name!r}")
+    if depth >= INHERIT_DEPTH:
+        raise ConfigError(f"config error: {path}: inherit chains more than {INHERIT_DEPTH} presets deep "
+                          f"(a cycle?), at {name!r}")
     base_path = preset_path(*name.split("/"), dirs)
     if base_path is None:
         raise ConfigError(f"config error: {path}: inherit names {name!r}, which is no preset")
