@@ -20,10 +20,13 @@ deviation over seeds, MADR minus vanilla with its standard error, and the certif
         --verify-n 25000
     .venv/bin/python benchmarks/reach_avoid.py converge --system dubins_goal3d --points 101 151
     .venv/bin/python benchmarks/reach_avoid.py table
+    .venv/bin/python benchmarks/reach_avoid.py plot
 
 ``converge`` asks whether the grid is the truth at the IOU the issue asks for: each coarser grid's set against the
 finest grid's on the same uniform samples, and every stored run of the system against the coarsest and the
-finest (``benchmarks/results/reach_avoid_grid_convergence.json``).
+finest (``benchmarks/results/reach_avoid_grid_convergence.json``). ``plot`` draws the grid games' records
+(``benchmarks/results/reach_avoid.png``): IOU and closed-loop success by budget, each seed a dot, the mean a dash,
+the issue's marks (IOU 0.98, 99%) dashed.
 """
 from __future__ import annotations
 
@@ -236,6 +239,57 @@ def table(_args=None) -> None:
                   f"{100 * r['closed_loop_success']:.2f}% | "
                   + ("-" if mpc is None else f"{100 * mpc:.2f}% (n {r['closed_loop_mpc_n']})") + " |")
 
+BUDGET_ORDER = ("quick", "medium", "focus", "hold", "warm", "warm_refresh")  # the presets in the order they came
+MARKS = {"iou": 0.98, "closed_loop_success": 0.99}  # issue 29's marks at medium
+
+
+def plot(args=None) -> Path:
+    """IOU and closed-loop success of every grid game's records by budget (a dot a seed, a dash the mean)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    records = [r for r in (json.loads(RESULTS.read_text()) if RESULTS.exists() else [])
+               if r["iou"] is not None and r["budget"] in BUDGET_ORDER]
+    systems = sorted({r["system"] for r in records})
+    if not systems:
+        sys.exit(f"{RESULTS} holds no grid-game records of the budgets {', '.join(BUDGET_ORDER)}")
+    fig, axes = plt.subplots(len(systems), 2, figsize=(11, 3.4 * len(systems)), squeeze=False)
+    colours = {"madr": "tab:blue", "vanilla": "tab:orange"}
+    for row, system in zip(axes, systems):
+        mine = [r for r in records if r["system"] == system]
+        budgets = [b for b in BUDGET_ORDER if any(r["budget"] == b for r in mine)]
+        for ax, key, label in zip(row, ("iou", "closed_loop_success"), ("IOU with the grid", "closed-loop success")):
+            for j, method in enumerate(("vanilla", "madr")):
+                for i, b in enumerate(budgets):
+                    ys = [r[key] for r in mine if r["budget"] == b and r["method"] == method]
+                    if not ys:
+                        continue
+                    x = i + (j - 0.5) * 0.36
+                    first = next(k for k, bb in enumerate(budgets)
+                                 if any(r["budget"] == bb and r["method"] == method for r in mine))
+                    ax.hlines(np.mean(ys), x - 0.15, x + 0.15, color=colours[method], lw=2,
+                              label=method if i == first else None)
+                    ax.plot([x] * len(ys), ys, "o", ms=4, color=colours[method], alpha=0.7)
+            ax.axhline(MARKS[key], ls="--", lw=1, color="k")
+            vals = [r[key] for r in mine]
+            ax.set_ylim(min(vals) - 0.02, max(max(vals), MARKS[key]) + 0.01)
+            ax.set_xticks(range(len(budgets)), [b if any(r["budget"] == b and r["method"] == "vanilla" for r in mine)
+                                                else f"{b}\n(no vanilla)" for b in budgets], fontsize=8)
+            ax.set_ylabel(label)
+            grid = mine[0]["grid_points"]
+            ax.set_title(f"{system} (grid {grid}): {label}", fontsize=10)
+        row[0].legend(loc="lower right", fontsize=8)
+    fig.suptitle("Reach-avoid: each dot a seed, each dash the mean of the seeds; dashed: issue 29's marks; "
+                 "vanilla reads no labels, so its `hold` runs stand for `warm`", fontsize=10)
+    fig.tight_layout()
+    out = RESULTS.with_suffix(".png")
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    print(out)
+    return out
+
 
 def _grid_arguments(p) -> None:
     p.add_argument("--system", required=True)
@@ -268,7 +322,7 @@ def _run_arguments(p) -> None:
 
 def main() -> None:
     subcommands(__doc__.splitlines()[0], {"grid": (grid, _grid_arguments), "run": (run, _run_arguments),
-                                          "converge": (converge, _converge_arguments), "table": (table, None)})
+                                          "converge": (converge, _converge_arguments), "table": (table, None), "plot": (plot, None)})
 
 
 if __name__ == "__main__":

@@ -302,3 +302,20 @@ def test_a_madr_budget_is_compared_with_the_vanilla_runs_of_a_preset_alike_but_f
         assert same_but_mpc(system, "hold", "warm") and same_but_mpc(system, "warm", "hold")
         assert not same_but_mpc(system, "medium", "warm")  # collocation and curriculum differ
         assert not same_but_mpc(system, "hold", "hold-11000steps")  # a budget that is no preset
+
+
+def test_reach_avoid_plot_draws_the_grid_records_and_refuses_none(tmp_path, monkeypatch):
+    import benchmarks.reach_avoid as ra
+
+    rec = lambda system, method, budget, seed, iou: {"system": system, "method": method, "budget": budget,
+                                                    "seed": seed, "iou": iou, "closed_loop_success": 0.97 + seed / 100,
+                                                    "grid_points": 41}
+    records = [rec("g4", m, b, s, 0.9 + s / 100) for m in ("madr", "vanilla") for b in ("quick", "hold")
+               for s in range(3)] + [rec("g4", "madr", "warm", 0, 0.93), rec("q13", "madr", "quick", 0, None)]
+    monkeypatch.setattr(ra, "RESULTS", tmp_path / "reach_avoid.json")
+    ra.RESULTS.write_text(json.dumps(records))
+    out = ra.plot()
+    assert out == tmp_path / "reach_avoid.png" and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    ra.RESULTS.write_text(json.dumps(records[-1:]))  # no grid: nothing to draw
+    with pytest.raises(SystemExit, match="holds no grid-game records"):
+        ra.plot()
