@@ -190,12 +190,19 @@ def same_but_mpc(system: str, a: str, b: str) -> bool:
     return {k: v for k, v in ca.items() if k != "mpc"} == {k: v for k, v in cb.items() if k != "mpc"}
 
 
+def _difference(a, b, name: str, digits: int) -> str:
+    """``name = mean(a) - mean(b) (SE s)``, the standard error of a difference of independent means."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    se = np.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size) if min(a.size, b.size) > 1 else float("nan")
+    return f"{name} = {a.mean() - b.mean():+.{digits}f} (SE {se:.{digits}f})"
+
+
 def table(_args=None) -> None:
     records = json.loads(RESULTS.read_text()) if RESULTS.exists() else []
     groups: dict = {}
     for r in records:
         groups.setdefault((r["system"], r["budget"], r["grid_points"]), {}).setdefault(r["method"], []).append(r)
-    sd = lambda a: f" +- {np.std(a, ddof=1):.4f}" if len(a) > 1 else " (1 seed)"
+    sd = lambda a, digits=4: f" +- {np.std(a, ddof=1):.{digits}f}" if len(a) > 1 else " (1 seed)"
     print("| system | budget | method | seeds | IOU vs grid | closed-loop success | from V_grid > 0.05 | train s |")
     print("|---|---|---|---:|---:|---:|---:|---:|")
     diffs = []
@@ -206,20 +213,20 @@ def table(_args=None) -> None:
             cell = "no grid" if np.isnan(iou).all() else f"{iou.mean():.4f}{sd(iou)}"
             deep = 100 * np.array([next((d["success_rate"] for d in r.get("closed_loop_inside") or []
                                          if d["margin"] == 0.05), np.nan) for r in rs])
-            deep_cell = "-" if np.isnan(deep).any() else f"{deep.mean():.2f}%{sd(deep)}"
+            deep_cell = "-" if np.isnan(deep).any() else f"{deep.mean():.2f}%{sd(deep, 2)}"
             print(f"| {system} ({f'grid {points}' if points else 'no grid'}) | {budget} | {method} | {len(rs)} | "
-                  f"{cell} | {ok.mean():.2f}%{sd(ok)} | {deep_cell} | {np.mean([r['wall_s'] for r in rs]):.0f} |")
+                  f"{cell} | {ok.mean():.2f}%{sd(ok, 2)} | {deep_cell} | {np.mean([r['wall_s'] for r in rs]):.0f} |")
         vanilla, against = by_method.get("vanilla"), budget
         if "madr" in by_method and vanilla is None and points:  # vanilla ignores `mpc:`: a budget alike but for it
             against = next((b for (s, b, p), ms in groups.items() if s == system and p == points and "vanilla" in ms
                             and b != budget and same_but_mpc(system, b, budget)), None)
             vanilla = groups[(system, against, points)]["vanilla"] if against else None
         if "madr" in by_method and vanilla and points:
-            m, v = (np.array([r["iou"] for r in rs]) for rs in (by_method["madr"], vanilla))
-            se = np.sqrt(m.var(ddof=1) / m.size + v.var(ddof=1) / v.size) if min(m.size, v.size) > 1 else float("nan")
             of = "" if against == budget else f" (vanilla: the `{against}` runs; the presets differ only in `mpc:`)"
-            diffs.append(f"{system} {budget}: MADR - vanilla IOU = {m.mean() - v.mean():+.4f} (SE {se:.4f}, "
-                         f"{m.size} and {v.size} seeds){of}")
+            diffs.append(f"{system} {budget}: MADR - vanilla " + ", ".join(
+                _difference([scale * r[key] for r in by_method["madr"]], [scale * r[key] for r in vanilla], name, digits)
+                for key, name, scale, digits in (("iou", "IOU", 1, 4), ("closed_loop_success", "closed loop", 100, 2)))
+                + f" ({len(by_method['madr'])} and {len(vanilla)} seeds){of}")
     print("\n".join([""] + diffs) if diffs else "")
     nogrid = [r for r in records if r.get("certified") is not None]
     if nogrid:

@@ -319,3 +319,11 @@ def test_reach_avoid_plot_draws_the_grid_records_and_refuses_none(tmp_path, monk
     ra.RESULTS.write_text(json.dumps(records[-1:]))  # no grid: nothing to draw
     with pytest.raises(SystemExit, match="holds no grid-game records"):
         ra.plot()
+
+
+def test_reach_avoid_difference_is_the_mean_gap_with_the_standard_error_of_independent_means():
+    from benchmarks.reach_avoid import _difference
+
+    # var(ddof=1) of (1, 2, 3) is 1 and of (0, 2) is 2: SE = sqrt(1/3 + 2/2) = 1.1547
+    assert _difference([1, 2, 3], [0, 2], "IOU", 4) == "IOU = +1.0000 (SE 1.1547)"
+    assert _difference([0.5], [0.25, 0.75], "x", 2) == "x = +0.00 (SE nan)"  # one seed: no standard error
