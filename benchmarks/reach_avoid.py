@@ -223,10 +223,11 @@ def table(_args=None) -> None:
             vanilla = groups[(system, against, points)]["vanilla"] if against else None
         if "madr" in by_method and vanilla and points:
             of = "" if against == budget else f" (vanilla: the `{against}` runs; the presets differ only in `mpc:`)"
-            diffs.append(f"{system} {budget}: MADR - vanilla " + ", ".join(
-                _difference([scale * r[key] for r in by_method["madr"]], [scale * r[key] for r in vanilla], name, digits)
-                for key, name, scale, digits in (("iou", "IOU", 1, 4), ("closed_loop_success", "closed loop", 100, 2)))
-                + f" ({len(by_method['madr'])} and {len(vanilla)} seeds){of}")
+            compared = (("iou", "IOU", 1, 4), ("closed_loop_success", "closed loop", 100, 2))
+            gaps = (_difference([k * r[key] for r in by_method["madr"]], [k * r[key] for r in vanilla], name, digits)
+                    for key, name, k, digits in compared)
+            diffs.append(f"{system} {budget}: MADR - vanilla {', '.join(gaps)} ({len(by_method['madr'])} and "
+                         f"{len(vanilla)} seeds){of}")
     print("\n".join([""] + diffs) if diffs else "")
     nogrid = [r for r in records if r.get("certified") is not None]
     if nogrid:
@@ -246,6 +247,7 @@ def table(_args=None) -> None:
                   f"{100 * r['closed_loop_success']:.2f}% | "
                   + ("-" if mpc is None else f"{100 * mpc:.2f}% (n {r['closed_loop_mpc_n']})") + " |")
 
+
 BUDGET_ORDER = ("quick", "medium", "focus", "hold", "warm", "warm_refresh")  # the presets in the order they came
 MARKS = {"iou": 0.98, "closed_loop_success": 0.99}  # issue 29's marks at medium
 
@@ -259,37 +261,37 @@ def plot(args=None) -> Path:
 
     records = [r for r in (json.loads(RESULTS.read_text()) if RESULTS.exists() else [])
                if r["iou"] is not None and r["budget"] in BUDGET_ORDER]
-    systems = sorted({r["system"] for r in records})
-    if not systems:
+    games = sorted({(r["system"], r["grid_points"]) for r in records})
+    if not games:
         sys.exit(f"{RESULTS} holds no grid-game records of the budgets {', '.join(BUDGET_ORDER)}")
-    fig, axes = plt.subplots(len(systems), 2, figsize=(11, 3.4 * len(systems)), squeeze=False)
+    fig, axes = plt.subplots(len(games), 2, figsize=(11, 3.4 * len(games)), squeeze=False)
     colours = {"madr": "tab:blue", "vanilla": "tab:orange"}
-    for row, system in zip(axes, systems):
-        mine = [r for r in records if r["system"] == system]
+    for row, (system, points) in zip(axes, games):
+        mine = [r for r in records if (r["system"], r["grid_points"]) == (system, points)]
         budgets = [b for b in BUDGET_ORDER if any(r["budget"] == b for r in mine)]
+        has = lambda b, method: any(r["budget"] == b and r["method"] == method for r in mine)
+        ticks = [b if has(b, "vanilla") else f"{b}\n(vanilla: " + next(
+            (a for a in budgets if has(a, "vanilla") and same_but_mpc(system, a, b)), "none") + ")" for b in budgets]
         for ax, key, label in zip(row, ("iou", "closed_loop_success"), ("IOU with the grid", "closed-loop success")):
             for j, method in enumerate(("vanilla", "madr")):
+                shown = [b for b in budgets if has(b, method)]
                 for i, b in enumerate(budgets):
                     ys = [r[key] for r in mine if r["budget"] == b and r["method"] == method]
                     if not ys:
                         continue
                     x = i + (j - 0.5) * 0.36
-                    first = next(k for k, bb in enumerate(budgets)
-                                 if any(r["budget"] == bb and r["method"] == method for r in mine))
                     ax.hlines(np.mean(ys), x - 0.15, x + 0.15, color=colours[method], lw=2,
-                              label=method if i == first else None)
+                              label=method if b == shown[0] else None)
                     ax.plot([x] * len(ys), ys, "o", ms=4, color=colours[method], alpha=0.7)
             ax.axhline(MARKS[key], ls="--", lw=1, color="k")
             vals = [r[key] for r in mine]
             ax.set_ylim(min(vals) - 0.02, max(max(vals), MARKS[key]) + 0.01)
-            ax.set_xticks(range(len(budgets)), [b if any(r["budget"] == b and r["method"] == "vanilla" for r in mine)
-                                                else f"{b}\n(no vanilla)" for b in budgets], fontsize=8)
+            ax.set_xticks(range(len(budgets)), ticks, fontsize=8)
             ax.set_ylabel(label)
-            grid = mine[0]["grid_points"]
-            ax.set_title(f"{system} (grid {grid}): {label}", fontsize=10)
+            ax.set_title(f"{system} (grid {points}): {label}", fontsize=10)
         row[0].legend(loc="lower right", fontsize=8)
-    fig.suptitle("Reach-avoid: each dot a seed, each dash the mean of the seeds; dashed: issue 29's marks; "
-                 "vanilla reads no labels, so its `hold` runs stand for `warm`", fontsize=10)
+    fig.suptitle("Reach-avoid: each dot a seed, each dash the mean of the seeds; dashed: issue 29's marks "
+                 "(vanilla reads no MPC labels: a budget that differs only in `mpc:` shares its runs)", fontsize=10)
     fig.tight_layout()
     out = RESULTS.with_suffix(".png")
     fig.savefig(out, dpi=110)
@@ -329,7 +331,8 @@ def _run_arguments(p) -> None:
 
 def main() -> None:
     subcommands(__doc__.splitlines()[0], {"grid": (grid, _grid_arguments), "run": (run, _run_arguments),
-                                          "converge": (converge, _converge_arguments), "table": (table, None), "plot": (plot, None)})
+                                          "converge": (converge, _converge_arguments), "table": (table, None),
+                                          "plot": (plot, None)})
 
 
 if __name__ == "__main__":
