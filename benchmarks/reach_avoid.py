@@ -231,10 +231,10 @@ def table(_args=None) -> None:
     print("\n".join([""] + diffs) if diffs else "")
     nogrid = [r for r in records if r.get("certified") is not None]
     if nogrid:
-        print("\n| system | method | seed | value's set share | certified share (eps, beta) | delta | k / n | "
+        print("\n| system | budget | method | seed | value's set share | certified share (eps, beta) | delta | k / n | "
               "success vs value d* | success vs MPC |")
-        print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
-        for r in sorted(nogrid, key=lambda r: (r["system"], r["method"], r["seed"])):
+        print("|---|---|---|---:|---:|---:|---:|---:|---:|---:|")
+        for r in sorted(nogrid, key=lambda r: (r["system"], r["budget"], r["method"], r["seed"])):
             mpc = r.get("closed_loop_success_mpc")
             levels = f"({r['epsilon']:g}, {r['beta']:g})"
             if r["certified_share"] is None:  # refused: the calibrated level set is too small to sample
@@ -243,7 +243,7 @@ def table(_args=None) -> None:
             else:
                 cells = [f"{100 * r['uncorrected_share']:.2f}%", f"{100 * r['certified_share']:.2f}% {levels}",
                          f"{r['delta']:.4g}", f"{r['k']} / {r['n']}"]
-            print(f"| {r['system']} | {r['method']} | {r['seed']} | " + " | ".join(cells) + " | "
+            print(f"| {r['system']} | {r['budget']} | {r['method']} | {r['seed']} | " + " | ".join(cells) + " | "
                   f"{100 * r['closed_loop_success']:.2f}% | "
                   + ("-" if mpc is None else f"{100 * mpc:.2f}% (n {r['closed_loop_mpc_n']})") + " |")
 
