@@ -83,7 +83,7 @@ def test_inherit_merges_field_by_field_down_a_chain_and_refuses_a_cycle(tmp_path
     assert (b.train.batch_size, b.mpc.iterations, b.model) == (quick.train.batch_size, quick.mpc.iterations,
                                                               quick.model)
     (d / "a.yaml").write_text("inherit: dubins6d/b\n")
-    with pytest.raises(ConfigError, match=r"inherit chains more than 8 presets deep \(a cycle\?\)"):
+    with pytest.raises(ConfigError, match="inherit forms a cycle: dubins6d/b -> dubins6d/a -> dubins6d/b"):
         load_preset("dubins6d", "b", [tmp_path / "presets"])
     (d / "a.yaml").write_text("inherit: quick\n")
     with pytest.raises(ConfigError, match="inherit must name one preset as SYSTEM/PRESET, got 'quick'"):

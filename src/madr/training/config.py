@@ -449,7 +449,7 @@ def load_preset(system: str, preset: str, dirs=()) -> RunConfig:
         raise ConfigError(
             f"config error: no preset {preset!r} for {system} (available: {', '.join(have) or 'none'}; "
             f"searched `preset_dirs`/MADR_PRESET_PATH ({where}) and the package; or give a config file, `config_file`)")
-    data = _inherited(load_yaml(path), path, dirs)
+    data = _inherited(load_yaml(path), path, dirs, (f"{system}/{preset}",))
     data.setdefault("system", system)
     if data["system"] != system:
         raise ConfigError(f"config error: {path} is for system {data['system']!r}, not {system!r}")
@@ -463,25 +463,21 @@ def _merged(base: dict, over: dict) -> dict:
     return out
 
 
-INHERIT_DEPTH = 8
-
-
-def _inherited(data: dict, path: Path, dirs=(), depth: int = 0) -> dict:
+def _inherited(data: dict, path: Path, dirs=(), chain: tuple[str, ...] = ()) -> dict:
     """A preset's fields over those of the preset its ``inherit: SYSTEM/PRESET`` names (found like any preset,
-    so a user's directory may hold either), field by field; chains up to ``INHERIT_DEPTH`` deep (a longer chain
-    is taken for a cycle)."""
+    so a user's directory may hold either), field by field, down a chain of any length; a chain that comes back
+    to a preset it has passed is refused. ``chain``: the names inherited so far."""
     if "inherit" not in data:
         return data
     name = data.pop("inherit")
     if not isinstance(name, str) or name.count("/") != 1:
         raise ConfigError(f"config error: {path}: inherit must name one preset as SYSTEM/PRESET, got {name!r}")
-    if depth >= INHERIT_DEPTH:
-        raise ConfigError(f"config error: {path}: inherit chains more than {INHERIT_DEPTH} presets deep "
-                          f"(a cycle?), at {name!r}")
+    if name in chain:
+        raise ConfigError(f"config error: {path}: inherit forms a cycle: {' -> '.join(chain + (name,))}")
     base_path = preset_path(*name.split("/"), dirs)
     if base_path is None:
         raise ConfigError(f"config error: {path}: inherit names {name!r}, which is no preset")
-    base = _inherited(load_yaml(base_path), base_path, dirs, depth + 1)
+    base = _inherited(load_yaml(base_path), base_path, dirs, chain + (name,))
     base.pop("system", None)
     return _merged(base, data)
 
