@@ -190,6 +190,12 @@ def same_but_mpc(system: str, a: str, b: str) -> bool:
     return {k: v for k, v in ca.items() if k != "mpc"} == {k: v for k, v in cb.items() if k != "mpc"}
 
 
+def vanilla_stand_in(system: str, budget: str, with_vanilla) -> str | None:
+    """The first budget of ``with_vanilla`` (budgets that have vanilla runs) other than ``budget`` whose preset
+    differs from ``budget``'s only in ``mpc:``: its vanilla runs are ``budget``'s (vanilla reads no labels)."""
+    return next((b for b in with_vanilla if b != budget and same_but_mpc(system, b, budget)), None)
+
+
 def _difference(a, b, name: str, digits: int) -> str:
     """``name = mean(a) - mean(b) (SE s)``, the standard error of a difference of independent means."""
     a, b = np.asarray(a, float), np.asarray(b, float)
@@ -218,8 +224,8 @@ def table(_args=None) -> None:
                   f"{cell} | {ok.mean():.2f}%{sd(ok, 2)} | {deep_cell} | {np.mean([r['wall_s'] for r in rs]):.0f} |")
         vanilla, against = by_method.get("vanilla"), budget
         if "madr" in by_method and vanilla is None and points:  # vanilla ignores `mpc:`: a budget alike but for it
-            against = next((b for (s, b, p), ms in groups.items() if s == system and p == points and "vanilla" in ms
-                            and b != budget and same_but_mpc(system, b, budget)), None)
+            against = vanilla_stand_in(system, budget, [b for (s, b, p), ms in groups.items()
+                                                         if (s, p) == (system, points) and "vanilla" in ms])
             vanilla = groups[(system, against, points)]["vanilla"] if against else None
         if "madr" in by_method and vanilla and points:
             of = "" if against == budget else f" (vanilla: the `{against}` runs; the presets differ only in `mpc:`)"
@@ -270,8 +276,9 @@ def plot(args=None) -> Path:
         mine = [r for r in records if (r["system"], r["grid_points"]) == (system, points)]
         budgets = [b for b in BUDGET_ORDER if any(r["budget"] == b for r in mine)]
         has = lambda b, method: any(r["budget"] == b and r["method"] == method for r in mine)
-        ticks = [b if has(b, "vanilla") else f"{b}\n(vanilla: " + next(
-            (a for a in budgets if has(a, "vanilla") and same_but_mpc(system, a, b)), "none") + ")" for b in budgets]
+        with_vanilla = [b for b in budgets if has(b, "vanilla")]
+        ticks = [b if b in with_vanilla else f"{b}\n(vanilla: {vanilla_stand_in(system, b, with_vanilla) or 'none'})"
+                 for b in budgets]
         for ax, key, label in zip(row, ("iou", "closed_loop_success"), ("IOU with the grid", "closed-loop success")):
             for j, method in enumerate(("vanilla", "madr")):
                 shown = [b for b in budgets if has(b, method)]
@@ -290,7 +297,7 @@ def plot(args=None) -> Path:
             ax.set_ylabel(label)
             ax.set_title(f"{system} (grid {points}): {label}", fontsize=10)
         row[0].legend(loc="lower right", fontsize=8)
-    fig.suptitle("Reach-avoid: each dot a seed, each dash the mean of the seeds; dashed: issue 29's marks "
+    fig.suptitle("Reach-avoid: each dot a seed, each dash the mean of the seeds; dashed: issue 29's marks\n"
                  "(vanilla reads no MPC labels: a budget that differs only in `mpc:` shares its runs)", fontsize=10)
     fig.tight_layout()
     out = RESULTS.with_suffix(".png")

@@ -466,7 +466,7 @@ def _merged(base: dict, over: dict) -> dict:
 def _inherited(data: dict, path: Path, dirs=(), chain: tuple[str, ...] = ()) -> dict:
     """A preset's fields over those of the preset its ``inherit: SYSTEM/PRESET`` names (found like any preset,
     so a user's directory may hold either), field by field, down a chain of any length; a chain that comes back
-    to a preset it has passed is refused. ``chain``: the names inherited so far."""
+    to a preset it has passed is refused. ``chain``: the presets passed so far, the one loaded first."""
     if "inherit" not in data:
         return data
     name = data.pop("inherit")
