@@ -235,6 +235,9 @@ def table(_args=None) -> None:
             diffs.append(f"{system} {budget}: MADR - vanilla {', '.join(gaps)} ({len(by_method['madr'])} and "
                          f"{len(vanilla)} seeds){of}")
     print("\n".join([""] + diffs) if diffs else "")
+    summary = nogrid_summary(records)
+    if summary:
+        print("\n" + "\n".join(summary))
     nogrid = [r for r in records if r.get("certified") is not None]
     if nogrid:
         print("\n| system | budget | method | seed | value's set share | certified share (eps, beta) | delta | k / n | "
@@ -252,6 +255,52 @@ def table(_args=None) -> None:
             print(f"| {r['system']} | {r['budget']} | {r['method']} | {r['seed']} | " + " | ".join(cells) + " | "
                   f"{100 * r['closed_loop_success']:.2f}% | "
                   + ("-" if mpc is None else f"{100 * mpc:.2f}% (n {r['closed_loop_mpc_n']})") + " |")
+
+
+def won_share(r: dict, against: str = "mpc") -> float | None:
+    """Share of the sampling box that the value calls winnable *and* from which its closed loop wins against
+    ``against`` (``mpc``: the online adversarial MPC; ``value``: the value's own d*): ``value_set_share`` times
+    the success rate from uniform starts in the value's set. Both factors are estimated from independent
+    uniform draws, so the product estimates that share without bias (up to rejection sampling's stopping)."""
+    rate = r.get("closed_loop_success_mpc" if against == "mpc" else "closed_loop_success")
+    return None if rate is None or r.get("value_set_share") is None else r["value_set_share"] * rate
+
+
+def nogrid_summary(records: list) -> list[str]:
+    """Lines of the no-grid games' seed summary: per (system, budget, method) the mean +- sd over seeds of the
+    value's set share, the closed-loop success against the value's d* and against the MPC adversary, and the
+    share of the box won against the MPC (``won_share``); then MADR - vanilla on those with standard errors."""
+    groups: dict = {}
+    for r in records:
+        if not r["grid_points"] and r.get("closed_loop_success_mpc") is not None:
+            groups.setdefault((r["system"], r["budget"]), {}).setdefault(r["method"], []).append(r)
+    if not groups:
+        return []
+    cols = (("value_set_share", "value's set, % of box", lambda r: r["value_set_share"]),
+            ("closed_loop_success", "success vs value d*", lambda r: r["closed_loop_success"]),
+            ("closed_loop_success_mpc", "success vs MPC", lambda r: r["closed_loop_success_mpc"]),
+            ("won_share", "won vs MPC, % of box", won_share))
+    out = ["| system | budget | method | seeds | " + " | ".join(c[1] for c in cols) + " |",
+           "|---|---|---|---:|" + "---:|" * len(cols)]
+    gaps = []
+    for (system, budget), by_method in sorted(groups.items()):
+        for method, rs in sorted(by_method.items()):
+            cells = []
+            for _, _, get in cols:
+                a = 100 * np.array([get(r) for r in rs])
+                cells.append(f"{a.mean():.2f}%" + (f" +- {a.std(ddof=1):.2f}" if a.size > 1 else " (1 seed)"))
+            out.append(f"| {system} | {budget} | {method} | {len(rs)} | " + " | ".join(cells) + " |")
+        if "madr" in by_method:
+            against = budget if "vanilla" in by_method else vanilla_stand_in(
+                system, budget, [b for (s, b), ms in groups.items() if s == system and "vanilla" in ms])
+            if against:
+                madr, vanilla = by_method["madr"], groups[(system, against)]["vanilla"]
+                of = "" if against == budget else f" (vanilla: the `{against}` runs; the presets differ only in `mpc:`)"
+                parts = (_difference([100 * get(r) for r in madr], [100 * get(r) for r in vanilla], name, 2)
+                         for _, name, get in cols)
+                gaps.append(f"{system} {budget}: MADR - vanilla (points) {', '.join(parts)} ({len(madr)} and "
+                            f"{len(vanilla)} seeds){of}")
+    return out + ([""] + gaps if gaps else [])
 
 
 BUDGET_ORDER = ("quick", "medium", "focus", "hold", "warm", "warm_refresh")  # the presets in the order they came

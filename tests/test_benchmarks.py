@@ -327,3 +327,23 @@ def test_reach_avoid_difference_is_the_mean_gap_with_the_standard_error_of_indep
     # var(ddof=1) of (1, 2, 3) is 1 and of (0, 2) is 2: SE = sqrt(1/3 + 2/2) = 1.1547
     assert _difference([1, 2, 3], [0, 2], "IOU", 4) == "IOU = +1.0000 (SE 1.1547)"
     assert _difference([0.5], [0.25, 0.75], "x", 2) == "x = +0.00 (SE nan)"  # one seed: no standard error
+
+
+def test_reach_avoid_won_share_is_set_share_times_success_and_the_no_grid_summary_ranks_by_it():
+    from benchmarks.reach_avoid import nogrid_summary, won_share
+
+    def rec(method, seed, share, ok, ok_mpc):
+        return {"system": "quadrotor13d_goal", "method": method, "budget": "quick", "seed": seed, "grid_points": 0,
+                "value_set_share": share, "closed_loop_success": ok, "closed_loop_success_mpc": ok_mpc}
+
+    records = [rec("madr", 0, 0.04, 0.5, 0.5), rec("madr", 1, 0.02, 0.5, 0.25),
+               rec("vanilla", 0, 0.01, 0.8, 1.0), rec("vanilla", 1, 0.01, 0.9, 0.5)]
+    assert won_share(records[1]) == pytest.approx(0.005) and won_share(records[1], "value") == pytest.approx(0.01)
+    assert won_share({"value_set_share": 0.1}) is None  # no MPC rollouts: nothing to multiply
+    lines = nogrid_summary(records + [dict(records[0], grid_points=41)])  # a grid record is not summarised
+    madr_row = next(x for x in lines if "| madr |" in x)
+    # set 3% +- 1.41, MPC success 37.5% +- 17.68, won 2% and 0.5% of the box: 1.25% +- 1.06
+    assert "| 2 | 3.00% +- 1.41 | 50.00% +- 0.00 | 37.50% +- 17.68 | 1.25% +- 1.06 |" in madr_row
+    gap = lines[-1]  # vanilla won 1% and 0.5%: 0.75% +- 0.35; SE of the gap sqrt(1.06^2/2 + 0.35^2/2) = 0.79
+    assert "won vs MPC, % of box = +0.50 (SE 0.79)" in gap and "(2 and 2 seeds)" in gap
+    assert nogrid_summary([dict(r, grid_points=41) for r in records]) == []
