@@ -18,9 +18,16 @@ deviation over seeds, MADR minus vanilla with its standard error, and the certif
     .venv/bin/python benchmarks/reach_avoid.py run --system dubins_goal3d --grid-points 101 --seeds 0 1 2
     .venv/bin/python benchmarks/reach_avoid.py run --system quadrotor13d_goal --grid-points 0 --mpc-n 500 --verify \\
         --verify-n 25000
+    .venv/bin/python benchmarks/reach_avoid.py run --system double_integrator_goal4d --grid-points 41 --methods madr \\
+        --set model.project=true --variant project
+    .venv/bin/python benchmarks/reach_avoid.py projection --system double_integrator_goal4d --grid-points 41
     .venv/bin/python benchmarks/reach_avoid.py converge --system dubins_goal3d --points 101 151
     .venv/bin/python benchmarks/reach_avoid.py table
     .venv/bin/python benchmarks/reach_avoid.py plot
+
+``run --set FIELD=VALUE --variant NAME`` trains the preset with overrides (recorded as budget ``PRESET+NAME``, the
+overrides under ``overrides``). ``projection`` reads stored runs raw and with ``model.project`` applied after
+training (``benchmarks/results/reach_avoid_projection.json``: bound violations, IOU and closed loop of both).
 
 ``converge`` asks whether the grid is the truth at the IOU the issue asks for: each coarser grid's set against the
 finest grid's on the same uniform samples, and every stored run of the system against the coarsest and the
@@ -65,6 +72,8 @@ def grid(args) -> None:
 
 
 def run(args) -> None:
+    if bool(args.set) != bool(args.variant):
+        sys.exit("--set and --variant go together: name the overrides (the budget is recorded as PRESET+VARIANT)")
     g = grid_path(args.system, args.grid_points) if args.grid_points else None
     if g is not None and not g.exists():
         sys.exit(f"{g} is missing: run `reach_avoid.py grid --system {args.system} --points {args.grid_points}`")
@@ -72,15 +81,20 @@ def run(args) -> None:
         for seed in args.seeds:
             for method in args.methods.split(","):
                 label = budget if not args.steps else f"{budget}-{args.steps}steps"  # e.g. a compute-matched run
+                label += f"+{args.variant}" if args.variant else ""  # the preset with --set overrides
                 run_dir = ROOT / f"{args.system}-{method}-{label}-s{seed}"
                 train = [MADR, "train", args.system, "--method", method, "--preset", budget, "--seed", str(seed),
                          "--out", str(run_dir), "--no-progress"] + (["--steps", str(args.steps)] if args.steps else [])
+                for override in args.set:
+                    train += ["--set", override]
                 if run_dir.exists():
                     train.append("--resume")
                 sh(train)
                 commands = [train]
                 rec = {"system": args.system, "method": method, "objective": "reach_avoid", "budget": label,
                        "seed": seed, "grid_points": args.grid_points, "iou": None}
+                if args.set:
+                    rec["overrides"] = list(args.set)
                 on_grid = [] if g is None else ["--grid", str(g)]
                 if g is not None:
                     brt = [MADR, "evaluate", "brt", str(run_dir), *on_grid, "--samples", str(args.samples), "--json"]
@@ -129,6 +143,75 @@ def run(args) -> None:
                 print({k: rec[k] for k in ("system", "method", "budget", "seed", "iou", "closed_loop_success",
                                            "wall_s")}, flush=True)
     table(args)
+
+
+PROJECTION = REPO / "benchmarks" / "results" / "reach_avoid_projection.json"
+
+
+def projection(args) -> None:
+    """Each stored run of ``--budget`` (and ``--seeds``) on the system's grid, read raw and with ``model.project``
+    applied after training: how often the raw value breaks its bounds ``min(h, l) <= V <= l``, and IOU and
+    closed-loop success of both readings, on the samples and starts of ``evaluate brt`` / ``evaluate safety``
+    (their seeds and sizes). The training is the stored one; only the value it is read as changes."""
+    import dataclasses
+
+    import jax
+    import jax.numpy as jnp
+
+    from madr.evaluate.brt import brt_metrics
+    from madr.evaluate.safety import safety_metrics
+    from madr.grid import GridSolution
+    from madr.objectives import get_objective
+    from madr.training import load_value
+
+    grid_file = grid_path(args.system, args.grid_points)
+    if not grid_file.exists():
+        sys.exit(f"{grid_file} is missing: run `reach_avoid.py grid --system {args.system} --points {args.grid_points}`")
+    sol = GridSolution.load(grid_file)
+    for method in args.methods.split(","):
+        for seed in args.seeds:
+            run_dir = ROOT / f"{args.system}-{method}-{args.budget}-s{seed}"
+            if not run_dir.exists():
+                sys.exit(f"{run_dir} is missing: run `reach_avoid.py run --system {args.system} --budgets "
+                         f"{args.budget} --methods {method} --seeds {seed}` first")
+            raw = load_value(run_dir)
+            if raw.model.project:
+                sys.exit(f"{run_dir} was trained with model.project: its raw reading is not stored")
+            projected = dataclasses.replace(raw, model=dataclasses.replace(raw.model, project=True))
+            xs = raw.system.sample_states(jax.random.PRNGKey(0), args.samples)
+            objective = get_objective(raw.config.objective)
+            l, h = jax.vmap(lambda x: objective.margins(raw.system, x))(xs)
+            v = np.asarray(raw.value(xs, jnp.full(xs.shape[0], raw.system.horizon, jnp.float32)))
+            l, h = np.asarray(l), np.asarray(h)
+            rec = {"system": args.system, "method": method, "budget": args.budget, "seed": seed,
+                   "grid_points": args.grid_points, "objective": raw.config.objective, "samples": args.samples,
+                   "above_l": float(np.mean(v > l)), "below_min_h_l": float(np.mean(v < np.minimum(h, l))),
+                   "sign_changed": float(np.mean((v > 0) != (np.asarray(projected.value(
+                       xs, jnp.full(xs.shape[0], raw.system.horizon, jnp.float32))) > 0)))}
+            for name, trained in (("raw", raw), ("projected", projected)):
+                b = brt_metrics(trained, sol, n_samples=args.samples)
+                c = safety_metrics(trained, n=args.n, seed=seed, dt=args.dt, grid=sol)
+                rec.update({f"iou_{name}": b["iou"], f"false_safe_{name}": b["false_safe"],
+                            f"false_unsafe_{name}": b["false_unsafe"],
+                            f"closed_loop_success_{name}": c["success_rate"]})
+            rec.update(closed_loop_n=args.n, closed_loop_dt=args.dt,
+                       command=f".venv/bin/python benchmarks/reach_avoid.py projection --system {args.system} "
+                               f"--grid-points {args.grid_points} --budget {args.budget} --methods {method} "
+                               f"--seeds {seed} --samples {args.samples} --n {args.n} --dt {args.dt}", **provenance())
+            store(PROJECTION, rec, ("system", "method", "budget", "seed", "grid_points"))
+            print({k: (round(v, 4) if isinstance(v, float) else v) for k, v in rec.items()
+                   if k not in ("machine", "commit", "jax", "python", "dirty")}, flush=True)
+
+
+def _projection_arguments(p) -> None:
+    p.add_argument("--system", required=True)
+    p.add_argument("--grid-points", type=int, default=101)
+    p.add_argument("--methods", default="vanilla,madr")
+    p.add_argument("--budget", default="quick")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--samples", type=int, default=200_000, help="uniform box samples for the IOU")
+    p.add_argument("--n", type=int, default=5000, help="closed-loop rollouts")
+    p.add_argument("--dt", type=float, default=0.01, help="closed-loop time step [s]")
 
 
 def converge(args) -> None:
@@ -381,13 +464,17 @@ def _run_arguments(p) -> None:
     p.add_argument("--mpc-n", type=int, default=0, help="also this many rollouts against the online MPC adversary")
     p.add_argument("--mpc-dt", type=float, default=0.02, help="time step of the MPC-adversary rollouts [s]")
     p.add_argument("--verify", action="store_true", help="also madr verify at epsilon 1e-3, beta 1e-10")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="a config override passed to madr train (repeatable); needs --variant")
+    p.add_argument("--variant", default="", help="the overrides' name: the budget is recorded as PRESET+VARIANT")
     p.add_argument("--verify-n", type=int, default=100_000, help="the certificate's calibration samples (a small "
                    "set needs fewer: madr verify names the largest n it can draw)")
 
 
 def main() -> None:
     subcommands(__doc__.splitlines()[0], {"grid": (grid, _grid_arguments), "run": (run, _run_arguments),
-                                          "converge": (converge, _converge_arguments), "table": (table, None),
+                                          "converge": (converge, _converge_arguments),
+                                          "projection": (projection, _projection_arguments), "table": (table, None),
                                           "plot": (plot, None)})
 
 

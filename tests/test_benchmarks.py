@@ -347,3 +347,45 @@ def test_reach_avoid_won_share_is_set_share_times_success_and_the_no_grid_summar
     gap = lines[-1]  # vanilla won 1% and 0.5%: 0.75% +- 0.35; SE of the gap sqrt(1.06^2/2 + 0.35^2/2) = 0.79
     assert "won vs MPC, % of box = +0.50 (SE 0.79)" in gap and "(2 and 2 seeds)" in gap
     assert nogrid_summary([dict(r, grid_points=41) for r in records]) == []
+
+
+def test_reach_avoid_projection_reads_a_stored_run_raw_and_projected_and_only_sign_changes_move_the_set(
+        tmp_path, monkeypatch):
+    """`reach_avoid.py projection` on a real tiny run of the closed-form 1D game and its real grid: the
+    projected reading never breaks the bounds the raw one breaks, and its set errors differ from the raw ones
+    by at most the share of samples whose sign the projection changed (both read the same uniform samples)."""
+    import argparse
+
+    import numpy as np
+
+    import benchmarks.reach_avoid as ra
+    from madr.grid import solve_grid
+    from madr.systems import ReachIntegrator1D
+    from madr.systems.provenance import fingerprint
+    from madr.training import train
+    from madr.training.config import config_from_dict
+
+    monkeypatch.setattr(ra, "ROOT", tmp_path)
+    monkeypatch.setattr(ra, "PROJECTION", tmp_path / "projection.json")
+    cfg = config_from_dict({"system": "reach_integrator1d", "objective": "reach_avoid", "method": "vanilla",
+                            "model": {"width": 16, "depth": 2, "omega0": 10.0},
+                            "train": {"steps": 300, "batch_size": 256, "lr": 1e-3, "curriculum_steps": 200,
+                                      "checkpoint_every": 300, "log_every": 100, "seed": 0}})
+    train(cfg, tmp_path / "reach_integrator1d-vanilla-tiny-s0", progress=False)
+    system = ReachIntegrator1D()
+    grid = solve_grid(system, 101, np.linspace(0.0, system.horizon, 3), objective="reach_avoid", progress=False)
+    grid.settings["game"] = fingerprint(system)
+    grid.save(ra.grid_path("reach_integrator1d", 101))
+    ra.projection(argparse.Namespace(system="reach_integrator1d", grid_points=101, methods="vanilla", budget="tiny",
+                                     seeds=[0], samples=4000, n=64, dt=0.02))
+    (rec,) = json.loads(ra.PROJECTION.read_text())
+    assert rec["method"] == "vanilla" and rec["budget"] == "tiny" and rec["samples"] == 4000
+    assert 0 <= rec["sign_changed"] <= rec["above_l"] + rec["below_min_h_l"] <= 1
+    for kind in ("false_safe", "false_unsafe"):
+        assert abs(rec[f"{kind}_raw"] - rec[f"{kind}_projected"]) <= rec["sign_changed"] + 1e-9
+    for name in ("raw", "projected"):
+        assert 0 <= rec[f"iou_{name}"] <= 1 and 0 <= rec[f"closed_loop_success_{name}"] <= 1
+    assert "projection --system reach_integrator1d" in rec["command"]
+    with pytest.raises(SystemExit, match="is missing"):
+        ra.projection(argparse.Namespace(system="reach_integrator1d", grid_points=101, methods="madr", budget="tiny",
+                                         seeds=[0], samples=4000, n=64, dt=0.02))

@@ -89,6 +89,50 @@ def test_value_model_boundary_condition_is_the_objectives_terminal_value():
         ValueModel.build(Integrator1D(), width=8, depth=1, objective="reach")
 
 
+@pytest.mark.parametrize("objective", ["avoid", "reach", "reach_avoid"])
+def test_projected_value_keeps_the_bounds_and_is_nowhere_further_from_the_closed_form(objective):
+    """model.project: V = backward(l, h, V_raw) lies in the objective's bounds (avoid V <= l, reach V >= h,
+    reach-avoid min(h, l) <= V <= l), equals V_raw where V_raw already does, keeps V(x, 0) exact, and, since the
+    exact value is in those bounds, is at every state at most as far from it as the raw network."""
+    xs, taus = _states(800, seed=4)
+    raw_model = ValueModel.build(SYS, width=32, depth=2, omega0=10.0, bc_scale=3.0, objective=objective)
+    proj_model = ValueModel.build(SYS, width=32, depth=2, omega0=10.0, bc_scale=3.0, objective=objective,
+                                  project=True)
+    params = raw_model.init(jax.random.PRNGKey(7))
+    nn = jax.vmap(lambda x, t: raw_model.network.apply(params, raw_model.network_input(x, t)))(xs, taus)
+    (w, b) = params[-1]
+    params = params[:-1] + [(w, b - nn.mean())]  # centre the network's output: it breaks the bounds half the time
+    raw = np.asarray(raw_model.batch_value(params, xs, taus))
+    proj = np.asarray(proj_model.batch_value(params, xs, taus))
+    x = np.asarray(xs[:, 0])
+    l, h = SYS.wall - x, SYS.radius - np.abs(x)
+    lo, hi = {"avoid": (-np.inf, l), "reach": (h, np.inf), "reach_avoid": (np.minimum(h, l), l)}[objective]
+    assert np.all(proj >= lo - 1e-6) and np.all(proj <= hi + 1e-6)
+    inside = (raw >= lo) & (raw <= hi)
+    assert 0.05 < inside.mean() < 0.95  # this random network breaks the bounds somewhere, keeps them elsewhere
+    np.testing.assert_array_equal(proj[inside], raw[inside])
+    exact = np.asarray(SYS.exact_value(xs, taus, objective))
+    assert np.all(np.abs(proj - exact) <= np.abs(raw - exact) + 1e-6)
+    assert np.abs(proj - exact).mean() < np.abs(raw - exact).mean()
+    v0 = np.asarray(proj_model.batch_value(params, xs, jnp.zeros_like(taus)))
+    np.testing.assert_allclose(v0, np.asarray(SYS.exact_value(xs, 0.0, objective)), atol=1e-6)
+    # Off (the default), the output is the raw network's, bit for bit, as before the option existed.
+    nn = jax.vmap(lambda x, t: raw_model.network.apply(params, raw_model.network_input(x, t)))(xs, taus)
+    np.testing.assert_array_equal(raw, np.asarray(jax.vmap(raw_model.terminal)(xs) + 3.0 * taus * nn))
+
+
+def test_model_project_is_a_config_field_that_reaches_the_model_and_refuses_a_non_boolean():
+    from madr.training.config import ConfigError, config_from_dict
+    from madr.training.trainer import build_model
+
+    base = {"system": "reach_integrator1d", "objective": "reach_avoid", "method": "vanilla",
+            "model": {"width": 8, "depth": 1}}
+    assert build_model(config_from_dict(base))[1].project is False
+    assert build_model(config_from_dict({**base, "model": {"width": 8, "depth": 1, "project": True}}))[1].project
+    with pytest.raises(ConfigError, match=r"^config error: model\.project must be true or false, got 'yes'$"):
+        config_from_dict({**base, "model": {"width": 8, "depth": 1, "project": "yes"}})
+
+
 def test_mpc_labels_of_the_exact_value_are_the_exact_value():
     exact = lambda params, x, tau: SYS.exact_value(x, tau, "reach_avoid")
     x0 = jnp.asarray(np.linspace(-1.9, 1.9, 40)[:, None], jnp.float32)

@@ -236,6 +236,7 @@ def manifest(trained, run_dir, specs: dict, files: dict, threshold, lookahead, t
         "network": {"width": net.width, "depth": net.depth, "omega0": net.omega0,
                     "boundary_feature": trained.model.boundary_feature,
                     "reduction_feature": trained.model.reduction is not None,
+                    "project": trained.model.project,
                     "bc_scale": trained.model.bc_scale, "parameters": parameter_count(trained.params)},
         "filter": {"kind": "least-restrictive", "threshold": float(threshold), "lookahead": float(lookahead),
                    "trust": trust,

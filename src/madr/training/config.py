@@ -135,6 +135,8 @@ class ModelConfig:
     boundary_feature: bool = field(default=False, metadata={"check": _boolean})
     # Feed the system's reduced state (its reduction() hook, e.g. Dubins' relative pose) as more inputs.
     reduction_feature: bool = field(default=False, metadata={"check": _boolean})
+    # Project V onto its objective's bounds, min(l, max(h, V)) for reach-avoid (madr.value.model); false: raw V.
+    project: bool = field(default=False, metadata={"check": _boolean})
 
 
 @dataclass

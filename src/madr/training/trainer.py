@@ -39,7 +39,8 @@ def build_model(cfg: RunConfig, system: System | None = None) -> tuple[System, V
     check_model_for_system(cfg, system)
     model = ValueModel.build(system, width=m.width, depth=m.depth, omega0=m.omega0, bc_scale=m.bc_scale,
                              sine_impl=m.sine, boundary_feature=m.boundary_feature,
-                             reduction_feature=m.reduction_feature, objective=cfg.objective)
+                             reduction_feature=m.reduction_feature, objective=cfg.objective,
+                             project=m.project)
     return system, model
 
 

@@ -13,6 +13,13 @@ where one of ``x`` alone has to build them from sines. With
 system's own ``reduction()`` hook (Dubins: the pursuer's pose in the
 evader's frame), the coordinates in which the game's value mostly lives,
 so the network need not learn the frame change from sines of ``x``.
+With ``project`` the output is projected onto the bounds every value of its
+objective obeys, ``V = backward(l, h, raw)`` (the objective's one-step
+recursion, ``madr.objectives``): ``min(l, raw)`` for avoid, ``max(l, raw)``
+for follow, ``max(h, raw)`` for reach, ``min(l, max(h, raw))`` for
+reach-avoid. The true value is a fixed point of that map and the map is a
+clip to an interval that holds it, so the projected value is nowhere further
+from the truth than the raw one; the boundary condition stays exact.
 ``value_and_grads`` returns ``V``, ``dV/dtau`` and ``grad_x V`` from one
 forward and one backward pass.
 """
@@ -36,6 +43,7 @@ class ValueModel:
     boundary_feature: bool = False
     reduction: Reduction | None = None
     objective: str = "avoid"
+    project: bool = False
 
     def __post_init__(self):
         check_objective_for_system(self.objective, self.system)
@@ -43,11 +51,11 @@ class ValueModel:
     @classmethod
     def build(cls, system: System, width: int = 512, depth: int = 3, omega0: float = 30.0,
               bc_scale: float = 1.0, sine_impl: str = "auto", boundary_feature: bool = False,
-              reduction_feature: bool = False, objective: str = "avoid") -> "ValueModel":
+              reduction_feature: bool = False, objective: str = "avoid", project: bool = False) -> "ValueModel":
         reduction = feature_reduction(system) if reduction_feature else None
         net = SineNetwork(cls.input_dim(system, boundary_feature, reduction_feature), width, depth, omega0,
                           sine_impl)
-        return cls(system, net, bc_scale, boundary_feature, reduction, objective)
+        return cls(system, net, bc_scale, boundary_feature, reduction, objective, project)
 
     @staticmethod
     def input_dim(system: System, boundary_feature: bool = False, reduction_feature: bool = False) -> int:
@@ -63,18 +71,21 @@ class ValueModel:
         """``V(x, 0)`` of one state: the objective's terminal value (``l(x)`` for avoid)."""
         return get_objective(self.objective).terminal_value(self.system, x)
 
-    def network_input(self, x, tau):
+    def network_input(self, x, tau, v0=None):
         parts = [jnp.reshape(tau / self.system.horizon, (1,)).astype(x.dtype), self.system.encode(x)]
         if self.boundary_feature:
-            parts.append(jnp.reshape(self.terminal(x), (1,)).astype(x.dtype))
+            parts.append(jnp.reshape(self.terminal(x) if v0 is None else v0, (1,)).astype(x.dtype))
         if self.reduction is not None:
             parts.append(self.reduction.system.encode(self.reduction.lift(x)).astype(x.dtype))
         return jnp.concatenate(parts)
 
     def value(self, params, x, tau):
         """V at one state ``x`` (n,) and time-to-go ``tau`` (scalar)."""
-        nn = self.network.apply(params, self.network_input(x, tau))
-        return self.terminal(x) + self.bc_scale * tau * nn
+        objective = get_objective(self.objective)
+        l, h = objective.margins(self.system, x)
+        v0 = objective.terminal(l, h)
+        raw = v0 + self.bc_scale * tau * self.network.apply(params, self.network_input(x, tau, v0))
+        return objective.backward(l, h, raw) if self.project else raw
 
     def batch_value(self, params, xs, taus):
         return jax.vmap(self.value, in_axes=(None, 0, 0))(params, xs, taus)
