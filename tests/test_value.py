@@ -183,3 +183,25 @@ def test_residual_rejects_unknown_objective():
         _residual(system, "reach-around", avoid, xs, taus)
     with pytest.raises(ValueError, match="needs a target"):  # integrator1d declares no target
         _residual(system, "reach", avoid, xs, taus)
+
+
+def test_value_and_its_gradients_are_bit_for_bit_the_formula_stored_runs_were_trained_with():
+    """V = l(x) + c tau NN(tau / T, encode(x), l(x)), with l computed once for the input and once for the sum: a
+    refactor that shares the two (one V0 node) sums the gradients through l in another order, which changes
+    every trained run with a curved l (dubins_goal3d's discs) in its last bits and then its published numbers."""
+    system = make_system("dubins_goal3d")
+    model = ValueModel.build(system, width=32, depth=2, omega0=10.0, boundary_feature=True, objective="reach_avoid")
+    params = model.init(jax.random.PRNGKey(5))
+    xs = system.sample_states(jax.random.PRNGKey(6), 256)
+    taus = jnp.linspace(0.0, system.horizon, 256)
+
+    def formula(params, x, tau):
+        nn = model.network.apply(params, model.network_input(x, tau))
+        return model.terminal(x) + model.bc_scale * tau * nn
+
+    v, dtau, dx = jax.jit(model.value_and_grads)(params, xs, taus)
+    one = lambda params, x, tau: jax.value_and_grad(formula, argnums=(2, 1))(params, x, tau)
+    ref = jax.jit(jax.vmap(one, in_axes=(None, 0, 0)))(params, xs, taus)
+    np.testing.assert_array_equal(v, ref[0])
+    np.testing.assert_array_equal(dtau, ref[1][0])
+    np.testing.assert_array_equal(dx, ref[1][1])

@@ -71,21 +71,24 @@ class ValueModel:
         """``V(x, 0)`` of one state: the objective's terminal value (``l(x)`` for avoid)."""
         return get_objective(self.objective).terminal_value(self.system, x)
 
-    def network_input(self, x, tau, v0=None):
+    def network_input(self, x, tau):
         parts = [jnp.reshape(tau / self.system.horizon, (1,)).astype(x.dtype), self.system.encode(x)]
         if self.boundary_feature:
-            parts.append(jnp.reshape(self.terminal(x) if v0 is None else v0, (1,)).astype(x.dtype))
+            parts.append(jnp.reshape(self.terminal(x), (1,)).astype(x.dtype))
         if self.reduction is not None:
             parts.append(self.reduction.system.encode(self.reduction.lift(x)).astype(x.dtype))
         return jnp.concatenate(parts)
 
     def value(self, params, x, tau):
         """V at one state ``x`` (n,) and time-to-go ``tau`` (scalar)."""
+        # terminal(x) is computed here and in network_input, as before `project` existed: one shared V0 node
+        # would sum its two gradients in another order, and every stored run would change in its last bits.
+        nn = self.network.apply(params, self.network_input(x, tau))
+        raw = self.terminal(x) + self.bc_scale * tau * nn
+        if not self.project:
+            return raw
         objective = get_objective(self.objective)
-        l, h = objective.margins(self.system, x)
-        v0 = objective.terminal(l, h)
-        raw = v0 + self.bc_scale * tau * self.network.apply(params, self.network_input(x, tau, v0))
-        return objective.backward(l, h, raw) if self.project else raw
+        return objective.backward(*objective.margins(self.system, x), raw)
 
     def batch_value(self, params, xs, taus):
         return jax.vmap(self.value, in_axes=(None, 0, 0))(params, xs, taus)
