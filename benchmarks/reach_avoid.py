@@ -178,16 +178,15 @@ def projection(args) -> None:
             if raw.model.project:
                 sys.exit(f"{run_dir} was trained with model.project: its raw reading is not stored")
             projected = dataclasses.replace(raw, model=dataclasses.replace(raw.model, project=True))
-            xs = raw.system.sample_states(jax.random.PRNGKey(0), args.samples)
+            xs = raw.system.sample_states(jax.random.PRNGKey(0), args.samples)  # evaluate brt's, without a slice
+            taus = jnp.full(xs.shape[0], raw.system.horizon, jnp.float32)
             objective = get_objective(raw.config.objective)
-            l, h = jax.vmap(lambda x: objective.margins(raw.system, x))(xs)
-            v = np.asarray(raw.value(xs, jnp.full(xs.shape[0], raw.system.horizon, jnp.float32)))
-            l, h = np.asarray(l), np.asarray(h)
+            l, h = (np.asarray(a) for a in jax.vmap(lambda x: objective.margins(raw.system, x))(xs))
+            v, vp = (np.asarray(t.value(xs, taus)) for t in (raw, projected))
             rec = {"system": args.system, "method": method, "budget": args.budget, "seed": seed,
                    "grid_points": args.grid_points, "objective": raw.config.objective, "samples": args.samples,
                    "above_l": float(np.mean(v > l)), "below_min_h_l": float(np.mean(v < np.minimum(h, l))),
-                   "sign_changed": float(np.mean((v > 0) != (np.asarray(projected.value(
-                       xs, jnp.full(xs.shape[0], raw.system.horizon, jnp.float32))) > 0)))}
+                   "sign_changed": float(np.mean((v > 0) != (vp > 0)))}
             for name, trained in (("raw", raw), ("projected", projected)):
                 b = brt_metrics(trained, sol, n_samples=args.samples)
                 c = safety_metrics(trained, n=args.n, seed=seed, dt=args.dt, grid=sol)
@@ -200,7 +199,7 @@ def projection(args) -> None:
                                f"--seeds {seed} --samples {args.samples} --n {args.n} --dt {args.dt}", **provenance())
             store(PROJECTION, rec, ("system", "method", "budget", "seed", "grid_points"))
             print({k: (round(v, 4) if isinstance(v, float) else v) for k, v in rec.items()
-                   if k not in ("machine", "commit", "jax", "python", "dirty")}, flush=True)
+                   if k not in ("machine", "commit", "jax")}, flush=True)
 
 
 def _projection_arguments(p) -> None:
