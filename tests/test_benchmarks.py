@@ -351,9 +351,9 @@ def test_reach_avoid_won_share_is_set_share_times_success_and_the_no_grid_summar
 
 def test_reach_avoid_projection_reads_a_stored_run_raw_and_projected_and_only_sign_changes_move_the_set(
         tmp_path, monkeypatch):
-    """`reach_avoid.py projection` on a real tiny run of the closed-form 1D game and its real grid: the
-    projected reading never breaks the bounds the raw one breaks, and its set errors differ from the raw ones
-    by at most the share of samples whose sign the projection changed (both read the same uniform samples)."""
+    """`reach_avoid.py projection` on a real tiny run of the closed-form 1D game and its real grid: the share of
+    samples whose sign the projection changed is at most the share where the raw value breaks a bound, and the
+    projected set errors differ from the raw ones by at most that changed share (both read the same samples)."""
     import argparse
 
     import numpy as np
