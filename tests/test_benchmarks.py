@@ -102,9 +102,9 @@ def test_frontier_and_quad_seeds_read_the_variants_file():
 
 
 def test_methods_are_madrs():
-    from madr.training.config import METHODS as MADR_METHODS
+    from madr.training.method import METHODS as MADR_METHODS
 
-    assert METHODS == MADR_METHODS
+    assert METHODS == tuple(MADR_METHODS)
 
 
 def _valid() -> dict:

@@ -5,7 +5,7 @@ import pytest
 import yaml
 
 from madr.cli import main
-from madr.training.config import ConfigError, apply_overrides, config_from_dict, load_preset, PRESETS
+from madr.training.config import ConfigError, apply_overrides, available_presets, config_from_dict, load_preset
 from madr.systems import SYSTEMS
 
 
@@ -63,7 +63,9 @@ def test_cli_config_error_is_one_line_without_traceback(capsys, tmp_path):
 
 
 def test_presets_load_and_paper_matches_the_paper():
-    for preset in PRESETS:
+    presets = available_presets("dubins6d")
+    assert {"quick", "paper"} <= set(presets)
+    for preset in presets:
         load_preset("dubins6d", preset)
     paper = load_preset("dubins6d", "paper")
     assert (paper.model.width, paper.model.depth, paper.train.batch_size, paper.train.lr, paper.train.steps) == \
@@ -186,3 +188,38 @@ def test_systems_card_lists_parameters_presets_and_hooks(capsys):
     out = capsys.readouterr().out
     assert "arena" not in out.split("parameters")[1].split("\n")[0] and "(exact)" in out
     assert main(["systems", "nosuch"]) == 2 and "unknown system 'nosuch'" in capsys.readouterr().err
+
+
+def test_a_method_is_named_once_and_owns_its_section_and_length():
+    """``madr.training.method.METHODS`` is the one list of methods: the config's allowed values, the CLI's
+    ``--method`` choices and the run players all come from it; a method's own config section (ISAACS's
+    ``isaacs:``) lives with the method, is in every config with its defaults, and is checked across its
+    fields; ``--steps`` sets the field the method names as its length."""
+    import dataclasses
+
+    from madr.baselines.isaacs_config import ISAACSConfig
+    from madr.cli import build_parser
+    from madr.evaluate.players import RUN_PLAYERS
+    from madr.training.config import RunConfig, run_config
+    from madr.training.method import METHODS, Method, method_class, method_sections, mpc_perspectives
+
+    names = tuple(METHODS)
+    assert names == ("vanilla", "mpc", "madr", "isaacs") and RUN_PLAYERS == names
+    train = next(a for a in build_parser()._subparsers._group_actions[0].choices["train"]._actions
+                 if a.dest == "method")
+    assert tuple(train.choices) == names
+    with pytest.raises(ConfigError, match=r"method must be one of vanilla, mpc, madr, isaacs, got 'sac'"):
+        config_from_dict({"method": "sac"})
+    for name in names:
+        assert issubclass(method_class(name), Method)
+    assert [mpc_perspectives(n) for n in names] == [(), ("control",), ("control", "disturbance"), ()]
+    assert method_sections() == {"isaacs": ISAACSConfig}
+    assert [f.name for f in dataclasses.fields(RunConfig)][-1] == "isaacs"
+    assert config_from_dict({}).isaacs == ISAACSConfig()  # present, with its defaults, whatever the method
+    with pytest.raises(ConfigError, match=r"isaacs.gamma_end \(0.5\) must be >= isaacs.gamma_start \(0.9\)"):
+        config_from_dict({"isaacs": {"gamma_end": 0.5}})
+    with pytest.raises(ConfigError, match=r"isaacs.gamma_end must be < 1"):
+        config_from_dict({"method": "isaacs", "isaacs": {"gamma_end": 1.0}})
+    isaacs = run_config("dubins6d", "isaacs", steps=7)
+    assert isaacs.isaacs.rounds == 7 and isaacs.train.steps == load_preset("dubins6d", "quick").train.steps
+    assert run_config("dubins6d", "madr", steps=7).train.steps == 7

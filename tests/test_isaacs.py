@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from madr.baselines import isaacs as I
+from madr.baselines.isaacs_config import ISAACSConfig
 from madr.baselines.leaderboard import Leaderboard, pool_scores, sample_slots, select_top
 from madr.baselines.sac import cube_to_set, sample_tanh_gaussian, tanh_gaussian_log_prob
 from madr.sets import Ball, Box
@@ -56,7 +57,7 @@ def test_target_fixed_point_on_a_chain_approaches_min_over_time():
 
 
 def test_gamma_schedule_anneals_by_tenfold_steps():
-    cfg = C.ISAACSConfig(gamma_start=0.9, gamma_end=0.999, gamma_anneal_every=100)
+    cfg = ISAACSConfig(gamma_start=0.9, gamma_end=0.999, gamma_anneal_every=100)
     got = [I.gamma_schedule(r, cfg) for r in (0, 99, 100, 199, 200, 10_000)]
     np.testing.assert_allclose(got, [0.9, 0.9, 0.99, 0.99, 0.999, 0.999])
 
@@ -287,7 +288,7 @@ def test_environment_transitions_are_the_systems_rk4_steps():
     from madr.systems import make_system
 
     system = make_system("dubins6d")
-    ic = C.ISAACSConfig(envs=32, env_steps=6, buffer_size=1000, critic_width=8, actor_width=8, dt=0.05,
+    ic = ISAACSConfig(envs=32, env_steps=6, buffer_size=1000, critic_width=8, actor_width=8, dt=0.05,
                         episode_steps=1000)
     nets = I.ISAACSNets(system, ic)
     learner = nets.init(jax.random.PRNGKey(0))

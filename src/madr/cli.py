@@ -583,7 +583,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from madr.training.config import METHODS
+    from madr.training.method import METHODS
 
     p = _Parser(prog="madr", description="MPC-guided adversarial DeepReach (HJI reachability).")
     sub = p.add_subparsers(dest="command", required=True)
@@ -596,7 +596,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("train", help="train a value function")
     t.add_argument("system", help="a system name or an import path package.module:factory")
-    t.add_argument("--method", choices=METHODS, help="default: the method of the --config file, the preset, or the "
+    t.add_argument("--method", choices=tuple(METHODS), help="default: the method of the --config file, the preset, or the "
                    "resumed run (the shipped presets: vanilla)")
     t.add_argument("--preset", default="quick", help="a preset name (shipped: quick, paper; dubins6d also medium, focus)")
     t.add_argument("--preset-dir", action="append", metavar="DIR",

@@ -26,6 +26,12 @@ def _as_vector(name: str, value) -> np.ndarray:
     return arr
 
 
+def _freeze(obj, **fields) -> None:
+    """Set the fields of a frozen dataclass from its own ``__init__`` (after validation)."""
+    for name, value in fields.items():
+        object.__setattr__(obj, name, value)
+
+
 @dataclass(frozen=True, eq=False)
 class Box:
     """Axis-aligned box ``{a : lo <= a <= hi}``."""
@@ -43,8 +49,7 @@ class Box:
             raise ValueError(f"Box lo and hi must have the same length, got {lo_arr.size} and {hi_arr.size}")
         if np.any(lo_arr > hi_arr):
             raise ValueError(f"Box needs lo <= hi in every dimension, got lo={lo_arr.tolist()}, hi={hi_arr.tolist()}")
-        object.__setattr__(self, "lo", lo_arr)
-        object.__setattr__(self, "hi", hi_arr)
+        _freeze(self, lo=lo_arr, hi=hi_arr)
 
     @property
     def dim(self) -> int:
@@ -94,8 +99,7 @@ class Ball:
         radius = float(radius)
         if not radius >= 0.0:
             raise ValueError(f"Ball radius must be >= 0, got {radius}")
-        object.__setattr__(self, "center", center_arr)
-        object.__setattr__(self, "radius", radius)
+        _freeze(self, center=center_arr, radius=radius)
 
     @property
     def dim(self) -> int:

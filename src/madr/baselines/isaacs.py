@@ -45,7 +45,8 @@ from madr.integrate import integrate
 from madr.rollout import rollout_min_l
 from madr.systems import System
 from madr.training.checkpoint import restore_tree
-from madr.training.config import ConfigError, ISAACSConfig, RunConfig
+from madr.baselines.isaacs_config import ISAACSConfig
+from madr.training.config import ConfigError, RunConfig
 from madr.training.method import Method
 
 
@@ -330,6 +331,14 @@ class ISAACS(Method):
     @staticmethod
     def total_of(cfg: RunConfig) -> int:
         return cfg.isaacs.rounds
+
+    @staticmethod
+    def settings(cfg: RunConfig) -> str:
+        """Rounds, environments, updates, critic and actors, seed."""
+        i = cfg.isaacs
+        return (f"method=isaacs rounds={i.rounds} envs={i.envs}x{i.env_steps} steps of {i.dt:g} s "
+                f"updates={i.updates}x{i.batch_size} critic={i.critic_depth}x{i.critic_width} "
+                f"actors={i.actor_depth}x{i.actor_width} seed={cfg.train.seed}")
 
     def restore(self, saved: dict) -> None:
         self.learner = restore_tree(self.learner, saved["params"], "params")

@@ -16,9 +16,11 @@ from __future__ import annotations
 from madr import policies as P
 from madr.learned import LearnedValue
 from madr.policies import LOOKAHEAD_HOLD
+from madr.training.method import METHODS
 
+RUN_PLAYERS = tuple(METHODS)  # a training method's name plays its run in ``runs``
 LOOKAHEAD_BASES = ("dp", "dp-walls", "madr", "mpc", "vanilla")
-PLAYERS = ("dp", "dp-walls", "madr", "mpc", "vanilla", "isaacs", "madr-follow", "online-mpc", "zero", "random",
+PLAYERS = ("dp", "dp-walls", *RUN_PLAYERS, "madr-follow", "online-mpc", "zero", "random",
            *(f"{b}-lookahead" for b in LOOKAHEAD_BASES))
 
 
@@ -47,7 +49,7 @@ def make_player(name: str, side: str, system, grid=None, runs=(), eps: float = 0
             return P.grid_player(system, grid, side, walls=name == "dp-walls")
         except ValueError as exc:
             raise PlayerError(f"player {name}: {exc}") from None
-    if name in ("madr", "mpc", "vanilla", "isaacs"):
+    if name in RUN_PLAYERS:
         return P.value_player(find_run(runs, name), side)
     if name == "madr-follow":
         if side != "pursuer":

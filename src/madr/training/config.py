@@ -12,7 +12,6 @@ names the field and what is allowed.
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,10 +22,10 @@ import yaml
 from madr.mpc import WARM_STARTS
 from madr.pde import OBJECTIVES
 from madr.systems.registry import SystemSpecError, check_system_params, is_import_path, spec_problem
+from madr.training.method import METHODS, method_sections
+from madr.training.fields import (ConfigError, boolean, decay, fraction, int_at_least, one_of,  # noqa: F401
+                                  parse_number, positive_float)
 
-METHODS = ("vanilla", "mpc", "madr", "isaacs")
-MPC_PERSPECTIVES = {"vanilla": (), "mpc": ("control",), "madr": ("control", "disturbance"), "isaacs": ()}
-PRESETS = ("quick", "paper")
 COLLOCATIONS = ("uniform", "boundary")
 START_STATES = ("uniform", "boundary")
 LABEL_LOSSES = ("regression", "hinge")
@@ -43,19 +42,8 @@ def mpc_auto_values(steps: int) -> dict:
     return {"start_step": steps // 12, "dataset_size": min(20_000, max(16, steps // 15))}
 
 
-class ConfigError(ValueError):
-    """A configuration problem; the message is one line naming the field."""
-
-
 def _system_spec(name, v):
     return spec_problem(v, name)
-
-
-def _int_at_least(lo):
-    def check(name, v):
-        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-            return f"{name} must be an integer >= {lo}, got {v!r}"
-    return check
 
 
 def _seed(name, v):
@@ -63,21 +51,8 @@ def _seed(name, v):
         return f"{name} must be an integer in [0, 2**32 - 1] (JAX's PRNGKey takes 32 bits), got {v!r}"
 
 
-def parse_number(raw: str):
-    """``'1e-4'`` -> 1e-4, ``'3'`` -> 3; anything else is returned unchanged (the field's check names it)."""
-    text = raw.strip()
-    try:
-        return int(text)
-    except ValueError:
-        pass
-    try:
-        return float(text)
-    except ValueError:
-        return raw
-
-
 def _int_or_auto(lo):
-    check_int = _int_at_least(lo)
+    check_int = int_at_least(lo)
 
     def check(name, v):
         if v is not None and check_int(name, v):
@@ -90,83 +65,56 @@ def _auto_fields(name, v):
         return f"{name} must be a list of fields sized from train.steps ({', '.join(MPC_AUTO)}), got {v!r}"
 
 
-def _positive_float(name, v):
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-        return f"{name} must be a positive number, got {v!r}"
-
-
-def _fraction(name, v):
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v <= 1:
-        return f"{name} must be a number in [0, 1], got {v!r}"
-
-
-def _decay(name, v):
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v <= 1:
-        return f"{name} must be a number in (0, 1], got {v!r}"
-
-
 def _devices(name, v):
     if v != "all" and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
         return f"{name} must be 'all' or an integer >= 1, got {v!r}"
-
-
-def _boolean(name, v):
-    if not isinstance(v, bool):  # 1 == True, so _one_of((True, False)) would let 1 and 0.0 through
-        return f"{name} must be true or false, got {v!r}"
-
-
-def _one_of(options):
-    def check(name, v):
-        if v not in options:
-            return f"{name} must be one of {', '.join(map(str, options))}, got {v!r}"
-    return check
 
 
 @dataclass
 class ModelConfig:
     """Sine network: ``depth`` hidden width x width layers after the input layer."""
 
-    width: int = field(default=512, metadata={"check": _int_at_least(1)})
-    depth: int = field(default=3, metadata={"check": _int_at_least(1)})
-    omega0: float = field(default=30.0, metadata={"check": _positive_float})
-    bc_scale: float = field(default=1.0, metadata={"check": _positive_float})
-    sine: str = field(default="auto", metadata={"check": _one_of(SINE_IMPLS)})
+    width: int = field(default=512, metadata={"check": int_at_least(1)})
+    depth: int = field(default=3, metadata={"check": int_at_least(1)})
+    omega0: float = field(default=30.0, metadata={"check": positive_float})
+    bc_scale: float = field(default=1.0, metadata={"check": positive_float})
+    sine: str = field(default="auto", metadata={"check": one_of(SINE_IMPLS)})
     # Feed l(x) to the network as one more input (madr.value.model); false is DeepReach's input.
-    boundary_feature: bool = field(default=False, metadata={"check": _boolean})
+    boundary_feature: bool = field(default=False, metadata={"check": boolean})
     # Feed the system's reduced state (its reduction() hook, e.g. Dubins' relative pose) as more inputs.
-    reduction_feature: bool = field(default=False, metadata={"check": _boolean})
+    reduction_feature: bool = field(default=False, metadata={"check": boolean})
     # Project V onto its objective's bounds, min(l, max(h, V)) for reach-avoid (madr.value.model); false: raw V.
-    project: bool = field(default=False, metadata={"check": _boolean})
+    project: bool = field(default=False, metadata={"check": boolean})
 
 
 @dataclass
 class TrainConfig:
     """Optimisation and curriculum; ``curriculum_steps`` is when tau_max reaches ``(1 + time_margin) T``."""
 
-    steps: int = field(default=150_000, metadata={"check": _int_at_least(1)})
-    batch_size: int = field(default=65_536, metadata={"check": _int_at_least(1)})
-    lr: float = field(default=2e-5, metadata={"check": _positive_float})
-    lr_decay: str = field(default="none", metadata={"check": _one_of(LR_DECAYS)})
-    lr_final_fraction: float = field(default=0.1, metadata={"check": _fraction})
-    curriculum_steps: int = field(default=150_000, metadata={"check": _int_at_least(1)})
-    pde_loss: str = field(default="l1", metadata={"check": _one_of(PDE_LOSSES)})
+    steps: int = field(default=150_000, metadata={"check": int_at_least(1)})
+    batch_size: int = field(default=65_536, metadata={"check": int_at_least(1)})
+    lr: float = field(default=2e-5, metadata={"check": positive_float})
+    lr_decay: str = field(default="none", metadata={"check": one_of(LR_DECAYS)})
+    lr_final_fraction: float = field(default=0.1, metadata={"check": fraction})
+    curriculum_steps: int = field(default=150_000, metadata={"check": int_at_least(1)})
+    pde_loss: str = field(default="l1", metadata={"check": one_of(PDE_LOSSES)})
     seed: int = field(default=0, metadata={"check": _seed})
-    checkpoint_every: int = field(default=1000, metadata={"check": _int_at_least(1)})
-    keep_checkpoints: int = field(default=2, metadata={"check": _int_at_least(1)})
-    log_every: int = field(default=100, metadata={"check": _int_at_least(1)})
+    checkpoint_every: int = field(default=1000, metadata={"check": int_at_least(1)})
+    keep_checkpoints: int = field(default=2, metadata={"check": int_at_least(1)})
+    log_every: int = field(default=100, metadata={"check": int_at_least(1)})
     devices: str | int = field(default="all", metadata={"check": _devices})  # data-parallel mesh (madr.parallel)
     # Where the PDE points go (madr.training.focus): "uniform" (DeepReach), or "boundary": a share
     # collocation_uniform_share stays uniform, the rest is drawn from collocation_pool x as many uniform
     # candidates with weight exp(-|V_theta(x, tau)| / collocation_band), without replacement.
-    collocation: str = field(default="uniform", metadata={"check": _one_of(COLLOCATIONS)})
-    collocation_band: float = field(default=0.1, metadata={"check": _positive_float})
-    collocation_pool: int = field(default=4, metadata={"check": _int_at_least(1)})
-    collocation_uniform_share: float = field(default=0.5, metadata={"check": _fraction})
+    collocation: str = field(default="uniform", metadata={"check": one_of(COLLOCATIONS)})
+    collocation_band: float = field(default=0.1, metadata={"check": positive_float})
+    collocation_pool: int = field(default=4, metadata={"check": int_at_least(1)})
+    collocation_uniform_share: float = field(default=0.5, metadata={"check": fraction})
     # PDE times-to-go reach (1 + time_margin) T instead of T (the horizon T itself is unchanged): tau = T is
     # then inside the trained time interval, not at its edge, where the learned tube keeps growing after the
     # true one has stopped. MPC labels stay in [0, T]. Measured (docs/experiments/2026-12-14-frontier.md): +0.0077 safe IOU on
     # Dubins at medium (its tube converges long before T); -2.5 pp worst-case safe rate on the quadrotor.
-    time_margin: float = field(default=0.0, metadata={"check": _fraction})
+    time_margin: float = field(default=0.0, metadata={"check": fraction})
 
 
 @dataclass
@@ -180,113 +128,67 @@ class MPCConfig:
     (``balance: gradnorm``).
     """
 
-    samples: int = field(default=100, metadata={"check": _int_at_least(2)})
-    iterations: int = field(default=10, metadata={"check": _int_at_least(1)})
-    horizon_steps: int = field(default=10, metadata={"check": _int_at_least(1)})
-    dt: float = field(default=0.02, metadata={"check": _positive_float})
-    integrator: str = field(default="rk4", metadata={"check": _one_of(("rk4", "euler"))})
-    mode: str = field(default="sbmpc", metadata={"check": _one_of(("sbmpc", "mppi"))})
-    temperature: float = field(default=0.1, metadata={"check": _positive_float})
-    std_decay: float = field(default=0.7, metadata={"check": _decay})
-    opponent_time: str = field(default="curriculum", metadata={"check": _one_of(("curriculum", "remaining"))})
-    trajectory_labels: bool = field(default=True, metadata={"check": _boolean})
+    samples: int = field(default=100, metadata={"check": int_at_least(2)})
+    iterations: int = field(default=10, metadata={"check": int_at_least(1)})
+    horizon_steps: int = field(default=10, metadata={"check": int_at_least(1)})
+    dt: float = field(default=0.02, metadata={"check": positive_float})
+    integrator: str = field(default="rk4", metadata={"check": one_of(("rk4", "euler"))})
+    mode: str = field(default="sbmpc", metadata={"check": one_of(("sbmpc", "mppi"))})
+    temperature: float = field(default=0.1, metadata={"check": positive_float})
+    std_decay: float = field(default=0.7, metadata={"check": decay})
+    opponent_time: str = field(default="curriculum", metadata={"check": one_of(("curriculum", "remaining"))})
+    trajectory_labels: bool = field(default=True, metadata={"check": boolean})
     # The search's first nominal and incumbent: "centre" (paper: the input set's centre) or "policy" (the
     # optimising player's own value-gradient closed loop, which the label then never falls below, madr.mpc).
-    warm_start: str = field(default="centre", metadata={"check": _one_of(WARM_STARTS)})
+    warm_start: str = field(default="centre", metadata={"check": one_of(WARM_STARTS)})
     # Left out (None): sized from train.steps like the presets (see mpc_auto_values), and named in ``auto``.
     dataset_size: int | None = field(default=None, metadata={"check": _int_or_auto(1)})
-    chunk: int = field(default=500, metadata={"check": _int_at_least(1)})
-    refresh_tau: float = field(default=0.2, metadata={"check": _positive_float})
+    chunk: int = field(default=500, metadata={"check": int_at_least(1)})
+    refresh_tau: float = field(default=0.2, metadata={"check": positive_float})
     start_step: int | None = field(default=None, metadata={"check": _int_or_auto(0)})
-    finetune_refresh_every: int = field(default=0, metadata={"check": _int_at_least(0)})
-    batch_size: int = field(default=8192, metadata={"check": _int_at_least(1)})
-    loss: str = field(default="l1", metadata={"check": _one_of(PDE_LOSSES)})
-    weight: float = field(default=1.0, metadata={"check": _positive_float})
-    balance: str = field(default="fixed", metadata={"check": _one_of(("fixed", "gradnorm"))})
+    finetune_refresh_every: int = field(default=0, metadata={"check": int_at_least(0)})
+    batch_size: int = field(default=8192, metadata={"check": int_at_least(1)})
+    loss: str = field(default="l1", metadata={"check": one_of(PDE_LOSSES)})
+    weight: float = field(default=1.0, metadata={"check": positive_float})
+    balance: str = field(default="fixed", metadata={"check": one_of(("fixed", "gradnorm"))})
     # Where the MPC starts (madr.training.focus): "uniform" (paper) or "boundary", drawn like
     # train.collocation "boundary" with V_theta at each start's own time-to-go.
-    start_states: str = field(default="uniform", metadata={"check": _one_of(START_STATES)})
-    start_band: float = field(default=0.1, metadata={"check": _positive_float})
-    start_pool: int = field(default=8, metadata={"check": _int_at_least(1)})
-    start_uniform_share: float = field(default=0.2, metadata={"check": _fraction})
+    start_states: str = field(default="uniform", metadata={"check": one_of(START_STATES)})
+    start_band: float = field(default=0.1, metadata={"check": positive_float})
+    start_pool: int = field(default=8, metadata={"check": int_at_least(1)})
+    start_uniform_share: float = field(default=0.2, metadata={"check": fraction})
     # How labels enter the loss: "regression" (paper: |V - label|) or "hinge": a control-perspective
     # label is an upper bound on V (it best-responds to a fixed pursuer), a disturbance-perspective
     # label a lower bound, so only V > label (control) and V < label (disturbance) are penalised.
-    label_loss: str = field(default="regression", metadata={"check": _one_of(LABEL_LOSSES)})
+    label_loss: str = field(default="regression", metadata={"check": one_of(LABEL_LOSSES)})
     # The fields above that were left out and are sized from train.steps (re-sized when --steps changes it).
     auto: list = field(default_factory=list, metadata={"check": _auto_fields})
 
 
 @dataclass
-class ISAACSConfig:
-    """ISAACS baseline (``--method isaacs``); ignored by the value-learning methods.
-
-    A round: every one of ``envs`` environments takes ``env_steps`` RK4 steps of
-    ``dt`` seconds (episodes end at failure or after ``episode_steps``), then
-    ``updates`` gradient steps on batches of ``batch_size`` transitions. The
-    first ``warmup_rounds`` play uniform random inputs and do not update. The
-    discount starts at ``gamma_start`` and every ``gamma_anneal_every`` rounds
-    moves 10x closer to 1 (0.9 -> 0.99 -> 0.999), capped at ``gamma_end``. The
-    controller updates every ``ctrl_every``-th round; every ``eval_every``
-    rounds the leaderboards (``leaderboard_size`` each) are re-ranked from a
-    safe-rate matrix over ``eval_states`` states and ``eval_steps`` steps
-    (0: the horizon). Episodes draw their disturbance from the board, or the
-    current actor with probability ``current_dstb_prob``.
-
-    Temperatures start at ``init_alpha`` = 0.01: one step moves the margin by
-    about ``dt`` x speed, so the critic's action gaps are ~0.01-0.1, and a
-    larger start (SAC's usual 1) drowns them in the entropy bonus; on the
-    tiny integrator test, 0.1 with actor lr 1e-4 left the controller at
-    |u| < 0.25 after 600 rounds, 0.01 with lr 1e-3 reached |u| = 0.9.
-    """
-
-    rounds: int = field(default=3000, metadata={"check": _int_at_least(1)})
-    envs: int = field(default=64, metadata={"check": _int_at_least(1)})
-    env_steps: int = field(default=8, metadata={"check": _int_at_least(1)})
-    updates: int = field(default=8, metadata={"check": _int_at_least(1)})
-    dt: float = field(default=0.05, metadata={"check": _positive_float})
-    episode_steps: int = field(default=100, metadata={"check": _int_at_least(1)})
-    warmup_rounds: int = field(default=20, metadata={"check": _int_at_least(0)})
-    buffer_size: int = field(default=200_000, metadata={"check": _int_at_least(1)})
-    batch_size: int = field(default=256, metadata={"check": _int_at_least(1)})
-    critic_width: int = field(default=128, metadata={"check": _int_at_least(1)})
-    critic_depth: int = field(default=3, metadata={"check": _int_at_least(1)})
-    actor_width: int = field(default=256, metadata={"check": _int_at_least(1)})
-    actor_depth: int = field(default=3, metadata={"check": _int_at_least(1)})
-    critic_lr: float = field(default=3e-4, metadata={"check": _positive_float})
-    actor_lr: float = field(default=1e-3, metadata={"check": _positive_float})
-    alpha_lr: float = field(default=1e-3, metadata={"check": _positive_float})
-    init_alpha: float = field(default=0.01, metadata={"check": _positive_float})
-    polyak: float = field(default=0.005, metadata={"check": _decay})
-    gamma_start: float = field(default=0.9, metadata={"check": _fraction})
-    gamma_end: float = field(default=0.999, metadata={"check": _fraction})
-    gamma_anneal_every: int = field(default=1000, metadata={"check": _int_at_least(1)})
-    ctrl_every: int = field(default=2, metadata={"check": _int_at_least(1)})
-    leaderboard_size: int = field(default=4, metadata={"check": _int_at_least(1)})
-    eval_every: int = field(default=250, metadata={"check": _int_at_least(1)})
-    eval_states: int = field(default=256, metadata={"check": _int_at_least(1)})
-    eval_steps: int = field(default=0, metadata={"check": _int_at_least(0)})
-    current_dstb_prob: float = field(default=0.5, metadata={"check": _fraction})
-    checkpoint_every: int = field(default=500, metadata={"check": _int_at_least(1)})
-    log_every: int = field(default=50, metadata={"check": _int_at_least(1)})
-
-
-@dataclass
-class RunConfig:
+class _CoreConfig:
     system: str = field(default="dubins6d", metadata={"check": _system_spec})
     system_params: dict = field(default_factory=dict)
-    objective: str = field(default="avoid", metadata={"check": _one_of(OBJECTIVES)})
-    method: str = field(default="vanilla", metadata={"check": _one_of(METHODS)})
+    objective: str = field(default="avoid", metadata={"check": one_of(OBJECTIVES)})
+    method: str = field(default="vanilla", metadata={"check": one_of(tuple(METHODS))})
     model: ModelConfig = field(default_factory=ModelConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     mpc: MPCConfig = field(default_factory=MPCConfig)
-    isaacs: ISAACSConfig = field(default_factory=ISAACSConfig)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
 
-_SECTIONS = {"model": ModelConfig, "train": TrainConfig, "mpc": MPCConfig, "isaacs": ISAACSConfig}
+_METHOD_SECTIONS = method_sections()
+# A run's config: the core's fields and sections, then each registered method's own sections (ISAACS's
+# ``isaacs:``), every one present in every config (with its defaults), so a config file means the same run
+# whichever method it names.
+RunConfig = dataclasses.make_dataclass(
+    "RunConfig", [(name, cls, field(default_factory=cls)) for name, cls in _METHOD_SECTIONS.items()],
+    bases=(_CoreConfig,))
+RunConfig.__module__ = __name__
+RunConfig.__doc__ = "A run's whole configuration (``config_from_dict`` validates one; ``to_dict`` is its YAML)."
+_SECTIONS = {"model": ModelConfig, "train": TrainConfig, "mpc": MPCConfig, **_METHOD_SECTIONS}
 
 
 def _build(cls, data: Any, prefix: str):
@@ -325,11 +227,11 @@ def config_from_dict(data: dict) -> RunConfig:
         cfg = dataclasses.replace(cfg, mpc=dataclasses.replace(cfg.mpc, auto=auto, **{f: sized[f] for f in auto}))
     if not isinstance(cfg.system_params, dict):
         raise ConfigError("config error: system_params must be a mapping of constructor arguments")
-    i = cfg.isaacs
-    if i.gamma_end < i.gamma_start:
-        raise ConfigError(f"config error: isaacs.gamma_end ({i.gamma_end}) must be >= isaacs.gamma_start ({i.gamma_start})")
-    if i.gamma_end >= 1.0:
-        raise ConfigError(f"config error: isaacs.gamma_end must be < 1 (a discounted target), got {i.gamma_end}")
+    for name in _METHOD_SECTIONS:  # a method's checks across the fields of its own section
+        problem = getattr(getattr(cfg, name), "problem", None)
+        msg = problem(f"{name}.") if problem else None
+        if msg:
+            raise ConfigError(f"config error: {msg}")
     if not is_import_path(cfg.system):  # an import path is checked when the system is built
         try:
             check_system_params(cfg.system, cfg.system_params, "system_params")
@@ -511,10 +413,10 @@ def steps_overrides(cfg: RunConfig, method: str, steps: int, overrides: dict | N
     tau_max reaches the horizon at the same fraction of the run (unless ``train.curriculum_steps`` is given).
     MPC fields sized from train.steps (``mpc.auto``) are re-sized with it; a preset's own numbers are kept."""
     overrides = dict(overrides or {})
-    if method == "isaacs":
-        overrides["isaacs.rounds"] = steps
+    length = METHODS[method].length
+    overrides[length] = steps
+    if length != "train.steps":  # a method of its own length (ISAACS: rounds) has no curriculum to keep
         return overrides
-    overrides["train.steps"] = steps
     if "train.curriculum_steps" not in overrides:
         frac = min(1.0, cfg.train.curriculum_steps / cfg.train.steps)
         overrides["train.curriculum_steps"] = max(1, round(frac * steps))
@@ -549,7 +451,7 @@ def run_config(system: str, method: str | None = None, preset: str = "quick", pr
         overrides["method"] = method
     if steps is not None:
         if resume_dir is not None:
-            overrides["isaacs.rounds" if method == "isaacs" else "train.steps"] = steps
+            overrides[METHODS[method].length] = steps
         else:
             overrides = steps_overrides(cfg, method, steps, overrides)
     return apply_overrides(cfg, overrides) if overrides else cfg

@@ -7,13 +7,16 @@ directory, the loop, checkpoints, the NaN guard, metrics, progress and the
 summary. One loop iteration ``k`` (0-based; ``done = k + 1``) calls, in
 order: ``before(k)`` (events to log, e.g. a fresh MPC dataset), ``step(k)``
 (the numbers of that iteration), ``after(done)`` (events, e.g. a leaderboard
-re-rank). Methods are found by ``METHODS`` (name -> ``module:Class``) so the
-loop imports none of them.
+re-rank). ``METHODS`` is the one place a method is named: its class
+(``module:Class``, imported only when a run needs it), the MPC perspectives
+that label its value, the config sections of its own and the field that
+sets a run's length, so the loop and the config import none of them.
 """
 from __future__ import annotations
 
 import importlib
 import math
+from dataclasses import dataclass
 
 
 class TrainingDiverged(RuntimeError):
@@ -28,18 +31,51 @@ class RunDirError(RuntimeError):
     """The run directory does not fit the request (existing run without --resume, nothing to resume...)."""
 
 
+@dataclass(frozen=True)
+class MethodSpec:
+    """A training method as the config and the run loop know it, without importing it.
+
+    ``entry``: ``module:Class``, a ``Method`` subclass. ``perspectives``: the MPC perspectives whose labels
+    supervise the value (``control``: player I searches against player II's gradient policy,
+    ``disturbance``: the reverse); empty for a method that reads no MPC labels. ``sections``: config
+    sections the method owns, ``(name, "module:Dataclass")`` (a section dataclass may define
+    ``problem(prefix) -> str | None`` for checks across its fields). ``length``: the dotted config field
+    that is a run's length (``--steps`` sets it).
+    """
+
+    entry: str
+    perspectives: tuple[str, ...] = ()
+    sections: tuple[tuple[str, str], ...] = ()
+    length: str = "train.steps"
+
+
 METHODS = {
-    "vanilla": "madr.training.trainer:DeepReach",
-    "mpc": "madr.training.trainer:DeepReach",
-    "madr": "madr.training.trainer:DeepReach",
-    "isaacs": "madr.baselines.isaacs:ISAACS",
+    "vanilla": MethodSpec("madr.training.trainer:DeepReach"),
+    "mpc": MethodSpec("madr.training.trainer:DeepReach", ("control",)),
+    "madr": MethodSpec("madr.training.trainer:DeepReach", ("control", "disturbance")),
+    "isaacs": MethodSpec("madr.baselines.isaacs:ISAACS",
+                         sections=(("isaacs", "madr.baselines.isaacs_config:ISAACSConfig"),), length="isaacs.rounds"),
 }
+
+
+def _resolve(path: str):
+    module, attr = path.split(":")
+    return getattr(importlib.import_module(module), attr)
 
 
 def method_class(name: str):
     """The class implementing method ``name`` (see ``METHODS``)."""
-    module, attr = METHODS[name].split(":")
-    return getattr(importlib.import_module(module), attr)
+    return _resolve(METHODS[name].entry)
+
+
+def mpc_perspectives(name: str) -> tuple[str, ...]:
+    """The MPC perspectives whose labels supervise method ``name``'s value (empty: none)."""
+    return METHODS[name].perspectives
+
+
+def method_sections() -> dict[str, type]:
+    """Every config section a registered method owns, name -> dataclass, in registration order."""
+    return {section: _resolve(path) for spec in METHODS.values() for section, path in spec.sections}
 
 
 class Method:
@@ -62,6 +98,13 @@ class Method:
     def total_of(cfg) -> int:
         """Iterations a run of ``cfg`` takes."""
         raise NotImplementedError
+
+    @staticmethod
+    def settings(cfg) -> str:
+        """The settings a run states as it starts (one line of ``name=value``)."""
+        m, t = cfg.model, cfg.train
+        return (f"method={cfg.method} objective={cfg.objective} net={m.depth}x{m.width} batch={t.batch_size} "
+                f"steps={t.steps} lr={t.lr:g} seed={t.seed}")
 
     @staticmethod
     def memory_estimate(cfg, system) -> int | None:

@@ -70,16 +70,8 @@ class TrainResult:
 
 
 def settings_line(cfg: RunConfig) -> str:
-    """The settings a run states as it starts: method, objective, network, batch, steps, learning rate and
-    seed (ISAACS: rounds, environments, updates, critic and actors, seed)."""
-    if cfg.method == "isaacs":
-        i = cfg.isaacs
-        return (f"method=isaacs rounds={i.rounds} envs={i.envs}x{i.env_steps} steps of {i.dt:g} s "
-                f"updates={i.updates}x{i.batch_size} critic={i.critic_depth}x{i.critic_width} "
-                f"actors={i.actor_depth}x{i.actor_width} seed={cfg.train.seed}")
-    m, t = cfg.model, cfg.train
-    return (f"method={cfg.method} objective={cfg.objective} net={m.depth}x{m.width} batch={t.batch_size} "
-            f"steps={t.steps} lr={t.lr:g} seed={t.seed}")
+    """The settings a run states as it starts: those its method names (``Method.settings``)."""
+    return method_class(cfg.method).settings(cfg)
 
 
 # ----- systems of runs ---------------------------------------------------------------

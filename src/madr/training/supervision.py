@@ -17,7 +17,8 @@ import numpy as np
 from madr import parallel as par
 from madr.mpc import MPC, generate_dataset, uniform_starts
 from madr.training import focus
-from madr.training.config import MPC_PERSPECTIVES, MPCConfig, RunConfig, TrainConfig
+from madr.training.config import MPCConfig, RunConfig, TrainConfig
+from madr.training.method import mpc_perspectives
 from madr.value import ValueModel
 
 
@@ -72,7 +73,7 @@ class MPCSupervisor:
         self.model = model
         self.mesh = mesh
         m = cfg.mpc
-        self.perspectives = MPC_PERSPECTIVES[cfg.method]
+        self.perspectives = mpc_perspectives(cfg.method)
         self.mpcs = {
             p: MPC(model.system, model.value, perspective=p, objective=cfg.objective, samples=m.samples,
                    iterations=m.iterations, horizon_steps=m.horizon_steps, dt=m.dt, integrator=m.integrator,

@@ -26,8 +26,8 @@ from madr.pde import hji_residual, pde_loss
 from madr.systems import System, make_system
 from madr.training import focus
 from madr.training.checkpoint import restore_tree
-from madr.training.config import MPC_PERSPECTIVES, ConfigError, RunConfig, TrainConfig, check_model_for_system
-from madr.training.method import Method, RunDirError, TrainingDiverged  # noqa: F401 (re-exported)
+from madr.training.config import ConfigError, RunConfig, TrainConfig, check_model_for_system
+from madr.training.method import Method, RunDirError, TrainingDiverged, mpc_perspectives  # noqa: F401 (re-exported)
 from madr.training.supervision import MPCSupervisor
 from madr.value import ValueModel
 
@@ -168,7 +168,7 @@ def training_mesh(cfg: RunConfig):
     try:
         mesh = par.make_mesh(cfg.train.devices)
         batches = {"train.batch_size": cfg.train.batch_size}
-        if MPC_PERSPECTIVES[cfg.method]:
+        if mpc_perspectives(cfg.method):
             batches["mpc.batch_size"] = cfg.mpc.batch_size
         par.check_divisible(mesh, **batches)
     except ValueError as exc:
@@ -218,7 +218,7 @@ class DeepReach(Method):
         n_in = ValueModel.input_dim(system, m.boundary_feature, m.reduction_feature)
         n_params = (n_in + 1) * m.width + m.depth * (m.width + 1) * m.width + m.width + 1
         labels = 0
-        if MPC_PERSPECTIVES[cfg.method]:
+        if mpc_perspectives(cfg.method):
             per = cfg.mpc.horizon_steps + 1 if cfg.mpc.trajectory_labels else 1
             labels = 2 * 2 * cfg.mpc.dataset_size * per * (system.state_dim + 2) * 4
         return int(step + 16 * n_params + labels)
