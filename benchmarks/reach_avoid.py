@@ -27,7 +27,8 @@ deviation over seeds, MADR minus vanilla with its standard error, and the certif
 
 ``run --set FIELD=VALUE --variant NAME`` trains the preset with overrides (recorded as budget ``PRESET+NAME``, the
 overrides under ``overrides``). ``projection`` reads stored runs raw and with ``model.project`` applied after
-training (``benchmarks/results/reach_avoid_projection.json``: bound violations, IOU and closed loop of both).
+training, ``true`` and ``read`` (``benchmarks/results/reach_avoid_projection.json``: bound violations, IOU and
+closed loop of each reading).
 
 ``converge`` asks whether the grid is the truth at the IOU the issue asks for: each coarser grid's set against the
 finest grid's on the same uniform samples, and every stored run of the system against the coarsest and the
@@ -150,8 +151,9 @@ PROJECTION = REPO / "benchmarks" / "results" / "reach_avoid_projection.json"
 
 def projection(args) -> None:
     """Each stored run of ``--budget`` (and ``--seeds``) on the system's grid, read raw and with ``model.project``
-    applied after training: how often the raw value breaks its bounds ``min(h, l) <= V <= l``, and IOU and
-    closed-loop success of both readings, on the samples and starts of ``evaluate brt`` / ``evaluate safety``
+    applied after training, ``true`` (value and controllers projected) and ``read`` (the value projected, the
+    controllers the raw network's): how often the raw value breaks its bounds ``min(h, l) <= V <= l``, and IOU and
+    closed-loop success of each reading, on the samples and starts of ``evaluate brt`` / ``evaluate safety``
     (their seeds and sizes). The training is the stored one; only the value it is read as changes."""
     import dataclasses
 
@@ -178,6 +180,7 @@ def projection(args) -> None:
             if raw.model.project:
                 sys.exit(f"{run_dir} was trained with model.project: its raw reading is not stored")
             projected = dataclasses.replace(raw, model=dataclasses.replace(raw.model, project=True))
+            read = dataclasses.replace(raw, model=dataclasses.replace(raw.model, project="read"))
             xs = raw.system.sample_states(jax.random.PRNGKey(0), args.samples)  # evaluate brt's, without a slice
             taus = jnp.full(xs.shape[0], raw.system.horizon, jnp.float32)
             objective = get_objective(raw.config.objective)
@@ -187,7 +190,7 @@ def projection(args) -> None:
                    "grid_points": args.grid_points, "objective": raw.config.objective, "samples": args.samples,
                    "above_l": float(np.mean(v > l)), "below_min_h_l": float(np.mean(v < np.minimum(h, l))),
                    "sign_changed": float(np.mean((v > 0) != (vp > 0)))}
-            for name, trained in (("raw", raw), ("projected", projected)):
+            for name, trained in (("raw", raw), ("projected", projected), ("read", read)):
                 b = brt_metrics(trained, sol, n_samples=args.samples)
                 c = safety_metrics(trained, n=args.n, seed=seed, dt=args.dt, grid=sol)
                 rec.update({f"iou_{name}": b["iou"], f"false_safe_{name}": b["false_safe"],

@@ -352,8 +352,9 @@ def test_reach_avoid_won_share_is_set_share_times_success_and_the_no_grid_summar
 def test_reach_avoid_projection_reads_a_stored_run_raw_and_projected_and_only_sign_changes_move_the_set(
         tmp_path, monkeypatch):
     """`reach_avoid.py projection` on a real tiny run of the closed-form 1D game and its real grid: the share of
-    samples whose sign the projection changed is at most the share where the raw value breaks a bound, and the
-    projected set errors differ from the raw ones by at most that changed share (both read the same samples)."""
+    samples whose sign the projection changed is at most the share where the raw value breaks a bound, the
+    projected set errors differ from the raw ones by at most that changed share (both read the same samples), and
+    the `read` reading (projected value, raw gradient) has the projected set."""
     import argparse
 
     import numpy as np
@@ -383,8 +384,10 @@ def test_reach_avoid_projection_reads_a_stored_run_raw_and_projected_and_only_si
     assert 0 <= rec["sign_changed"] <= rec["above_l"] + rec["below_min_h_l"] <= 1
     for kind in ("false_safe", "false_unsafe"):
         assert abs(rec[f"{kind}_raw"] - rec[f"{kind}_projected"]) <= rec["sign_changed"] + 1e-9
-    for name in ("raw", "projected"):
+    for name in ("raw", "projected", "read"):
         assert 0 <= rec[f"iou_{name}"] <= 1 and 0 <= rec[f"closed_loop_success_{name}"] <= 1
+    # project: read reads the projected value: its set is the projected one, on the same samples
+    assert (rec["iou_read"], rec["false_safe_read"]) == (rec["iou_projected"], rec["false_safe_projected"])
     assert "projection --system reach_integrator1d" in rec["command"]
     with pytest.raises(SystemExit, match="is missing"):
         ra.projection(argparse.Namespace(system="reach_integrator1d", grid_points=101, methods="madr", budget="tiny",

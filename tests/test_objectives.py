@@ -121,7 +121,7 @@ def test_projected_value_keeps_the_bounds_and_is_nowhere_further_from_the_closed
     np.testing.assert_array_equal(raw, np.asarray(jax.vmap(raw_model.terminal)(xs) + 3.0 * taus * nn))
 
 
-def test_model_project_is_a_config_field_that_reaches_the_model_and_refuses_a_non_boolean():
+def test_model_project_is_a_config_field_that_reaches_the_model_and_refuses_anything_else():
     from madr.training.config import ConfigError, config_from_dict
     from madr.training.trainer import build_model
 
@@ -129,8 +129,73 @@ def test_model_project_is_a_config_field_that_reaches_the_model_and_refuses_a_no
             "model": {"width": 8, "depth": 1}}
     assert build_model(config_from_dict(base))[1].project is False
     assert build_model(config_from_dict({**base, "model": {"width": 8, "depth": 1, "project": True}}))[1].project
-    with pytest.raises(ConfigError, match=r"^config error: model\.project must be true or false, got 'yes'$"):
-        config_from_dict({**base, "model": {"width": 8, "depth": 1, "project": "yes"}})
+    read = build_model(config_from_dict({**base, "model": {"width": 8, "depth": 1, "project": "read"}}))[1]
+    assert read.project == "read" and read.fitted.project is False
+    for bad in ("yes", 1, 0.0):
+        with pytest.raises(ConfigError, match=rf"^config error: model\.project must be true, false or read, "
+                                              rf"got {bad!r}$"):
+            config_from_dict({**base, "model": {"width": 8, "depth": 1, "project": bad}})
+    with pytest.raises(ValueError, match="project must be true, false or read"):
+        ValueModel.build(SYS, width=8, depth=1, objective="reach_avoid", project="clip")
+
+
+def test_a_value_read_projected_has_the_projected_value_and_the_raw_networks_derivatives():
+    """model.project: read: V is the projected value bit for bit; grad_x V and dV/dtau (what u*, d*, the filters
+    and the residual read) are the raw network's bit for bit, also where the clip is active and a projected
+    value's gradient would be a margin's; the model it is fitted as is the raw one."""
+    xs, taus = _states(800, seed=5)
+    build = lambda project: ValueModel.build(SYS, width=32, depth=2, omega0=10.0, bc_scale=3.0,
+                                             objective="reach_avoid", project=project)
+    raw_model, proj_model, read_model = build(False), build(True), build("read")
+    params = raw_model.init(jax.random.PRNGKey(7))
+    nn = jax.vmap(lambda x, t: raw_model.network.apply(params, raw_model.network_input(x, t)))(xs, taus)
+    (w, b) = params[-1]
+    params = params[:-1] + [(w, b - nn.mean())]  # centred: the clip is active on part of the states
+    raw, proj, read = (tuple(np.asarray(a) for a in m.value_and_grads(params, xs, taus))
+                       for m in (raw_model, proj_model, read_model))
+    np.testing.assert_array_equal(read[0], proj[0])
+    np.testing.assert_array_equal(read[1], raw[1])
+    np.testing.assert_array_equal(read[2], raw[2])
+    clipped = raw[0] != proj[0]
+    assert 0.05 < clipped.mean() < 0.95
+    assert np.any(proj[2][clipped] != raw[2][clipped])  # there the projected value's gradient is another one
+    u_read = jax.vmap(SYS.optimal_control)(xs, jnp.asarray(read[2]))
+    u_raw = jax.vmap(SYS.optimal_control)(xs, jnp.asarray(raw[2]))
+    np.testing.assert_array_equal(np.asarray(u_read), np.asarray(u_raw))
+    assert read_model.fitted == raw_model and proj_model.fitted is proj_model and raw_model.fitted is raw_model
+
+
+def test_a_run_with_project_read_trains_as_the_raw_run_and_reads_projected(tmp_path):
+    """Training with model.project: read is training with project: false to the last bit (parameters, optimiser
+    state, MPC labels); the loaded run reads the projected value."""
+    from madr.training import load_value, train
+    from madr.training.checkpoint import read_checkpoint
+    from madr.training.config import config_from_dict
+
+    def run(project):
+        cfg = config_from_dict({"system": "reach_integrator1d", "objective": "reach_avoid", "method": "madr",
+                                "model": {"width": 16, "depth": 1, "omega0": 10.0, "project": project},
+                                "train": {"steps": 40, "batch_size": 128, "curriculum_steps": 30,
+                                          "checkpoint_every": 40, "log_every": 20, "seed": 0},
+                                "mpc": {"samples": 8, "iterations": 2, "horizon_steps": 4, "dt": 0.05,
+                                        "dataset_size": 32, "chunk": 32, "start_step": 10, "refresh_tau": 0.5,
+                                        "batch_size": 32}})
+        return train(cfg, tmp_path / str(project), progress=False).checkpoint
+
+    ckpt_raw, ckpt_read = run(False), run("read")
+    a, b = read_checkpoint(ckpt_raw), read_checkpoint(ckpt_read)
+    leaves = lambda t: jax.tree_util.tree_leaves(t)
+    assert sorted(a["extra"]) == sorted(b["extra"])
+    for key in ("params", "opt", "extra"):
+        la, lb = leaves(a[key]), leaves(b[key])
+        assert len(la) == len(lb) > 0
+        for x, y in zip(la, lb):
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    assert any(k.endswith(".values") for k in a["extra"])  # the MPC labels are among what is compared
+    xs, taus = _states(400, seed=6)
+    raw_v, read_v = (np.asarray(load_value(c).value(xs, taus)) for c in (ckpt_raw, ckpt_read))
+    l, h = SYS.wall - np.asarray(xs[:, 0]), SYS.radius - np.abs(np.asarray(xs[:, 0]))
+    np.testing.assert_array_equal(read_v, np.minimum(l, np.maximum(h, raw_v)))
 
 
 def test_mpc_labels_of_the_exact_value_are_the_exact_value():

@@ -453,7 +453,8 @@ def refine(run: str | Path, out: str | Path, st: Refinement, resume: bool = Fals
             _save(out, method, cfg, base_meta, state, step0, pool)
         with open(metrics_path, "a") as metrics:
             for r in range(r0, st.rounds + 1):
-                tr = TrainedValue(cfg, sys_, method.model, method.params, step0, base_meta)
+                # the value as read (method.model is the one fitted: raw for model.project: read)
+                tr = TrainedValue(cfg, sys_, base.model, method.params, step0, base_meta)
                 bar.set_description(f"refine round {r}: calibration")
                 tc = time.perf_counter()
                 cal = calibrate(tr, st, round_seed(cfg.train.seed, r), box)

@@ -70,6 +70,11 @@ def _devices(name, v):
         return f"{name} must be 'all' or an integer >= 1, got {v!r}"
 
 
+def projection(name, v):
+    if not (isinstance(v, bool) or v == "read"):  # 1 == True: a bare one_of would let 1 and 0.0 through
+        return f"{name} must be true, false or read, got {v!r}"
+
+
 @dataclass
 class ModelConfig:
     """Sine network: ``depth`` hidden width x width layers after the input layer."""
@@ -83,8 +88,9 @@ class ModelConfig:
     boundary_feature: bool = field(default=False, metadata={"check": boolean})
     # Feed the system's reduced state (its reduction() hook, e.g. Dubins' relative pose) as more inputs.
     reduction_feature: bool = field(default=False, metadata={"check": boolean})
-    # Project V onto its objective's bounds, min(l, max(h, V)) for reach-avoid (madr.value.model); false: raw V.
-    project: bool = field(default=False, metadata={"check": boolean})
+    # Project V onto its objective's bounds, min(l, max(h, V)) for reach-avoid (madr.value.model); false: raw V;
+    # read: trained raw, V read projected, its gradient (u*, d*) the raw network's.
+    project: bool | str = field(default=False, metadata={"check": projection})
 
 
 @dataclass

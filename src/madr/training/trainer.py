@@ -186,7 +186,7 @@ class DeepReach(Method):
         tc = cfg.train
         self.total, self.log_every, self.checkpoint_every, self.keep = (
             tc.steps, tc.log_every, tc.checkpoint_every, tc.keep_checkpoints)
-        _, self.model = build_model(cfg, system)
+        self.model = build_model(cfg, system)[1].fitted  # project: read trains the raw value
         self.mesh = training_mesh(cfg)
         optimizer = make_optimizer(tc)
         self.params = self.model.init(jax.random.PRNGKey(tc.seed))

@@ -20,11 +20,19 @@ for follow, ``max(h, raw)`` for reach, ``min(l, max(h, raw))`` for
 reach-avoid. The true value is a fixed point of that map and the map is a
 clip to an interval that holds it, so the projected value is nowhere further
 from the truth than the raw one; the boundary condition stays exact.
+``project="read"`` projects the value only where it is read: ``V`` is the
+projected value, every derivative of it (``grad_x V``, so ``u*`` and ``d*``,
+and ``dV/dtau``) the raw network's, and the model training fits
+(``fitted``) is the raw one, so such a run trains exactly as ``project=False``.
+The clip changes the value's sign only on states whose answer the margins
+already give (inside the failure set: lost; in the target and outside it:
+won), where a margin's gradient is no guide to the game.
 ``value_and_grads`` returns ``V``, ``dV/dtau`` and ``grad_x V`` from one
 forward and one backward pass.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import jax
@@ -43,15 +51,23 @@ class ValueModel:
     boundary_feature: bool = False
     reduction: Reduction | None = None
     objective: str = "avoid"
-    project: bool = False
+    project: bool | str = False  # False, True or "read"
 
     def __post_init__(self):
         check_objective_for_system(self.objective, self.system)
+        if not (isinstance(self.project, bool) or self.project == "read"):
+            raise ValueError(f"project must be true, false or read, got {self.project!r}")
+
+    @property
+    def fitted(self) -> "ValueModel":
+        """The model training fits: this one, or for ``project="read"`` the raw one (``project=False``)."""
+        return dataclasses.replace(self, project=False) if self.project == "read" else self
 
     @classmethod
     def build(cls, system: System, width: int = 512, depth: int = 3, omega0: float = 30.0,
               bc_scale: float = 1.0, sine_impl: str = "auto", boundary_feature: bool = False,
-              reduction_feature: bool = False, objective: str = "avoid", project: bool = False) -> "ValueModel":
+              reduction_feature: bool = False, objective: str = "avoid",
+              project: bool | str = False) -> "ValueModel":
         reduction = feature_reduction(system) if reduction_feature else None
         net = SineNetwork(cls.input_dim(system, boundary_feature, reduction_feature), width, depth, omega0,
                           sine_impl)
@@ -88,7 +104,8 @@ class ValueModel:
         if not self.project:
             return raw
         objective = get_objective(self.objective)
-        return objective.backward(*objective.margins(self.system, x), raw)
+        projected = objective.backward(*objective.margins(self.system, x), raw)
+        return read_projected(raw, projected) if self.project == "read" else projected
 
     def batch_value(self, params, xs, taus):
         return jax.vmap(self.value, in_axes=(None, 0, 0))(params, xs, taus)
@@ -101,6 +118,18 @@ class ValueModel:
             return v, dtau, dx
 
         return jax.vmap(one)(xs, taus)
+
+
+@jax.custom_jvp
+def read_projected(raw, projected):
+    """``projected``, with the derivatives of ``raw``: the value a ``project="read"`` model reports."""
+    return projected
+
+
+@read_projected.defjvp
+def _read_projected_jvp(primals, tangents):
+    (_, projected), (raw_dot, _) = primals, tangents
+    return projected, raw_dot
 
 
 def feature_reduction(system: System) -> Reduction:
