@@ -25,6 +25,7 @@ from madr.systems.registry import SystemSpecError, check_system_params, is_impor
 from madr.training.method import METHODS, method_sections
 from madr.training.fields import (ConfigError, boolean, decay, fraction, int_at_least, one_of,  # noqa: F401
                                   parse_number, positive_float)
+from madr.value.model import project_problem
 
 COLLOCATIONS = ("uniform", "boundary")
 START_STATES = ("uniform", "boundary")
@@ -70,11 +71,6 @@ def _devices(name, v):
         return f"{name} must be 'all' or an integer >= 1, got {v!r}"
 
 
-def projection(name, v):
-    if not (isinstance(v, bool) or v == "read"):  # 1 == True: a bare one_of would let 1 and 0.0 through
-        return f"{name} must be true, false or read, got {v!r}"
-
-
 @dataclass
 class ModelConfig:
     """Sine network: ``depth`` hidden width x width layers after the input layer."""
@@ -90,7 +86,7 @@ class ModelConfig:
     reduction_feature: bool = field(default=False, metadata={"check": boolean})
     # Project V onto its objective's bounds, min(l, max(h, V)) for reach-avoid (madr.value.model); false: raw V;
     # read: trained raw, V read projected, its gradient (u*, d*) the raw network's.
-    project: bool | str = field(default=False, metadata={"check": projection})
+    project: bool | str = field(default=False, metadata={"check": project_problem})
 
 
 @dataclass

@@ -55,8 +55,9 @@ class ValueModel:
 
     def __post_init__(self):
         check_objective_for_system(self.objective, self.system)
-        if not (isinstance(self.project, bool) or self.project == "read"):
-            raise ValueError(f"project must be true, false or read, got {self.project!r}")
+        problem = project_problem("project", self.project)
+        if problem:
+            raise ValueError(problem)
 
     @property
     def fitted(self) -> "ValueModel":
@@ -118,6 +119,12 @@ class ValueModel:
             return v, dtau, dx
 
         return jax.vmap(one)(xs, taus)
+
+
+def project_problem(name: str, v) -> str | None:
+    """``None`` if ``v`` is a ``project`` setting (true, false or "read"), else one line naming ``name``."""
+    if not (isinstance(v, bool) or v == "read"):  # 1 == True: a bare membership test would let 1 and 0.0 through
+        return f"{name} must be true, false or read, got {v!r}"
 
 
 @jax.custom_jvp
