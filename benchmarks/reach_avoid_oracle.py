@@ -67,10 +67,13 @@ def run(args) -> None:
     from madr.evaluate.brt import check_grid_matches, set_metrics
     from madr.grid import GridSolution, lifted_value
     from madr.systems.registry import make_system
-    from madr.training.config import apply_overrides, load_preset, steps_overrides
+    from madr.training.config import apply_overrides, load_preset, parse_overrides, steps_overrides
 
     grid = GridSolution.load(grid_path(args.system, args.grid_points))
+    if bool(args.set) != bool(args.variant):
+        sys.exit("--set and --variant go together: name the overrides (the budget is recorded as BUDGET+VARIANT)")
     budget = args.budget if not args.steps else f"{args.budget}-{args.steps}steps"
+    budget += f"+{args.variant}" if args.variant else ""
     for mode in args.modes:
         if mode not in MODES:
             sys.exit(f"--modes: each must be one of {', '.join(MODES)}; got {mode!r}")
@@ -80,7 +83,7 @@ def run(args) -> None:
             over = {"method": "vanilla", "train.seed": seed}
             if args.steps:
                 over = steps_overrides(base, "vanilla", args.steps, over)
-            cfg = apply_overrides(base, over)
+            cfg = apply_overrides(base, {**over, **parse_overrides(args.set or [])})
             system = make_system(cfg.system, **cfg.system_params)
             check_grid_matches(system, grid, cfg.objective)
             t0 = time.perf_counter()
@@ -102,7 +105,7 @@ def run(args) -> None:
                    "false_unsafe": m["false_unsafe"], "learned_set_share": 1.0 - m["learned_unsafe_volume"],
                    "grid_set_share": 1.0 - m["grid_unsafe_volume"], "iou_by_tau": by_tau, "samples": args.samples,
                    "label_batch": args.label_batch, "label_pool": args.label_pool, "steps": cfg.train.steps,
-                   "final_loss": loss,
+                   "final_loss": loss, **({"overrides": list(args.set)} if args.set else {}),
                    "wall_s": round(wall, 1), "command": " ".join(["benchmarks/reach_avoid_oracle.py", *sys.argv[1:]]),
                    **provenance()}
             store(RESULTS, rec, IDENTITY)
@@ -275,6 +278,9 @@ def _run_arguments(p) -> None:
     p.add_argument("--label-pool", type=int, help="labels from a fixed pool of this many (state, stored time) pairs "
                    "instead of fresh states every step (a fixed dataset's coverage)")
     p.add_argument("--samples", type=int, default=200_000, help="uniform box samples for the IOU (seed 0)")
+    p.add_argument("--set", action="append", metavar="FIELD=VALUE",
+                   help="a config override, as madr train's --set (repeatable); needs --variant")
+    p.add_argument("--variant", default="", help="the overrides' name: the budget is recorded as BUDGET+VARIANT")
 
 
 def main() -> None:

@@ -19,29 +19,10 @@ import sys
 import threading
 from pathlib import Path
 
-import yaml
-
 from madr.files import json_text
 from madr.learned import require_learned_value
 
 OBJECTIVE_NAMES = ("avoid", "follow", "reach", "reach_avoid")  # madr.objectives.OBJECTIVES (tested equal)
-
-
-def _parse_set(items: list[str]) -> dict:
-    """``FIELD=VALUE`` items as YAML values, numbers as a user writes them (``1e-4`` is a number)."""
-    from madr.training.config import ConfigError, parse_number
-
-    out = {}
-    for item in items:
-        if "=" not in item:
-            raise ConfigError(f"expected FIELD=VALUE (e.g. train.lr=1e-4 or extent=2.5), got {item!r}")
-        key, raw = item.split("=", 1)
-        try:
-            value = yaml.safe_load(raw)
-        except yaml.YAMLError:
-            value = raw
-        out[key.strip()] = parse_number(value) if isinstance(value, str) else value
-    return out
 
 
 def _warn(message: str) -> None:
@@ -128,8 +109,8 @@ def cmd_train(args) -> int:
         parallel.initialize(args.coordinator, args.num_processes, args.process_id)
     main_process = parallel.is_main_process()  # the others train silently
     args.quiet = args.quiet or not main_process
-    overrides = _parse_set(args.set or []) | {k: v for k, v in (("train.seed", args.seed),
-                                                               ("objective", args.objective)) if v is not None}
+    overrides = C.parse_overrides(args.set or []) | {k: v for k, v in (("train.seed", args.seed),
+                                                                 ("objective", args.objective)) if v is not None}
     out = Path(args.out)
     with _flags("", resume_dir="--resume", config_file="--config", preset_dirs="--preset-dir"):
         cfg = C.run_config(args.system, args.method, preset=args.preset, preset_dirs=args.preset_dir or (),
@@ -163,8 +144,9 @@ GRID_PARAMETERS = "objective times max_hours horizon"  # solve_to_file's, named 
 
 def cmd_grid(args) -> int:
     from madr.grid import solve_to_file
+    from madr.training.config import parse_overrides
 
-    params = _parse_set(args.param or [])
+    params = parse_overrides(args.param or [])
     _check_count("--times", args.times, 2)
     _check_seconds("--max-hours", args.max_hours, "hours")
     _check_seconds("--horizon", args.horizon)

@@ -388,6 +388,22 @@ def _inherited(data: dict, path: Path, dirs=(), chain: tuple[str, ...] = ()) -> 
     return _merged(base, data)
 
 
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    """``FIELD=VALUE`` items (``madr train --set``) as ``{field: value}``, each value read as YAML and numbers as a
+    user writes them (``1e-4`` is a number, as is ``1e-4`` written in a string)."""
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"expected FIELD=VALUE (e.g. train.lr=1e-4 or extent=2.5), got {item!r}")
+        key, raw = item.split("=", 1)
+        try:
+            value = yaml.safe_load(raw)
+        except yaml.YAMLError:
+            value = raw
+        out[key.strip()] = parse_number(value) if isinstance(value, str) else value
+    return out
+
+
 def apply_overrides(cfg: RunConfig, overrides: dict[str, Any]) -> RunConfig:
     """Apply dotted overrides such as {'train.steps': 100}; revalidates the whole config."""
     data = cfg.to_dict()
