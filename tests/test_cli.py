@@ -5,7 +5,8 @@ import pytest
 import yaml
 
 from madr.cli import main
-from madr.training.config import ConfigError, apply_overrides, available_presets, config_from_dict, load_preset
+from madr.training.config import (ConfigError, apply_overrides, available_presets, config_from_dict, load_preset,
+                                  parse_overrides)
 from madr.systems import SYSTEMS
 
 
@@ -73,6 +74,16 @@ def test_presets_load_and_paper_matches_the_paper():
     with pytest.raises(ConfigError, match="no preset 'huge' for dubins6d"):
         load_preset("dubins6d", "huge")
     assert apply_overrides(paper, {"train.steps": 7}).train.steps == 7
+
+
+def test_parse_overrides_reads_values_as_a_user_writes_them():
+    got = parse_overrides(["train.lr=1e-4", "model.width=256", "model.project=read", "system_params.arena=null",
+                           "mpc.auto=[]", " train.seed =3", "note=a=b"])
+    assert got == {"train.lr": 1e-4, "model.width": 256, "model.project": "read", "system_params.arena": None,
+                   "mpc.auto": [], "train.seed": 3, "note": "a=b"}
+    assert type(got["train.lr"]) is float and type(got["model.width"]) is int  # YAML 1.1 reads 1e-4 as a string
+    with pytest.raises(ConfigError, match=r"^expected FIELD=VALUE \(e\.g\. train\.lr=1e-4 or extent=2\.5\), got 'lr'$"):
+        parse_overrides(["lr"])
 
 
 def test_inherit_merges_field_by_field_down_a_chain_and_refuses_a_cycle(tmp_path):
