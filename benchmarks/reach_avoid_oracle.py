@@ -67,23 +67,28 @@ def run(args) -> None:
     from madr.evaluate.brt import check_grid_matches, set_metrics
     from madr.grid import GridSolution, lifted_value
     from madr.systems.registry import make_system
-    from madr.training.config import apply_overrides, load_preset, parse_overrides, steps_overrides
+    from madr.training.config import ConfigError, apply_overrides, load_preset, parse_overrides, steps_overrides
 
-    grid = GridSolution.load(grid_path(args.system, args.grid_points))
     if bool(args.set) != bool(args.variant):
         sys.exit("--set and --variant go together: name the overrides (the budget is recorded as BUDGET+VARIANT)")
-    budget = args.budget if not args.steps else f"{args.budget}-{args.steps}steps"
-    budget += f"+{args.variant}" if args.variant else ""
     for mode in args.modes:
         if mode not in MODES:
             sys.exit(f"--modes: each must be one of {', '.join(MODES)}; got {mode!r}")
+    try:  # the overrides and the preset checked before the grid is read
+        overrides = parse_overrides(args.set or [])
+        apply_overrides(load_preset(args.system, args.budget), overrides)
+    except ConfigError as e:
+        sys.exit(str(e))
+    grid = GridSolution.load(grid_path(args.system, args.grid_points))
+    budget = args.budget if not args.steps else f"{args.budget}-{args.steps}steps"
+    budget += f"+{args.variant}" if args.variant else ""
     for seed in args.seeds:
         for mode in args.modes:
             base = load_preset(args.system, args.budget)
             over = {"method": "vanilla", "train.seed": seed}
             if args.steps:
                 over = steps_overrides(base, "vanilla", args.steps, over)
-            cfg = apply_overrides(base, {**over, **parse_overrides(args.set or [])})
+            cfg = apply_overrides(base, {**over, **overrides})
             system = make_system(cfg.system, **cfg.system_params)
             check_grid_matches(system, grid, cfg.objective)
             t0 = time.perf_counter()

@@ -294,6 +294,25 @@ def test_script_runs_as_a_file(script):
         assert res.stdout.startswith("usage:"), res.stdout[:200]
 
 
+@pytest.mark.parametrize("flags, line", [
+    (["--set", "model.width=256"], "--set and --variant go together: name the overrides (the budget is recorded as "
+                                   "BUDGET+VARIANT)"),
+    (["--set", "width", "--variant", "w"], "expected FIELD=VALUE (e.g. train.lr=1e-4 or extent=2.5), got 'width'"),
+    (["--set", "model.widht=256", "--variant", "w"], "config error: unknown field 'model.widht' (allowed: width, "),
+    (["--modes", "pde+grid"], "--modes: each must be one of "),
+], ids=["set-without-variant", "not-field-value", "unknown-field", "unknown-mode"])
+def test_oracle_run_refuses_bad_flags_in_one_line_before_reading_a_grid(flags, line):
+    """A grid that does not exist (3 points): the flags are refused first, nothing is trained or stored."""
+    results = ROOT / "benchmarks" / "results" / "reach_avoid_oracle.json"
+    before = results.read_bytes()
+    res = subprocess.run([sys.executable, "benchmarks/reach_avoid_oracle.py", "run", "--system",
+                          "double_integrator_goal4d", "--grid-points", "3", *flags], cwd=ROOT, capture_output=True,
+                         text=True, timeout=300, env={**os.environ, "JAX_PLATFORMS": "cpu"})
+    assert res.returncode == 1 and res.stdout == ""
+    assert len(res.stderr.strip().splitlines()) == 1 and res.stderr.startswith(line), res.stderr
+    assert results.read_bytes() == before
+
+
 def test_a_madr_budget_is_compared_with_the_vanilla_runs_of_a_preset_alike_but_for_mpc():
     """vanilla ignores `mpc:`, so MADR's `warm` runs (hold + other MPC labels) are ranked against vanilla `hold`."""
     from benchmarks.reach_avoid import same_but_mpc
