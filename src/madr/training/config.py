@@ -389,8 +389,8 @@ def _inherited(data: dict, path: Path, dirs=(), chain: tuple[str, ...] = ()) -> 
 
 
 def parse_overrides(items: list[str]) -> dict[str, Any]:
-    """``FIELD=VALUE`` items (``madr train --set``) as ``{field: value}``, each value read as YAML and numbers as a
-    user writes them (``1e-4`` is a number, as is ``1e-4`` written in a string)."""
+    """``FIELD=VALUE`` items (``madr train --set``, ``madr grid --param``) as ``{field: value}``, each value read as
+    YAML, numbers as a user writes them (YAML 1.1 reads ``1e-4`` as a string; here it is the number)."""
     out = {}
     for item in items:
         if "=" not in item:
