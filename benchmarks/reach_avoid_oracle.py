@@ -76,7 +76,8 @@ def run(args) -> None:
             sys.exit(f"--modes: each must be one of {', '.join(MODES)}; got {mode!r}")
     try:  # the overrides and the preset checked before the grid is read
         overrides = parse_overrides(args.set or [])
-        apply_overrides(load_preset(args.system, args.budget), overrides)
+        base = load_preset(args.system, args.budget)
+        apply_overrides(base, overrides)
     except ConfigError as e:
         sys.exit(str(e))
     grid = GridSolution.load(grid_path(args.system, args.grid_points))
@@ -84,7 +85,6 @@ def run(args) -> None:
     budget += f"+{args.variant}" if args.variant else ""
     for seed in args.seeds:
         for mode in args.modes:
-            base = load_preset(args.system, args.budget)
             over = {"method": "vanilla", "train.seed": seed}
             if args.steps:
                 over = steps_overrides(base, "vanilla", args.steps, over)
