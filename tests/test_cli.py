@@ -201,6 +201,26 @@ def test_systems_card_lists_parameters_presets_and_hooks(capsys):
     assert main(["systems", "nosuch"]) == 2 and "unknown system 'nosuch'" in capsys.readouterr().err
 
 
+def test_every_argument_of_every_command_says_what_it_is():
+    """--help describes each positional and flag of each command (units and defaults where they apply)."""
+    import argparse
+
+    from madr.cli import build_parser
+
+    def arguments(parser, path):
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for name, child in action.choices.items():
+                    yield from arguments(child, f"{path} {name}")
+            elif not isinstance(action, argparse._HelpAction):
+                yield path, action
+
+    found = list(arguments(build_parser(), "madr"))
+    assert len(found) > 150  # every command's arguments were reached
+    bare = [f"{path} {'/'.join(a.option_strings) or a.dest}" for path, a in found if not (a.help or "").strip()]
+    assert not bare, bare
+
+
 def test_a_method_is_named_once_and_owns_its_section_and_length():
     """``madr.training.method.METHODS`` is the one list of methods: the config's allowed values, the CLI's
     ``--method`` choices and the run players all come from it; a method's own config section (ISAACS's

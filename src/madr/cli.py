@@ -580,38 +580,40 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("system", help="a system name or an import path package.module:factory")
     t.add_argument("--method", choices=tuple(METHODS), help="default: the method of the --config file, the preset, or the "
                    "resumed run (the shipped presets: vanilla)")
-    t.add_argument("--preset", default="quick", help="a preset name (shipped: quick, paper; dubins6d also medium, focus)")
+    t.add_argument("--preset", default="quick", help="a preset name (default quick; `madr systems SYSTEM` lists a "
+                   "system's presets)")
     t.add_argument("--preset-dir", action="append", metavar="DIR",
                    help="search DIR/<system>/<preset>.yaml and DIR/<preset>.yaml first (also $MADR_PRESET_PATH)")
     t.add_argument("--config", help="a YAML config file instead of a preset")
     t.add_argument("--out", required=True, help="run directory (config.yaml, metrics.jsonl, checkpoint_*.npz)")
     t.add_argument("--steps", type=int, help="total steps (isaacs: rounds); the curriculum keeps its share of the run")
-    t.add_argument("--seed", type=int)
-    t.add_argument("--objective", choices=OBJECTIVE_NAMES)
+    t.add_argument("--seed", type=int, help="the training seed (train.seed; default: the config's)")
+    t.add_argument("--objective", choices=OBJECTIVE_NAMES, help="the game's objective (default: the config's)")
     t.add_argument("--set", action="append", metavar="FIELD=VALUE", help="override a config field, e.g. train.lr=1e-4")
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its newest checkpoint")
     t.add_argument("--tensorboard", action="store_true", help="also write TensorBoard scalars to OUT/tensorboard "
                    "(pip install 'madr[tensorboard]'); a resumed run that has them goes on writing them")
-    t.add_argument("--no-progress", action="store_true")
-    t.add_argument("--quiet", action="store_true")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    t.add_argument("--quiet", action="store_true", help="no settings line on stderr")
     t.add_argument("--coordinator", metavar="HOST:PORT", help="jax.distributed coordinator (process 0's address); "
                    "with --num-processes and --process-id. Default: detect Slurm/Open MPI, else one process")
-    t.add_argument("--num-processes", type=int)
-    t.add_argument("--process-id", type=int)
+    t.add_argument("--num-processes", type=int, help="processes in a multi-process run (with --coordinator)")
+    t.add_argument("--process-id", type=int, help="this process's index, 0 to --num-processes - 1")
     t.set_defaults(func=cmd_train)
 
     g = sub.add_parser("grid", help="ground truth by grid dynamic programming (hj_reachability)")
-    g.add_argument("system")
+    g.add_argument("system", help="a system name or an import path package.module:factory")
     g.add_argument("--grid", type=int, default=101, help="points per state dimension")
     g.add_argument("--out", required=True, help="output .npz (axes, taus, values, settings)")
-    g.add_argument("--objective", default="avoid", choices=OBJECTIVE_NAMES)
+    g.add_argument("--objective", default="avoid", choices=OBJECTIVE_NAMES, help="the game's objective (default avoid)")
     g.add_argument("--times", type=int, default=11, help="stored times-to-go, evenly spaced from 0 to the horizon")
     g.add_argument("--horizon", type=float, help="seconds (default: the system's)")
-    g.add_argument("--accuracy", default="very_high", choices=("low", "medium", "high", "very_high"))
+    g.add_argument("--accuracy", default="very_high", choices=("low", "medium", "high", "very_high"),
+                   help="hj_reachability's spatial and time-integration order (default very_high)")
     g.add_argument("--param", action="append", metavar="NAME=VALUE",
                    help="system parameter (e.g. speed=0.6) or reduction option (e.g. extent=2.5 for dubins6d)")
     g.add_argument("--max-hours", type=float, default=2.0, help="refuse grids estimated to take longer (default 2)")
-    g.add_argument("--no-progress", action="store_true")
+    g.add_argument("--no-progress", action="store_true", help="no progress bar")
     g.set_defaults(func=cmd_grid)
 
     e = sub.add_parser("evaluate", help="evaluate a trained run")
@@ -624,17 +626,19 @@ def build_parser() -> argparse.ArgumentParser:
     eb.add_argument("--n-xy", type=int, default=121, help="Dubins slice: points per relative position axis")
     eb.add_argument("--n-psi", type=int, default=72, help="Dubins slice: relative headings")
     eb.add_argument("--samples", type=int, default=200_000, help="other systems: uniform samples of the box")
-    eb.add_argument("--json", action="store_true")
+    eb.add_argument("--json", action="store_true", help="print the result as JSON")
     eb.set_defaults(func=cmd_evaluate_brt)
     es = esub.add_parser("safety", help="safe rate and cost error of rollouts from states the value calls safe")
     es.add_argument("run", help="run directory or checkpoint file")
-    es.add_argument("--n", type=int, default=100_000)
-    es.add_argument("--seed", type=int, default=0)
-    es.add_argument("--dt", type=float, default=0.005)
-    es.add_argument("--disturbance", default="value", choices=("value", "mpc"))
+    es.add_argument("--n", type=int, default=100_000, help="rollouts, from uniform states with V(x, T) > 0 "
+                    "(default 100,000)")
+    es.add_argument("--seed", type=int, default=0, help="seed of the start states (default 0)")
+    es.add_argument("--dt", type=float, default=0.005, help="rollout step, seconds (default 0.005)")
+    es.add_argument("--disturbance", default="value", choices=("value", "mpc"),
+                    help="player II: the value's d* (default) or sampling-based MPC")
     _grid_arguments(es, help="a grid of the same game (storing tau = T): start only from states both the value "
                     "and the grid call safe (winnable)")
-    es.add_argument("--json", action="store_true")
+    es.add_argument("--json", action="store_true", help="print the result as JSON")
     _system_argument(es)
     es.set_defaults(func=cmd_evaluate_safety)
 
@@ -644,16 +648,16 @@ def build_parser() -> argparse.ArgumentParser:
     ee.add_argument("--side", default="both", help="control (freeze player I, search d), disturbance, or both")
     ee.add_argument("--n", type=int, default=100, help="start states")
     ee.add_argument("--starts", default="uniform", help="uniform (the sampling box) or band (|V(x, tau)| <= --band)")
-    ee.add_argument("--band", type=float, default=0.5)
+    ee.add_argument("--band", type=float, default=0.5, help="--starts band: |V| <= this (default 0.5)")
     ee.add_argument("--tau", type=float, help="game length, seconds (default: the horizon)")
     ee.add_argument("--dt", type=float, default=0.05, help="input hold and step, seconds (tau must be a multiple)")
     ee.add_argument("--mpc-samples", type=int, default=100, help="sampled sequences per iteration")
-    ee.add_argument("--mpc-iterations", type=int, default=10)
+    ee.add_argument("--mpc-iterations", type=int, default=10, help="search iterations (default 10)")
     ee.add_argument("--tolerance", type=float, help="a start is beaten when its gap exceeds this (default: dt)")
-    ee.add_argument("--seed", type=int, default=0)
+    ee.add_argument("--seed", type=int, default=0, help="seed of the starts and the search (default 0)")
     ee.add_argument("--out", help="folder for exploitability.json (default: RUN/exploitability)")
     _system_argument(ee)
-    ee.add_argument("--json", action="store_true")
+    ee.add_argument("--json", action="store_true", help="print the result as JSON")
     ee.set_defaults(func=cmd_evaluate_exploitability)
 
     ef = esub.add_parser("filter", help="a nominal task controller with and without safety filters vs adversaries")
@@ -661,7 +665,7 @@ def build_parser() -> argparse.ArgumentParser:
     ef.add_argument("--adversary", default="value,mpc",
                     help="comma list of value, mpc, zero or run directories (their player II)")
     ef.add_argument("--n", type=int, default=100, help="start states")
-    ef.add_argument("--seed", type=int, default=0)
+    ef.add_argument("--seed", type=int, default=0, help="seed of the start states and the MPC searches (default 0)")
     ef.add_argument("--threshold", type=float, default=0.0, help="filters act where V <= threshold")
     ef.add_argument("--rate", type=float, default=1.0, help="minimal-change filter: dV/dt >= -rate (V - threshold)")
     ef.add_argument("--lookahead", default="0", help="least-restrictive filter: also require V > threshold after "
@@ -675,8 +679,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "intervenes, and the unfiltered value controller: gradient (u*, default), lookahead or online-mpc")
     _mpc_arguments(ef)
     ef.add_argument("--out", help="folder (default: RUN/filter)")
-    ef.add_argument("--json", action="store_true")
-    ef.add_argument("--no-progress", action="store_true")
+    ef.add_argument("--json", action="store_true", help="print the result as JSON")
+    ef.add_argument("--no-progress", action="store_true", help="no progress bar")
     _system_argument(ef)
     ef.set_defaults(func=cmd_evaluate_filter)
 
@@ -703,8 +707,8 @@ def build_parser() -> argparse.ArgumentParser:
     vf.add_argument("--seed", type=int, help="the certifying draw's seed (default 0; a refined run: the smallest "
                     "seed its refinement did not use; a used one is refused)")
     vf.add_argument("--out", help="folder for verify.json and certified_volume.png (default: RUN/verify)")
-    vf.add_argument("--json", action="store_true")
-    vf.add_argument("--no-progress", action="store_true")
+    vf.add_argument("--json", action="store_true", help="print the result as JSON")
+    vf.add_argument("--no-progress", action="store_true", help="no progress bar")
     vf.set_defaults(func=cmd_verify)
 
     ex = sub.add_parser("export", help="the value, its gradient, u*, d* and the safety filter as jax.export and "
@@ -721,7 +725,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "if it certifies this checkpoint)")
     ex.add_argument("--platforms", default="cpu", help="jax.export lowering platforms, e.g. cpu,cuda (default cpu)")
     _system_argument(ex)
-    ex.add_argument("--json", action="store_true")
+    ex.add_argument("--json", action="store_true", help="print the manifest as JSON")
     ex.set_defaults(func=cmd_export)
 
     rp = sub.add_parser("report", help="one self-contained HTML page about a run: config, curves, BRT against a "
@@ -769,14 +773,15 @@ def build_parser() -> argparse.ArgumentParser:
     rf.add_argument("--truth-samples", type=int, default=200_000, help="box samples per round for --grid")
     rf.add_argument("--out", help="the refined run's directory (default: RUN-refined next to RUN)")
     rf.add_argument("--resume", action="store_true", help="continue the refinement in --out")
-    rf.add_argument("--json", action="store_true")
-    rf.add_argument("--no-progress", action="store_true")
+    rf.add_argument("--json", action="store_true", help="print the result as JSON")
+    rf.add_argument("--no-progress", action="store_true", help="no progress bar")
     rf.set_defaults(func=cmd_refine)
 
     mt = sub.add_parser("matchup", help="capture-rate and time-to-capture tables for evader/pursuer pairings")
     _matchup_arguments(mt)
-    mt.add_argument("--out", default="runs/matchup")
-    mt.add_argument("--json", action="store_true")
+    mt.add_argument("--out", default="runs/matchup", help="folder for the tables, the heatmap and the games "
+                    "(default runs/matchup)")
+    mt.add_argument("--json", action="store_true", help="print the tables as JSON")
     mt.set_defaults(func=cmd_matchup)
 
     pl = sub.add_parser("plot", help="figures")
@@ -786,11 +791,11 @@ def build_parser() -> argparse.ArgumentParser:
     pg.add_argument("--out", default="runs/games.png", help="PNG path")
     pg.set_defaults(func=cmd_plot_game)
     pt = psub.add_parser("training", help="training curves of a run (losses, curriculum; ISAACS: leaderboard)")
-    pt.add_argument("run")
+    pt.add_argument("run", help="run directory")
     pt.add_argument("--out", help="PNG path (default: RUN/training.png)")
     pt.set_defaults(func=cmd_plot_training)
     pb = psub.add_parser("brt", help="zero-level sets, learned against grid, on 2D slices")
-    pb.add_argument("run")
+    pb.add_argument("run", help="run directory or checkpoint file")
     _grid_arguments(pb, required=True)
     _system_argument(pb)
     pb.add_argument("--out", help="folder for the PNGs (default: RUN/plots)")
@@ -799,15 +804,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _matchup_arguments(mt, n_default: int = 100):
-    mt.add_argument("system")
+    mt.add_argument("system", help="a system name or an import path package.module:factory")
     from madr.evaluate.players import PLAYERS
 
     mt.add_argument("--evaders", default="dp,madr,vanilla", help=f"comma list of {', '.join(PLAYERS)}")
-    mt.add_argument("--pursuers", default="dp,madr-follow,madr,vanilla")
+    mt.add_argument("--pursuers", default="dp,madr-follow,madr,vanilla", help="comma list, as --evaders")
     _grid_arguments(mt, help="a `madr grid` .npz (dp players and initial states)")
     mt.add_argument("--runs", nargs="*", help="run directories; players are found by their method and objective")
-    mt.add_argument("--n", type=int, default=n_default)
-    mt.add_argument("--seed", type=int, default=0)
+    mt.add_argument("--n", type=int, default=n_default, help=f"initial states (default {n_default})")
+    mt.add_argument("--seed", type=int, default=0, help="seed of the initial states (default 0)")
     mt.add_argument("--duration", type=float, help="seconds (default: the system's horizon; longer games keep the "
                     "stationary full-horizon policies)")
     mt.add_argument("--initial",
@@ -817,9 +822,9 @@ def _matchup_arguments(mt, n_default: int = 100):
     mt.add_argument("--initial-value", metavar="RUN",
                     help="a run whose learned V(x, T) picks the start states of a protocol that needs a value where "
                          "no grid exists (drone20d near: 0 < V < 0.1, the pursuer's downwash nearer than the walls)")
-    mt.add_argument("--dt", type=float, default=0.05)
+    mt.add_argument("--dt", type=float, default=0.05, help="step and input hold, seconds (default 0.05)")
     mt.add_argument("--eps", type=float, default=0.02, help="MADR-FOLLOW switch threshold")
-    mt.add_argument("--no-progress", action="store_true")
+    mt.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _system_argument(p):
