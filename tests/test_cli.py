@@ -105,10 +105,20 @@ def test_inherit_merges_field_by_field_down_a_chain_and_refuses_a_cycle(tmp_path
 
 def test_steps_option_scales_the_curriculum(capsys, tmp_path):
     code, _, _ = run_cli(capsys, "train", "point2d", "--config", str(_tiny_yaml(tmp_path)), "--steps", "4",
-                         "--out", str(tmp_path / "s"), "--no-progress")
+                         "--param", "radius=0.4", "--out", str(tmp_path / "s"), "--no-progress")
     assert code == 0
     saved = yaml.safe_load((tmp_path / "s" / "config.yaml").read_text())
     assert saved["train"]["steps"] == 4 and saved["train"]["curriculum_steps"] == 3  # 10/12 of the run
+    assert saved["system_params"] == {"radius": 0.4}  # --param, spelled as madr grid spells it
+
+
+def test_train_param_refuses_a_field_or_an_unknown_name_in_one_line(capsys, tmp_path):
+    for item, says in (("train.lr=1e-3", "--param: 'train.lr' is not a system parameter name"),
+                       ("nosuch=1", "nosuch")):
+        code, _, err = run_cli(capsys, "train", "point2d", "--config", str(_tiny_yaml(tmp_path)), "--param", item,
+                               "--out", str(tmp_path / "p"), "--no-progress")
+        assert code == 2 and says in err and len(err.strip().splitlines()) == 1, err
+        assert not (tmp_path / "p").exists()
 
 
 def _tiny_yaml(tmp_path):

@@ -61,7 +61,7 @@ def _flag_names(msg: str, names: str, quoted: str = "", **flags) -> str:
     return re.sub(r"^(\w+)(?=[ :=])", lambda m: lead.get(m.group(1), m.group(0)), msg)
 
 
-SYSTEM_CARD_USES = {"parameters": "--set system_params.NAME=V, madr grid --param NAME=V", "brt_panels": "plot brt",
+SYSTEM_CARD_USES = {"parameters": "--param NAME=V in madr train and madr grid", "brt_panels": "plot brt",
                     "initial_states": "matchup --initial", "task": "evaluate filter"}  # the commands reading them
 
 
@@ -109,8 +109,8 @@ def cmd_train(args) -> int:
         parallel.initialize(args.coordinator, args.num_processes, args.process_id)
     main_process = parallel.is_main_process()  # the others train silently
     args.quiet = args.quiet or not main_process
-    overrides = C.parse_overrides(args.set or []) | {k: v for k, v in (("train.seed", args.seed),
-                                                                 ("objective", args.objective)) if v is not None}
+    overrides = (C.parse_overrides(args.set or []) | _system_params(args.param)
+                 | {k: v for k, v in (("train.seed", args.seed), ("objective", args.objective)) if v is not None})
     out = Path(args.out)
     with _flags("", resume_dir="--resume", config_file="--config", preset_dirs="--preset-dir"):
         cfg = C.run_config(args.system, args.method, preset=args.preset, preset_dirs=args.preset_dir or (),
@@ -140,6 +140,17 @@ def _require_tensorboard() -> None:
 
 
 GRID_PARAMETERS = "objective times max_hours horizon"  # solve_to_file's, named as flags
+
+
+def _system_params(items) -> dict:
+    """``--param NAME=VALUE`` items as ``system_params.NAME`` overrides (the spelling ``madr grid`` takes)."""
+    from madr.training import config as C
+
+    params = C.parse_overrides(items or [])
+    dotted = next((k for k in params if "." in k), None)
+    if dotted is not None:
+        raise C.ConfigError(f"--param: {dotted!r} is not a system parameter name (config fields go with --set)")
+    return {f"system_params.{k}": v for k, v in params.items()}
 
 
 def cmd_grid(args) -> int:
@@ -590,6 +601,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--seed", type=int, help="the training seed (train.seed; default: the config's)")
     t.add_argument("--objective", choices=OBJECTIVE_NAMES, help="the game's objective (default: the config's)")
     t.add_argument("--set", action="append", metavar="FIELD=VALUE", help="override a config field, e.g. train.lr=1e-4")
+    t.add_argument("--param", action="append", metavar="NAME=VALUE",
+                   help="system parameter, e.g. speed=0.6 (as in madr grid; the same as --set system_params.NAME=V)")
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its newest checkpoint")
     t.add_argument("--tensorboard", action="store_true", help="also write TensorBoard scalars to OUT/tensorboard "
                    "(pip install 'madr[tensorboard]'); a resumed run that has them goes on writing them")
