@@ -642,6 +642,7 @@ def build_parser() -> argparse.ArgumentParser:
     eb.add_argument("--json", action="store_true", help="print the result as JSON")
     eb.set_defaults(func=cmd_evaluate_brt)
     es = esub.add_parser("safety", help="safe rate and cost error of rollouts from states the value calls safe")
+    es.set_defaults(func=cmd_evaluate_safety)
     es.add_argument("run", help="run directory or checkpoint file")
     es.add_argument("--n", type=int, default=100_000, help="rollouts, from uniform states with V(x, T) > 0 "
                     "(default 100,000)")
@@ -653,7 +654,6 @@ def build_parser() -> argparse.ArgumentParser:
                     "and the grid call safe (winnable)")
     es.add_argument("--json", action="store_true", help="print the result as JSON")
     _system_argument(es)
-    es.set_defaults(func=cmd_evaluate_safety)
 
     ee = esub.add_parser("exploitability", help="how much a searched best response beats what a run's own players "
                          "predict (MPC over the whole game against the frozen player)")
