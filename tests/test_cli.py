@@ -76,6 +76,19 @@ def test_presets_load_and_paper_matches_the_paper():
     assert apply_overrides(paper, {"train.steps": 7}).train.steps == 7
 
 
+def test_warm_search_is_the_screened_variant_of_warm_refresh():
+    """dubins_goal3d/warm_search is warm_refresh with the overrides its stored runs were trained with
+    (reach_avoid.json budget warm_refresh+search100x10_steps16k) and the value read projected."""
+    from madr.training.config import run_config
+
+    def cfg(preset, overrides):
+        return run_config("dubins_goal3d", "madr", preset=preset, overrides=overrides).to_dict()
+
+    screened = {"mpc.samples": 100, "mpc.iterations": 10, "train.steps": 16000}
+    assert cfg("warm_search", {}) == cfg("warm_refresh", screened | {"model.project": "read"})
+    assert cfg("warm_search", {})["train"]["curriculum_steps"] == cfg("warm_refresh", {})["train"]["curriculum_steps"]
+
+
 def test_parse_overrides_reads_values_as_a_user_writes_them():
     got = parse_overrides(["train.lr=1e-4", "model.width=256", "model.project=read", "system_params.arena=null",
                            "mpc.auto=[]", " train.seed =3", "note=a=b"])
