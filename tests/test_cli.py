@@ -86,7 +86,7 @@ def test_warm_search_is_the_screened_variant_of_warm_refresh():
 
     screened = {"mpc.samples": 100, "mpc.iterations": 10, "train.steps": 16000}
     assert cfg("warm_search", {}) == cfg("warm_refresh", screened | {"model.project": "read"})
-    assert cfg("warm_search", {})["train"]["curriculum_steps"] == cfg("warm_refresh", {})["train"]["curriculum_steps"]
+    assert cfg("warm_search", {})["train"]["curriculum_steps"] == 6000  # the curriculum still ends at step 6,000
 
 
 def test_parse_overrides_reads_values_as_a_user_writes_them():
