@@ -206,11 +206,11 @@ def projection(args) -> None:
 
 
 def _projection_arguments(p) -> None:
-    p.add_argument("--system", required=True)
-    p.add_argument("--grid-points", type=int, default=101)
-    p.add_argument("--methods", default="vanilla,madr")
-    p.add_argument("--budget", default="quick")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--system", required=True, help="dubins_goal3d, double_integrator_goal4d or quadrotor13d_goal")
+    p.add_argument("--grid-points", type=int, default=101, help="the grid runs/reach_avoid/<system>_grid<N>.npz")
+    p.add_argument("--methods", default="vanilla,madr", help="comma list of the methods whose runs to read")
+    p.add_argument("--budget", default="quick", help="the stored runs' budget (a preset, or PRESET+VARIANT)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="the runs' training seeds")
     p.add_argument("--samples", type=int, default=200_000, help="uniform box samples for the IOU")
     p.add_argument("--n", type=int, default=5000, help="closed-loop rollouts")
     p.add_argument("--dt", type=float, default=0.01, help="closed-loop time step [s]")
@@ -442,24 +442,24 @@ def plot(args=None) -> Path:
 
 
 def _grid_arguments(p) -> None:
-    p.add_argument("--system", required=True)
-    p.add_argument("--points", type=int, default=101)
+    p.add_argument("--system", required=True, help="dubins_goal3d, double_integrator_goal4d or quadrotor13d_goal")
+    p.add_argument("--points", type=int, default=101, help="grid points per state dimension")
 
 
 def _converge_arguments(p) -> None:
-    p.add_argument("--system", required=True)
+    p.add_argument("--system", required=True, help="dubins_goal3d, double_integrator_goal4d or quadrotor13d_goal")
     p.add_argument("--points", type=int, nargs="+", default=[101, 151], help="grid sizes; the largest is the reference")
     p.add_argument("--samples", type=int, default=200_000, help="uniform box samples (those of evaluate brt, seed 0)")
 
 
 def _run_arguments(p) -> None:
-    p.add_argument("--system", required=True)
+    p.add_argument("--system", required=True, help="dubins_goal3d, double_integrator_goal4d or quadrotor13d_goal")
     p.add_argument("--grid-points", type=int, default=101, help="0: no grid (iou null)")
-    p.add_argument("--methods", default="vanilla,madr")
-    p.add_argument("--budgets", default="quick")
+    p.add_argument("--methods", default="vanilla,madr", help="comma list of vanilla, mpc, madr")
+    p.add_argument("--budgets", default="quick", help="comma list of presets")
     p.add_argument("--steps", type=int, default=0, help="train this many steps instead of the preset's (the "
                    "curriculum keeps its shape); the budget is recorded as PRESET-<steps>steps")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds (one run each)")
     p.add_argument("--samples", type=int, default=200_000, help="uniform box samples for the IOU")
     p.add_argument("--n", type=int, default=5000, help="closed-loop rollouts")
     p.add_argument("--dt", type=float, default=0.01, help="closed-loop time step [s]")

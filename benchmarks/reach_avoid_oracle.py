@@ -255,16 +255,16 @@ def errors(args) -> None:
 def _errors_arguments(p) -> None:
     p.add_argument("run", help="a trained run directory")
     p.add_argument("--grid-points", type=int, required=True, help="the grid runs/reach_avoid/<system>_grid<N>.npz")
-    p.add_argument("--samples", type=int, default=100_000)
+    p.add_argument("--samples", type=int, default=100_000, help="uniform box samples")
 
 
 def _labels_arguments(p) -> None:
     p.add_argument("run", help="a trained run directory")
     p.add_argument("--grid-points", type=int, required=True, help="the grid runs/reach_avoid/<system>_grid<N>.npz")
     p.add_argument("--mpc", nargs="+", default=["10x0.05:50:5"], help="HxDT:N:K settings")
-    p.add_argument("--starts", type=int, default=300)
-    p.add_argument("--seed", type=int, default=5)
-    p.add_argument("--near", type=float, default=0.2)
+    p.add_argument("--starts", type=int, default=300, help="uniform start states per perspective")
+    p.add_argument("--seed", type=int, default=5, help="seed of the starts and the searches")
+    p.add_argument("--near", type=float, default=0.2, help="only labels with |V_grid| < this (near the set's edge) are scored")
     p.add_argument("--warm-start", choices=("centre", "policy"), default="centre",
                    help="the search's first nominal (madr.mpc's warm_start)")
     p.add_argument("--opponent-time", choices=("curriculum", "remaining"),
@@ -272,14 +272,15 @@ def _labels_arguments(p) -> None:
 
 
 def _run_arguments(p) -> None:
-    p.add_argument("--system", required=True)
+    p.add_argument("--system", required=True, help="dubins_goal3d or double_integrator_goal4d")
     p.add_argument("--grid-points", type=int, required=True, help="the grid runs/reach_avoid/<system>_grid<N>.npz")
     p.add_argument("--budget", default="hold", help="the preset (a reach_avoid.py budget)")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0])
-    p.add_argument("--modes", nargs="+", default=["pde+oracle", "oracle"])
+    p.add_argument("--seeds", type=int, nargs="+", default=[0], help="training seeds")
+    p.add_argument("--modes", nargs="+", default=["pde+oracle", "oracle"],
+                   help="pde+oracle (the PDE loss and exact grid labels) and/or oracle (the labels alone)")
     p.add_argument("--steps", type=int, help="override the preset's steps, curriculum scaled alike (recorded as "
                    "budget <budget>-<steps>steps)")
-    p.add_argument("--label-batch", type=int, default=2048)
+    p.add_argument("--label-batch", type=int, default=2048, help="labelled states per step")
     p.add_argument("--label-pool", type=int, help="labels from a fixed pool of this many (state, stored time) pairs "
                    "instead of fresh states every step (a fixed dataset's coverage)")
     p.add_argument("--samples", type=int, default=200_000, help="uniform box samples for the IOU (seed 0)")
