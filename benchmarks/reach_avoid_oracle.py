@@ -264,7 +264,8 @@ def _labels_arguments(p) -> None:
     p.add_argument("--mpc", nargs="+", default=["10x0.05:50:5"], help="HxDT:N:K settings")
     p.add_argument("--starts", type=int, default=300, help="uniform start states per perspective")
     p.add_argument("--seed", type=int, default=5, help="seed of the starts and the searches")
-    p.add_argument("--near", type=float, default=0.2, help="only labels with |V_grid| < this (near the set's edge) are scored")
+    p.add_argument("--near", type=float, default=0.2,
+                   help="only labels with |V_grid| < this (near the set's edge) are scored")
     p.add_argument("--warm-start", choices=("centre", "policy"), default="centre",
                    help="the search's first nominal (madr.mpc's warm_start)")
     p.add_argument("--opponent-time", choices=("curriculum", "remaining"),
