@@ -55,6 +55,8 @@ RESULTS = REPO / "benchmarks" / "results" / "reach_avoid.json"
 CONVERGENCE = REPO / "benchmarks" / "results" / "reach_avoid_grid_convergence.json"
 ROOT = REPO / "runs" / "reach_avoid"
 IDENTITY = ("system", "method", "objective", "budget", "seed", "grid_points")
+GRID_SYSTEMS = "dubins_goal3d or double_integrator_goal4d (the games with a grid)"
+RUN_SYSTEMS = "dubins_goal3d, double_integrator_goal4d, or quadrotor13d_goal with --grid-points 0"
 EPSILON, BETA = "1e-3", "1e-10"  # the certificate's levels (--verify), as madr verify is given them
 
 
@@ -206,7 +208,7 @@ def projection(args) -> None:
 
 
 def _projection_arguments(p) -> None:
-    p.add_argument("--system", required=True, help="dubins_goal3d, double_integrator_goal4d or quadrotor13d_goal")
+    p.add_argument("--system", required=True, help=GRID_SYSTEMS)
     p.add_argument("--grid-points", type=int, default=101, help="the grid runs/reach_avoid/<system>_grid<N>.npz")
     p.add_argument("--methods", default="vanilla,madr", help="comma list of the methods whose runs to read")
     p.add_argument("--budget", default="quick", help="the stored runs' budget (a preset, or PRESET+VARIANT)")
@@ -442,18 +444,18 @@ def plot(args=None) -> Path:
 
 
 def _grid_arguments(p) -> None:
-    p.add_argument("--system", required=True, help="dubins_goal3d, double_integrator_goal4d or quadrotor13d_goal")
+    p.add_argument("--system", required=True, help=GRID_SYSTEMS)
     p.add_argument("--points", type=int, default=101, help="grid points per state dimension")
 
 
 def _converge_arguments(p) -> None:
-    p.add_argument("--system", required=True, help="dubins_goal3d, double_integrator_goal4d or quadrotor13d_goal")
+    p.add_argument("--system", required=True, help=GRID_SYSTEMS)
     p.add_argument("--points", type=int, nargs="+", default=[101, 151], help="grid sizes; the largest is the reference")
     p.add_argument("--samples", type=int, default=200_000, help="uniform box samples (those of evaluate brt, seed 0)")
 
 
 def _run_arguments(p) -> None:
-    p.add_argument("--system", required=True, help="dubins_goal3d, double_integrator_goal4d or quadrotor13d_goal")
+    p.add_argument("--system", required=True, help=RUN_SYSTEMS)
     p.add_argument("--grid-points", type=int, default=101, help="0: no grid (iou null)")
     p.add_argument("--methods", default="vanilla,madr", help="comma list of vanilla, mpc, madr")
     p.add_argument("--budgets", default="quick", help="comma list of presets")
