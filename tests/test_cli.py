@@ -76,17 +76,19 @@ def test_presets_load_and_paper_matches_the_paper():
     assert apply_overrides(paper, {"train.steps": 7}).train.steps == 7
 
 
-def test_warm_search_is_the_screened_variant_of_warm_refresh():
-    """dubins_goal3d/warm_search is warm_refresh with the overrides its stored runs were trained with
+@pytest.mark.parametrize("system", ["dubins_goal3d", "double_integrator_goal4d"])
+def test_warm_search_is_the_screened_variant_of_warm_refresh(system):
+    """SYSTEM/warm_search is warm_refresh with the overrides its stored runs were trained with
     (reach_avoid.json budget warm_refresh+search100x10_steps16k) and the value read projected."""
     from madr.training.config import run_config
 
     def cfg(preset, overrides):
-        return run_config("dubins_goal3d", "madr", preset=preset, overrides=overrides).to_dict()
+        return run_config(system, "madr", preset=preset, overrides=overrides).to_dict()
 
     screened = {"mpc.samples": 100, "mpc.iterations": 10, "train.steps": 16000}
     assert cfg("warm_search", {}) == cfg("warm_refresh", screened | {"model.project": "read"})
-    assert cfg("warm_search", {})["train"]["curriculum_steps"] == 6000  # the curriculum still ends at step 6,000
+    curriculum = {"dubins_goal3d": 6000, "double_integrator_goal4d": 5000}[system]
+    assert cfg("warm_search", {})["train"]["curriculum_steps"] == curriculum  # the curriculum still ends there
 
 
 def test_parse_overrides_reads_values_as_a_user_writes_them():

@@ -1,7 +1,8 @@
 # The `warm_refresh` preset with a search twice as wide and twice as deep for
 # every label (100 sampled sequences, 10 iterations, where it has 50 and 5),
 # 16,000 steps (the curriculum still ends at step 6,000; labels are made again
-# every 1,000 steps after it, 10 datasets more), and the value read clipped to
+# every 1,000 steps after it, 19 datasets in all where `warm_refresh` makes
+# 15), and the value read clipped to
 # the bounds l and g set (`project: read`; training is unchanged by it). At
 # this budget, 3 seeds: MADR IOU with the 101-point grid 0.978 +- 0.002 read,
 # 0.977 +- 0.002 raw, +0.005 raw over `warm_refresh` paired (SE 0.001);
