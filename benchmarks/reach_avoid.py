@@ -113,7 +113,9 @@ def run(args) -> None:
                 rec.update(closed_loop_success=c["success_rate"], closed_loop_n=c["n"], closed_loop_dt=c["dt"],
                            closed_loop_starts=c["starts"], closed_loop_nonfinite=c["nonfinite"],
                            closed_loop_adversary="value", value_set_share=c["claimed_safe_fraction"],
-                           closed_loop_inside=c.get("inside_margins"))
+                           closed_loop_inside=c.get("inside_margins"),
+                           closed_loop_failed_failure_set_first=c.get("failed_failure_set_first"),
+                           closed_loop_failed_target_not_reached=c.get("failed_target_not_reached"))
                 if args.mpc_n:  # the closed loop against the online adversarial MPC (the stronger adversary)
                     loop_mpc = [MADR, "evaluate", "safety", str(run_dir), "--n", str(args.mpc_n), "--dt",
                                 str(args.mpc_dt), "--disturbance", "mpc", "--seed", str(seed), "--json"]

@@ -234,6 +234,34 @@ def test_closed_loop_of_the_exact_value_wins_where_v_is_positive_and_loses_where
     assert np.isneginf(np.asarray(run(jnp.asarray([[np.nan]], jnp.float32)))).all()
 
 
+def test_rollout_outcome_splits_failures_as_brute_force_does():
+    """Both players hold constant inputs, so x(t) = x0 + (u + d) t exactly: the first step inside the
+    target (|x| < 0.25) and the first on the wall (x >= 1.5) are known, and with them which came first."""
+    from madr.rollout import rollout_outcome, rollout_payoff
+
+    dt, T, rate = 0.01, 1.0, 0.5  # u = +1, d = -0.5: the state drifts right at 0.5 m/s
+    u = lambda x, t: jnp.ones((x.shape[0], 1), x.dtype)
+    d = lambda x, t: jnp.full((x.shape[0], 1), -0.5, x.dtype)
+    x0 = np.linspace(-1.9515, 1.9485, 300)  # off the thresholds at every step
+    payoff, failed_first = (np.asarray(a) for a in rollout_outcome(SYS, u, d, T, dt, "reach_avoid")(
+        jnp.asarray(x0[:, None], jnp.float32)))
+    xs = x0[None, :] + rate * dt * np.arange(101)[:, None]
+    first = lambda m: np.where(m.any(axis=0), np.argmax(m, axis=0), np.inf)
+    t_reach, t_fail = first(np.abs(xs) < SYS.radius), first(xs >= SYS.wall)
+    np.testing.assert_array_equal(payoff > 0, t_reach < t_fail)
+    np.testing.assert_array_equal(failed_first, np.isfinite(t_fail) & (t_fail <= t_reach))
+    kinds = [(payoff > 0).sum(), failed_first.sum(), ((payoff <= 0) & ~failed_first).sum()]
+    assert all(k > 20 for k in kinds) and sum(kinds) == 300, kinds  # all three outcomes occur
+    # The payoff is rollout_payoff's to the bit; reach ignores the failure set; avoid has no target.
+    np.testing.assert_array_equal(payoff, np.asarray(rollout_payoff(SYS, u, d, T, dt, "reach_avoid")(
+        jnp.asarray(x0[:, None], jnp.float32))))
+    reach_payoff, reach_first = rollout_outcome(SYS, u, d, T, dt, "reach")(jnp.asarray(x0[:, None], jnp.float32))
+    assert not np.asarray(reach_first).any()
+    np.testing.assert_array_equal(np.asarray(reach_payoff) > 0, np.isfinite(t_reach))
+    with pytest.raises(ValueError, match="objective 'avoid' has no target"):
+        rollout_outcome(SYS, u, d, T, dt, "avoid")
+
+
 def test_a_learned_reach_avoid_value_agrees_with_the_grid(tmp_path):
     from madr.evaluate.brt import brt_metrics
     from madr.training import load_value, train

@@ -56,6 +56,7 @@ def test_safety_markdown_of_a_reach_avoid_record_with_a_subset(tmp_path):
     m = {"n": 1000, "dt": 0.01, "disturbance": "value", "objective": "reach_avoid", "claimed_safe_fraction": 0.25,
          "starts": "V > 0 and V_grid > 0", "safe_rate": 0.9, "success_rate": 0.9, "nonfinite": 2,
          "overestimated": 0.125, "cost_error_mean": -0.5, "cost_error_p05": -1.25, "cost_error_median": 0.0625,
+         "failed_failure_set_first": 0.0625, "failed_target_not_reached": 0.0355,
          "subsets": {"high_speed": "|v| > 2"}, "high_speed_n": 3, "high_speed_safe_rate": 1 / 3, "histogram": None}
     res = SafetyResult(tmp_path, "title", m, with_grid=True)
     assert res.to_markdown().splitlines() == [
@@ -65,6 +66,8 @@ def test_safety_markdown_of_a_reach_avoid_record_with_a_subset(tmp_path):
         "| 90.00% |",
         "| non-finite rollouts (counted failed) | 2 |", "| value overestimated (payoff < V) | 12.50% |",
         "| cost error mean / median / 5th pct | -0.500 / +0.062 / -1.250 |",
+        "| failed: the failure set touched first (l <= 0 at or before the first step with g < 0) | 6.25% |",
+        "| failed: the target not entered in time, the failure set never touched | 3.55% |",
         "| high-speed subset (|v| > 2), n = 3 | 33.33% |"]
     assert res.to_json().endswith("\n") and '"histogram": null' in res.to_json()
 

@@ -67,6 +67,10 @@ def test_tutorial_runs_outside_the_repository(tutorial):
     assert [d["margin"] for d in deeper] == [0.02, 0.05, 0.1]
     assert 1.0 >= deeper[0]["share"] >= deeper[1]["share"] >= deeper[2]["share"] > 0
     assert all(0.0 <= d["success_rate"] <= 1.0 for d in deeper)
+    # The failures split into the failure set touched first and the target not reached, with the non-finite.
+    failed = safety["failed_failure_set_first"] + safety["failed_target_not_reached"] + safety["nonfinite"] / safety["n"]
+    assert min(safety["failed_failure_set_first"], safety["failed_target_not_reached"]) >= 0
+    assert abs(failed - (1 - safety["success_rate"])) < 1e-9, safety
     assert "objective reach_avoid needs a target g(x)" in log and not (work / "runs/nodock").exists()
 
 

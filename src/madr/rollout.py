@@ -67,9 +67,28 @@ def rollout_payoff(system: System, control: Callable, adversary: Callable, durat
     positive iff the rollout did what the objective asks. ``-inf`` for a rollout whose state, ``l`` or
     target margin went non-finite at any step (a violation, never a pass)."""
     steps = steps_of(duration, dt)
-    obj = get_objective(objective)
     if objective == "avoid":
         return _rollout_min_l(system, control, adversary, steps, dt)
+    outcome = _margins_outcome(system, control, adversary, steps, dt, get_objective(objective))
+    return jax.jit(lambda x0: outcome(x0)[0])
+
+
+def rollout_outcome(system: System, control: Callable, adversary: Callable, duration: float, dt: float,
+                    objective: str):
+    """Compiled ``x0 (B, n) -> (payoff, failed_first)`` for an objective with a target (reach, reach-avoid):
+    ``payoff`` is ``rollout_payoff``'s to the bit; ``failed_first`` (B,) bool is true where the failure set
+    was touched (``l <= 0``) at or before the first step inside the target (``h > 0``), or at any step if
+    the target was never entered. A finite rollout of reach-avoid fails iff it touched the
+    failure set first (``failed_first``) or never entered the target, so the two split its failures; for
+    reach (which ignores ``l``) ``failed_first`` is all false."""
+    obj = get_objective(objective)
+    if not obj.needs_target:
+        raise ValueError(f"objective {objective!r} has no target: its payoff is rollout_payoff's")
+    return jax.jit(_margins_outcome(system, control, adversary, steps_of(duration, dt), dt, obj))
+
+
+def _margins_outcome(system: System, control: Callable, adversary: Callable, steps: int, dt: float, obj):
+    """``x0 -> (payoff, failed_first)`` traced (the body of ``rollout_payoff`` and ``rollout_outcome``)."""
     margins = jax.vmap(lambda x: obj.margins(system, x))
 
     def finite_margins(x):
@@ -77,16 +96,18 @@ def rollout_payoff(system: System, control: Callable, adversary: Callable, durat
         ok = jnp.isfinite(l) & jnp.isfinite(h) & jnp.all(jnp.isfinite(x), axis=1)
         return l, h, ok
 
-    @jax.jit
-    def run(x0):
+    def outcome(x0):
         keep = lambda acc, nxt, u, d: (acc, finite_margins(nxt))
         _, _, (ls, hs, oks) = play(system, control, adversary, x0, steps, dt, keep)
         l0, h0, ok0 = finite_margins(x0)
         ls, hs = jnp.concatenate([l0[None], ls]), jnp.concatenate([h0[None], hs])
         payoff = obj.trajectory_payoff(ls, hs)[0]
-        return jnp.where(ok0 & jnp.all(oks, axis=0), payoff, -jnp.inf)
+        inside = hs > 0
+        not_yet = (jnp.cumsum(inside, axis=0) - inside) == 0  # no step strictly before this one was inside
+        failed_first = jnp.any((ls <= 0) & not_yet, axis=0) if obj.uses_failure else jnp.zeros(payoff.shape, bool)
+        return jnp.where(ok0 & jnp.all(oks, axis=0), payoff, -jnp.inf), failed_first
 
-    return run
+    return outcome
 
 
 def _rollout_min_l(system: System, control: Callable, adversary: Callable, steps: int, dt: float):

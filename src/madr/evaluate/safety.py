@@ -21,7 +21,11 @@ value's overreach is not charged to its closed loop, and ``inside_margins`` give
 starts at least ``margin`` inside the grid's set (``V_grid > margin``): failures at the set's edge, where a
 grid's own interpolation error lives, are told apart from failures deep inside. A rollout that goes non-finite
 is unsafe (``verify.rollout_payoff``) and counted in ``nonfinite``; the cost error figures
-are over the finite rollouts.
+are over the finite rollouts. With a target (reach, reach-avoid) the finite rollouts that failed are split in
+two shares of the starts: ``failed_failure_set_first`` (reach-avoid only: ``l <= 0`` at or before the first
+step inside the target, or at any step if it was never entered; ``madr.rollout.rollout_outcome``) and
+``failed_target_not_reached`` (the target never entered, the failure set never touched); with ``nonfinite / n``
+they add up to ``1 - success_rate``.
 
 ``evaluate_run`` scores a run and writes ``safety.json`` and the histogram ``cost_error.png``.
 """
@@ -81,11 +85,20 @@ def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, 
         d_pol = P.mpc_player(trained, "pursuer", dt=dt)
     else:
         raise ValueError(f"disturbance must be value or mpc; got {disturbance!r}")
-    from madr.evaluate.verify import rollout_payoff
+    from madr.objectives import get_objective
+    from madr.rollout import rollout_outcome, rollout_payoff
 
     objective = trained.config.objective
-    run = rollout_payoff(system, u_pol, d_pol, T, dt, objective)  # avoid: min_t l, -inf where non-finite
-    min_l = map_chunks(lambda part: np.asarray(run(jnp.asarray(part, jnp.float32))), x0, chunk, jit=False)
+    with_target = get_objective(objective).needs_target
+    if with_target:  # the payoff and whether the failure set was touched before the target was entered
+        run = rollout_outcome(system, u_pol, d_pol, T, dt, objective)
+        both = lambda part: np.column_stack([np.asarray(a, np.float64) for a in run(jnp.asarray(part, jnp.float32))])
+        payoff, first = map_chunks(both, x0, chunk, jit=False).T
+        payoff, first = payoff.astype(np.float32), first > 0  # float32 -> float64 -> float32 is exact
+    else:
+        run = rollout_payoff(system, u_pol, d_pol, T, dt, objective)  # avoid: min_t l, -inf where non-finite
+        payoff = map_chunks(lambda part: np.asarray(run(jnp.asarray(part, jnp.float32))), x0, chunk, jit=False)
+    min_l = payoff
     err = min_l - v0
     finite = np.isfinite(err)
     fin = err[finite] if finite.any() else np.array([np.nan])
@@ -95,6 +108,11 @@ def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, 
            "safe_rate": success, "success_rate": success, "nonfinite": int((~finite).sum()),
            "overestimated": float(np.mean(err < 0)), "cost_error_mean": float(fin.mean()),
            "cost_error_p05": float(np.quantile(fin, 0.05)), "cost_error_median": float(np.median(fin))}
+    if with_target:  # how the finite rollouts that failed did: the failure set first, or the target never
+        failed = finite & ~(min_l > 0)
+        if get_objective(objective).uses_failure:
+            out["failed_failure_set_first"] = float(np.mean(failed & first))
+        out["failed_target_not_reached"] = float(np.mean(failed & ~first))
     subsets = {}
     for name, (mask, description) in system.evaluation_subsets(x0).items():
         mask = np.asarray(mask, bool)
@@ -147,6 +165,13 @@ class SafetyResult:
                 (f"value overestimated ({'min l' if avoid else 'payoff'} < V)", f"{100 * m['overestimated']:.2f}%"),
                 ("cost error mean / median / 5th pct",
                  f"{m['cost_error_mean']:+.3f} / {m['cost_error_median']:+.3f} / {m['cost_error_p05']:+.3f}")]
+        if "failed_failure_set_first" in m:
+            rows.append(("failed: the failure set touched first (l <= 0 at or before the first step with g < 0)",
+                         f"{100 * m['failed_failure_set_first']:.2f}%"))
+        if "failed_target_not_reached" in m:
+            rows.append(("failed: the target not entered in time" + (", the failure set never touched"
+                                                                      if "failed_failure_set_first" in m else ""),
+                         f"{100 * m['failed_target_not_reached']:.2f}%"))
         for name, description in m.get("subsets", {}).items():
             rate = m[f"{name}_safe_rate"]
             rows.append((f"{name.replace('_', '-')} subset ({description}), n = {m[f'{name}_n']}",
