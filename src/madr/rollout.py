@@ -70,7 +70,12 @@ def rollout_payoff(system: System, control: Callable, adversary: Callable, durat
     if objective == "avoid":
         return _rollout_min_l(system, control, adversary, steps, dt)
     outcome = _margins_outcome(system, control, adversary, steps, dt, get_objective(objective))
-    return jax.jit(lambda x0: outcome(x0)[0])
+
+    @jax.jit
+    def run(x0):
+        return outcome(x0)[0]
+
+    return run
 
 
 def rollout_outcome(system: System, control: Callable, adversary: Callable, duration: float, dt: float,
