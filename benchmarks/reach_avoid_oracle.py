@@ -19,7 +19,11 @@ is far above the stored vanilla and MADR records of the same preset, better labe
 if not, the network and its steps are the limit; ``oracle`` says what the network can represent at all.
 
 Scored as ``madr evaluate brt`` scores the stored runs: IOU of ``{V(x, T) > 0}`` with the grid's set on
-``--samples`` uniform box samples (seed 0), and the same at every other stored grid time. Records go to
+``--samples`` uniform box samples (seed 0), and the same at every other stored grid time; ``iou_read``, the
+same with the value read through ``model.project: read``; and, as ``reach_avoid.py run`` scores a stored run, the
+closed loop (``--n`` rollouts of the value's ``u*`` against its own ``d*`` at ``--dt``, from states both the value
+and the grid call reach-avoid-able, seeded by the training seed: ``closed_loop_success`` and how the failures
+failed). Records go to
 ``benchmarks/results/reach_avoid_oracle.json`` keyed by ``system, objective, mode, budget, seed,
 grid_points``; the labels are the grid's own values, so the IOU at label times is not an independent test
 of generalisation: only of fit.
@@ -63,14 +67,20 @@ def run(args) -> None:
     import jax
     import jax.numpy as jnp
 
+    import dataclasses
+
     from benchmarks.oracle_labels import train_one
     from madr.evaluate.brt import check_grid_matches, set_metrics
+    from madr.evaluate.safety import safety_metrics
     from madr.grid import GridSolution, lifted_value
     from madr.systems.registry import make_system
     from madr.training.config import ConfigError, apply_overrides, load_preset, parse_overrides, steps_overrides
+    from madr.training.trainer import TrainedValue
 
     if bool(args.set) != bool(args.variant):
         sys.exit("--set and --variant go together: name the overrides (the budget is recorded as BUDGET+VARIANT)")
+    if args.n < 0 or not args.dt > 0:
+        sys.exit(f"--n must be >= 0 (closed-loop rollouts; 0: none) and --dt > 0 [s]; got --n {args.n} --dt {args.dt}")
     for mode in args.modes:
         if mode not in MODES:
             sys.exit(f"--modes: each must be one of {', '.join(MODES)}; got {mode!r}")
@@ -104,18 +114,34 @@ def run(args) -> None:
                 vl = model.batch_value(params, xs, jnp.full(xs.shape[0], float(tau), jnp.float32))
                 by_tau[f"{tau:.2f}"] = round(float(set_metrics(vl, lifted_value(grid, xs, i, system))["iou"]), 5)
             vl = model.batch_value(params, xs, jnp.full(xs.shape[0], float(grid.taus[-1]), jnp.float32))
-            m = set_metrics(vl, lifted_value(grid, xs, -1, system))
+            truth = lifted_value(grid, xs, -1, system)
+            m = set_metrics(vl, truth)
+            trained = TrainedValue(cfg, system, model, params, cfg.train.steps, {})
+            read = dataclasses.replace(trained, model=dataclasses.replace(model, project="read"))
+            loop = {}
+            if args.n:  # as reach_avoid.py scores a stored run: `madr evaluate safety RUN --grid G --n N --dt DT --seed S`
+                c = safety_metrics(trained, n=args.n, seed=seed, dt=args.dt, grid=grid)
+                loop = dict(closed_loop_success=c["success_rate"], closed_loop_n=c["n"], closed_loop_dt=c["dt"],
+                            closed_loop_starts=c["starts"], closed_loop_nonfinite=c["nonfinite"],
+                            closed_loop_adversary="value", value_set_share=c["claimed_safe_fraction"],
+                            closed_loop_inside=c.get("inside_margins"),
+                            closed_loop_failed_failure_set_first=c.get("failed_failure_set_first"),
+                            closed_loop_failed_target_not_reached=c.get("failed_target_not_reached"))
             rec = {"system": args.system, "objective": cfg.objective, "mode": mode, "budget": budget,
                    "seed": seed, "grid_points": args.grid_points, "iou": m["iou"], "false_safe": m["false_safe"],
                    "false_unsafe": m["false_unsafe"], "learned_set_share": 1.0 - m["learned_unsafe_volume"],
                    "grid_set_share": 1.0 - m["grid_unsafe_volume"], "iou_by_tau": by_tau, "samples": args.samples,
+                   "iou_read": set_metrics(read.value(xs, jnp.full(xs.shape[0], float(grid.taus[-1]), jnp.float32)),
+                                           truth)["iou"],
+                   **loop,
                    "label_batch": args.label_batch, "label_pool": args.label_pool, "steps": cfg.train.steps,
                    "final_loss": loss, **({"overrides": list(args.set)} if args.set else {}),
                    "wall_s": round(wall, 1), "command": " ".join(["benchmarks/reach_avoid_oracle.py", *sys.argv[1:]]),
                    **provenance()}
             store(RESULTS, rec, IDENTITY)
-            shown = ("system", "mode", "label_pool", "budget", "seed", "iou", "learned_set_share", "wall_s")
-            print({k: rec[k] for k in shown}, flush=True)
+            shown = ("system", "mode", "label_pool", "budget", "seed", "iou", "iou_read", "closed_loop_success",
+                     "learned_set_share", "wall_s")
+            print({k: rec.get(k) for k in shown}, flush=True)
 
 
 def table(_args=None) -> None:
@@ -285,6 +311,10 @@ def _run_arguments(p) -> None:
     p.add_argument("--label-pool", type=int, help="labels from a fixed pool of this many (state, stored time) pairs "
                    "instead of fresh states every step (a fixed dataset's coverage)")
     p.add_argument("--samples", type=int, default=200_000, help="uniform box samples for the IOU (seed 0)")
+    p.add_argument("--n", type=int, default=5000, help="closed-loop rollouts (the value's u* against its own d*) "
+                   "from states both the value and the grid call reach-avoid-able, seeded by the training seed; "
+                   "0: none")
+    p.add_argument("--dt", type=float, default=0.01, help="closed-loop time step [s]")
     p.add_argument("--set", action="append", metavar="FIELD=VALUE",
                    help="a config override, as madr train's --set (repeatable); needs --variant")
     p.add_argument("--variant", default="", help="the overrides' name: the budget is recorded as BUDGET+VARIANT")

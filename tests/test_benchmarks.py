@@ -300,7 +300,9 @@ def test_script_runs_as_a_file(script):
     (["--set", "width", "--variant", "w"], "expected FIELD=VALUE (e.g. train.lr=1e-4 or extent=2.5), got 'width'"),
     (["--set", "model.widht=256", "--variant", "w"], "config error: unknown field 'model.widht' (allowed: width, "),
     (["--modes", "pde+grid"], "--modes: each must be one of "),
-], ids=["set-without-variant", "not-field-value", "unknown-field", "unknown-mode"])
+    (["--n", "-5"], "--n must be >= 0 (closed-loop rollouts; 0: none) and --dt > 0 [s]; got --n -5 --dt 0.01"),
+    (["--dt", "0"], "--n must be >= 0 (closed-loop rollouts; 0: none) and --dt > 0 [s]; got --n 5000 --dt 0.0"),
+], ids=["set-without-variant", "not-field-value", "unknown-field", "unknown-mode", "negative-n", "zero-dt"])
 def test_oracle_run_refuses_bad_flags_in_one_line_before_reading_a_grid(flags, line):
     """A grid that does not exist (3 points): the flags are refused first, nothing is trained or stored."""
     results = ROOT / "benchmarks" / "results" / "reach_avoid_oracle.json"
