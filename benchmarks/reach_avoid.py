@@ -392,7 +392,12 @@ def nogrid_summary(records: list) -> list[str]:
     return out + ([""] + gaps if gaps else [])
 
 
-BUDGET_ORDER = ("quick", "medium", "focus", "hold", "warm", "warm_refresh")  # the presets in the order they came
+BUDGET_ORDER = ("quick", "medium", "focus", "hold", "warm", "warm_refresh",  # the presets in the order they came
+                "warm_refresh+search100x10_steps16k")
+# A budget stored under its screen's name that later became a preset: the plot names the preset. The `warm_search`
+# preset reads its value through `model.project: read`; these records are the runs' raw readings (the read IOU is
+# in `reach_avoid_projection.json`, +0.0009 in 3D and +0.0033 in 4D on average over 3 seeds).
+PRESET_OF = {"warm_refresh+search100x10_steps16k": "warm_search\n(raw)"}
 MARKS = {"iou": 0.98, "closed_loop_success": 0.99}  # issue 29's marks at medium
 
 
@@ -408,14 +413,15 @@ def plot(args=None) -> Path:
     games = sorted({(r["system"], r["grid_points"]) for r in records})
     if not games:
         sys.exit(f"{RESULTS} holds no grid-game records of the budgets {', '.join(BUDGET_ORDER)}")
-    fig, axes = plt.subplots(len(games), 2, figsize=(11, 3.4 * len(games)), squeeze=False)
+    fig, axes = plt.subplots(len(games), 2, figsize=(14, 3.6 * len(games)), squeeze=False)
     colours = {"madr": "tab:blue", "vanilla": "tab:orange"}
     for row, (system, points) in zip(axes, games):
         mine = [r for r in records if (r["system"], r["grid_points"]) == (system, points)]
         budgets = [b for b in BUDGET_ORDER if any(r["budget"] == b for r in mine)]
         has = lambda b, method: any(r["budget"] == b and r["method"] == method for r in mine)
         with_vanilla = [b for b in budgets if has(b, "vanilla")]
-        ticks = [b if b in with_vanilla else f"{b}\n(vanilla: {vanilla_stand_in(system, b, with_vanilla) or 'none'})"
+        ticks = [PRESET_OF.get(b, b) if b in with_vanilla
+                 else f"{PRESET_OF.get(b, b)}\n(vanilla:\n{vanilla_stand_in(system, b, with_vanilla) or 'none'})"
                  for b in budgets]
         for ax, key, label in zip(row, ("iou", "closed_loop_success"), ("IOU with the grid", "closed-loop success")):
             for j, method in enumerate(("vanilla", "madr")):
@@ -431,7 +437,7 @@ def plot(args=None) -> Path:
             ax.axhline(MARKS[key], ls="--", lw=1, color="k")
             vals = [r[key] for r in mine]
             ax.set_ylim(min(vals) - 0.02, max(max(vals), MARKS[key]) + 0.01)
-            ax.set_xticks(range(len(budgets)), ticks, fontsize=8)
+            ax.set_xticks(range(len(budgets)), ticks, fontsize=7.5)
             ax.set_ylabel(label)
             ax.set_title(f"{system} (grid {points}): {label}", fontsize=10)
         row[0].legend(loc="lower right", fontsize=8)

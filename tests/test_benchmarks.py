@@ -333,6 +333,7 @@ def test_reach_avoid_plot_draws_the_grid_records_and_refuses_none(tmp_path, monk
                                                     "grid_points": 41}
     records = [rec("g4", m, b, s, 0.9 + s / 100) for m in ("madr", "vanilla") for b in ("quick", "hold")
                for s in range(3)] + [rec("g4", "madr", "warm", 0, 0.93), rec("q13", "madr", "quick", 0, None)]
+    records.insert(-1, rec("g4", "madr", "warm_refresh+search100x10_steps16k", 0, 0.94))  # plotted as warm_search
     monkeypatch.setattr(ra, "RESULTS", tmp_path / "reach_avoid.json")
     ra.RESULTS.write_text(json.dumps(records))
     out = ra.plot()
