@@ -74,6 +74,16 @@ def grid(args) -> None:
               "--no-progress"]).stdout.strip())
 
 
+def closed_loop_fields(c: dict) -> dict:
+    """A record's closed-loop keys from ``madr evaluate safety``'s result ``c`` (the value's ``u*`` against its
+    own ``d*``)."""
+    return dict(closed_loop_success=c["success_rate"], closed_loop_n=c["n"], closed_loop_dt=c["dt"],
+                closed_loop_starts=c["starts"], closed_loop_nonfinite=c["nonfinite"], closed_loop_adversary="value",
+                value_set_share=c["claimed_safe_fraction"], closed_loop_inside=c.get("inside_margins"),
+                closed_loop_failed_failure_set_first=c.get("failed_failure_set_first"),
+                closed_loop_failed_target_not_reached=c.get("failed_target_not_reached"))
+
+
 def run(args) -> None:
     if bool(args.set) != bool(args.variant):
         sys.exit("--set and --variant go together: name the overrides (the budget is recorded as PRESET+VARIANT)")
@@ -110,12 +120,7 @@ def run(args) -> None:
                         str(args.dt), "--seed", str(seed), "--json"]
                 c = json.loads(sh(loop).stdout)
                 commands.append(loop)
-                rec.update(closed_loop_success=c["success_rate"], closed_loop_n=c["n"], closed_loop_dt=c["dt"],
-                           closed_loop_starts=c["starts"], closed_loop_nonfinite=c["nonfinite"],
-                           closed_loop_adversary="value", value_set_share=c["claimed_safe_fraction"],
-                           closed_loop_inside=c.get("inside_margins"),
-                           closed_loop_failed_failure_set_first=c.get("failed_failure_set_first"),
-                           closed_loop_failed_target_not_reached=c.get("failed_target_not_reached"))
+                rec.update(closed_loop_fields(c))
                 if args.mpc_n:  # the closed loop against the online adversarial MPC (the stronger adversary)
                     loop_mpc = [MADR, "evaluate", "safety", str(run_dir), "--n", str(args.mpc_n), "--dt",
                                 str(args.mpc_dt), "--disturbance", "mpc", "--seed", str(seed), "--json"]

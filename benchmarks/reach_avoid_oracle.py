@@ -54,7 +54,7 @@ if not __package__:  # run as a file: make the `benchmarks` package importable
     _bootstrap.repo_on_path()
 from benchmarks.harness import REPO, fmt, mean_std, provenance, store, subcommands  # noqa: E402
 from benchmarks.harness.records import load_results  # noqa: E402
-from benchmarks.reach_avoid import grid_path  # noqa: E402
+from benchmarks.reach_avoid import closed_loop_fields, grid_path  # noqa: E402
 
 RESULTS = REPO / "benchmarks" / "results" / "reach_avoid_oracle.json"
 LABELS = REPO / "benchmarks" / "results" / "reach_avoid_labels.json"
@@ -64,10 +64,10 @@ MODES = ("pde", "pde+oracle", "oracle")
 
 
 def run(args) -> None:
+    import dataclasses
+
     import jax
     import jax.numpy as jnp
-
-    import dataclasses
 
     from benchmarks.oracle_labels import train_one
     from madr.evaluate.brt import check_grid_matches, set_metrics
@@ -118,15 +118,9 @@ def run(args) -> None:
             m = set_metrics(vl, truth)
             trained = TrainedValue(cfg, system, model, params, cfg.train.steps, {})
             read = dataclasses.replace(trained, model=dataclasses.replace(model, project="read"))
-            loop = {}
-            if args.n:  # as reach_avoid.py scores a stored run: `madr evaluate safety RUN --grid G --n N --dt DT --seed S`
-                c = safety_metrics(trained, n=args.n, seed=seed, dt=args.dt, grid=grid)
-                loop = dict(closed_loop_success=c["success_rate"], closed_loop_n=c["n"], closed_loop_dt=c["dt"],
-                            closed_loop_starts=c["starts"], closed_loop_nonfinite=c["nonfinite"],
-                            closed_loop_adversary="value", value_set_share=c["claimed_safe_fraction"],
-                            closed_loop_inside=c.get("inside_margins"),
-                            closed_loop_failed_failure_set_first=c.get("failed_failure_set_first"),
-                            closed_loop_failed_target_not_reached=c.get("failed_target_not_reached"))
+            # As reach_avoid.py scores a stored run (`madr evaluate safety RUN --grid G --n N --dt DT --seed S`).
+            loop = {} if not args.n else closed_loop_fields(safety_metrics(trained, n=args.n, seed=seed, dt=args.dt,
+                                                                           grid=grid))
             rec = {"system": args.system, "objective": cfg.objective, "mode": mode, "budget": budget,
                    "seed": seed, "grid_points": args.grid_points, "iou": m["iou"], "false_safe": m["false_safe"],
                    "false_unsafe": m["false_unsafe"], "learned_set_share": 1.0 - m["learned_unsafe_volume"],
