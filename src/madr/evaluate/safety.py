@@ -20,7 +20,7 @@ states both the value and the grid call winnable (``starts``), so that a
 value's overreach is not charged to its closed loop, and ``inside_margins`` gives the rate again from the
 starts at least ``margin`` inside the grid's set (``V_grid > margin``): failures at the set's edge, where a
 grid's own interpolation error lives, are told apart from failures deep inside. A rollout that goes non-finite
-is unsafe (``verify.rollout_payoff``) and counted in ``nonfinite``; the cost error figures
+is unsafe (``madr.rollout.rollout_payoff``) and counted in ``nonfinite``; the cost error figures
 are over the finite rollouts. With a target (reach, reach-avoid) the finite rollouts that failed are split in
 two shares of the starts: ``failed_failure_set_first`` (reach-avoid only: ``l <= 0`` at or before the first
 step inside the target, or at any step if it was never entered; ``madr.rollout.rollout_outcome``) and
@@ -89,16 +89,16 @@ def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, 
     from madr.rollout import rollout_outcome, rollout_payoff
 
     objective = trained.config.objective
-    with_target = get_objective(objective).needs_target
+    obj = get_objective(objective)
+    with_target = obj.needs_target
     if with_target:  # the payoff and whether the failure set was touched before the target was entered
         run = rollout_outcome(system, u_pol, d_pol, T, dt, objective)
         both = lambda part: np.column_stack([np.asarray(a, np.float64) for a in run(jnp.asarray(part, jnp.float32))])
-        payoff, first = map_chunks(both, x0, chunk, jit=False).T
-        payoff, first = payoff.astype(np.float32), first > 0  # float32 -> float64 -> float32 is exact
+        min_l, first = map_chunks(both, x0, chunk, jit=False).T
+        min_l, first = min_l.astype(np.float32), first > 0  # float32 -> float64 -> float32 is exact
     else:
         run = rollout_payoff(system, u_pol, d_pol, T, dt, objective)  # avoid: min_t l, -inf where non-finite
-        payoff = map_chunks(lambda part: np.asarray(run(jnp.asarray(part, jnp.float32))), x0, chunk, jit=False)
-    min_l = payoff
+        min_l = map_chunks(lambda part: np.asarray(run(jnp.asarray(part, jnp.float32))), x0, chunk, jit=False)
     err = min_l - v0
     finite = np.isfinite(err)
     fin = err[finite] if finite.any() else np.array([np.nan])
@@ -110,7 +110,7 @@ def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, 
            "cost_error_p05": float(np.quantile(fin, 0.05)), "cost_error_median": float(np.median(fin))}
     if with_target:  # how the finite rollouts that failed did: the failure set first, or the target never
         failed = finite & ~(min_l > 0)
-        if get_objective(objective).uses_failure:
+        if obj.uses_failure:
             out["failed_failure_set_first"] = float(np.mean(failed & first))
         out["failed_target_not_reached"] = float(np.mean(failed & ~first))
     subsets = {}
