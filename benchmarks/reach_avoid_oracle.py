@@ -7,6 +7,8 @@
         --grid-points 41 --mpc 10x0.05:50:5 10x0.05:100:10 30x0.1:50:5 30x0.1:100:10
     .venv/bin/python benchmarks/reach_avoid_oracle.py errors runs/reach_avoid/double_integrator_goal4d-madr-hold-s0 \\
         --grid-points 41
+    .venv/bin/python benchmarks/reach_avoid_oracle.py grid-loop --system double_integrator_goal4d --grid-points 41 \\
+        --seeds 0 1 2 --dt 0.01 0.005
 
 Issue 29 asks for a reach-avoid set IOU >= 0.98 against the grid. MADR's labels come from short MPC rollouts
 that bootstrap on the network's own value; no label can be better than the exact one, so this measures what
@@ -36,6 +38,13 @@ grid's stored times. Printed and stored (``benchmarks/results/reach_avoid_labels
 (negative: pessimistic for player I) and mean |label - V_grid| near the set's edge (|V_grid| < 0.2), and the
 network's own V - V_grid at the same label states.
 
+``grid-loop`` asks whether the closed-loop mark (99% of the starts reach the target safely) is within reach of
+the truth itself: the grid value's own ``u*`` against its own ``d*`` (``grid_players``: the gradient of ``V_grid``
+at the time-to-go left), from ``--n`` uniform states with ``V_grid(x, T) > 0`` per seed, at each ``--dt``; scored
+as ``madr evaluate safety`` scores a learned value (success, the failure split, the rate from deeper inside).
+Stored in ``benchmarks/results/reach_avoid_grid_loop.json`` keyed by ``system, objective, grid_points, seed, n,
+dt``. A learned loop starts where both the value and the grid say reach-avoid-able, this one where the grid does.
+
 ``errors`` says where a trained run's set is wrong (printed only): on ``--samples`` uniform box samples (seed 0)
 at tau = T, for each class of state (false unsafe: the grid's set, not the value's; true safe; true unsafe; false
 safe) its share of the box, the mean value error, dV/dtau, |HJI residual|, target margin h = -g and failure
@@ -58,6 +67,7 @@ from benchmarks.reach_avoid import closed_loop_fields, grid_path  # noqa: E402
 
 RESULTS = REPO / "benchmarks" / "results" / "reach_avoid_oracle.json"
 LABELS = REPO / "benchmarks" / "results" / "reach_avoid_labels.json"
+GRID_LOOP = REPO / "benchmarks" / "results" / "reach_avoid_grid_loop.json"
 STORED = REPO / "benchmarks" / "results" / "reach_avoid.json"
 IDENTITY = ("system", "objective", "mode", "budget", "seed", "grid_points", "label_pool")
 MODES = ("pde", "pde+oracle", "oracle")
@@ -272,6 +282,107 @@ def errors(args) -> None:
               f"{vt.max():.3f} ({float(np.max(lifted_value(grid, xs, i, system))):.3f}) |")
 
 
+def grid_players(system, grid):
+    """The grid value's ``u*`` and ``d*``: from the gradient of ``V_grid(x, T - t)`` (multilinear in x, linear in
+    tau between the stored times), the time-to-go left in a game of the system's horizon T."""
+    import jax
+    import jax.numpy as jnp
+
+    from madr import policies as P
+
+    T = float(system.horizon)
+    grad_one = jax.grad(P.grid_time_value(system, grid), argnums=0)
+
+    def player(side):
+        def grad_fn(xs, t):
+            tau = jnp.clip(T - t, 0.0, T)
+            return jax.vmap(lambda x: grad_one(x, tau))(xs)
+        return P.gradient_policy(system, grad_fn, side)
+
+    return player("evader"), player("pursuer")
+
+
+def grid_closed_loop(system, grid, n: int, seed: int, dt: float) -> dict:
+    """The grid's own closed loop: its ``u*`` against its own ``d*`` (``grid_players``), RK4 with inputs held
+    for ``dt`` over the horizon, from ``n`` uniform box states with ``V_grid(x, T) > 0`` (seeded), scored as
+    ``madr evaluate safety`` scores a value's (``rollout_outcome``): the share that enters the target with the
+    failure set never touched (reach-avoid), how the others failed, the same from starts deeper inside. Returns
+    the record's fields and, under ``_x0`` / ``_ok``, the starts and which succeeded."""
+    import jax
+    import jax.numpy as jnp
+
+    from madr.batching import map_chunks, rejection_sample
+    from madr.evaluate.brt import check_grid_matches
+    from madr.evaluate.safety import INSIDE_MARGINS
+    from madr.grid import lifted_value
+    from madr.rollout import rollout_outcome
+
+    check_grid_matches(system, grid)
+    T = float(system.horizon)
+    if abs(float(grid.taus[-1]) - T) > 1e-6:
+        raise ValueError(f"the grid stores times-to-go up to {float(grid.taus[-1]):g} s, the game lasts {T:g} s")
+    at_T = jax.jit(lambda xs: lifted_value(grid, xs, -1, system))
+
+    def draw(r):
+        xs = system.sample_states(jax.random.fold_in(jax.random.PRNGKey(seed), r), 50_000)
+        return np.column_stack([np.asarray(xs), np.asarray(at_T(xs))])
+
+    rows, share = rejection_sample(draw, lambda rows: rows[:, -1] > 0, n, 200, "states with V_grid > 0")
+    x0, v0 = rows[:, :-1], rows[:, -1]
+    run = rollout_outcome(system, *grid_players(system, grid), T, dt, grid.objective)
+    both = lambda part: np.column_stack([np.asarray(a, np.float64) for a in run(jnp.asarray(part, jnp.float32))])
+    payoff, first = map_chunks(both, x0, n, jit=False).T
+    finite, ok = np.isfinite(payoff), payoff > 0
+    failed = finite & ~ok
+    return {"n": n, "dt": dt, "starts": "V_grid > 0 (uniform in the box)", "grid_set_share": share,
+            "success_rate": float(ok.mean()), "nonfinite": int((~finite).sum()),
+            "failed_failure_set_first": float(np.mean(failed & (first > 0))),
+            "failed_target_not_reached": float(np.mean(failed & ~(first > 0))),
+            "inside_margins": [{"margin": m, "share": float(np.mean(v0 > m)),
+                                "success_rate": float(np.mean(ok[v0 > m])) if (v0 > m).any() else None}
+                               for m in INSIDE_MARGINS],
+            "_x0": x0, "_ok": ok}
+
+
+def grid_loop(args) -> None:
+    """``grid_closed_loop`` for each ``--dt`` and seed, stored in ``reach_avoid_grid_loop.json``."""
+    from madr.grid import GridSolution
+    from madr.systems.registry import make_system
+
+    if args.n < 1 or not all(dt > 0 for dt in args.dt):
+        sys.exit(f"--n must be >= 1 (closed-loop rollouts) and each --dt > 0 [s]; got --n {args.n} --dt "
+                 f"{' '.join(map(str, args.dt))}")
+    grid = GridSolution.load(grid_path(args.system, args.grid_points))
+    system = make_system(args.system)
+    for dt in args.dt:
+        for seed in args.seeds:
+            t0 = time.perf_counter()
+            try:
+                loop = grid_closed_loop(system, grid, args.n, seed, dt)
+            except ValueError as e:
+                sys.exit(str(e))
+            rec = {"system": args.system, "objective": grid.objective, "grid_points": args.grid_points,
+                   "seed": seed, **{k: v for k, v in loop.items() if not k.startswith("_")},
+                   "wall_s": round(time.perf_counter() - t0, 1),
+                   "command": " ".join(["benchmarks/reach_avoid_oracle.py", *sys.argv[1:]]), **provenance()}
+            store(GRID_LOOP, rec, ("system", "objective", "grid_points", "seed", "n", "dt"))
+            deep = ", ".join(f"{100 * d['success_rate']:.2f}% from V_grid > {d['margin']:g}"
+                             for d in rec["inside_margins"] if d["success_rate"] is not None)
+            print(f"{args.system} grid {args.grid_points} dt {dt:g} seed {seed}: success {100 * rec['success_rate']:.2f}% "
+                  f"(failure set first {100 * rec['failed_failure_set_first']:.2f}%, target not reached "
+                  f"{100 * rec['failed_target_not_reached']:.2f}%, non-finite {rec['nonfinite']}); {deep}; "
+                  f"{rec['wall_s']:.0f} s", flush=True)
+
+
+def _grid_loop_arguments(p) -> None:
+    p.add_argument("--system", required=True, help="dubins_goal3d or double_integrator_goal4d")
+    p.add_argument("--grid-points", type=int, required=True, help="the grid runs/reach_avoid/<system>_grid<N>.npz")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds of the start states")
+    p.add_argument("--n", type=int, default=5000, help="closed-loop rollouts per seed, from uniform states with "
+                   "V_grid(x, T) > 0")
+    p.add_argument("--dt", type=float, nargs="+", default=[0.01], help="closed-loop time steps [s] (each is a run)")
+
+
 def _errors_arguments(p) -> None:
     p.add_argument("run", help="a trained run directory")
     p.add_argument("--grid-points", type=int, required=True, help="the grid runs/reach_avoid/<system>_grid<N>.npz")
@@ -316,7 +427,7 @@ def _run_arguments(p) -> None:
 
 def main() -> None:
     subcommands(__doc__, {"run": (run, _run_arguments), "table": (table, None), "labels": (labels, _labels_arguments),
-                           "errors": (errors, _errors_arguments)})
+                           "errors": (errors, _errors_arguments), "grid-loop": (grid_loop, _grid_loop_arguments)})
 
 
 if __name__ == "__main__":

@@ -65,3 +65,24 @@ def test_grid_labels_pull_the_value_onto_the_grid(grid):
     # solution; its sign is right).
     assert errors[("oracle", None)] < 0.3 * errors[("pde", None)], errors
     assert errors[("oracle", 512)] < 0.3 * errors[("pde", None)], errors
+
+
+def test_the_grids_own_closed_loop_wins_where_the_closed_form_says(grid):
+    """reach_avoid_oracle.py grid-loop: the grid value's u* against its own d* from states with V_grid > 0 reaches
+    the target without touching the wall from every start the closed form puts more than one grid cell inside the
+    set (|x| < 0.75 at T = 1 s), and the failures split as evaluate safety splits them."""
+    from benchmarks.reach_avoid_oracle import grid_closed_loop
+
+    loop = grid_closed_loop(SYS, grid, 400, seed=0, dt=0.01)
+    x0, ok = loop["_x0"], loop["_ok"]
+    assert len(x0) == 400 and (np.asarray(lifted_value(grid, x0, -1, SYS)) > 0).all()
+    exact = np.asarray(SYS.exact_value(jnp.asarray(x0), 1.0))
+    cell = 4.0 / 100  # the grid's spacing on [-2, 2]
+    assert (exact > cell).sum() > 300 and ok[exact > cell].all(), x0[(exact > cell) & ~ok]
+    assert not ok[exact < -cell].any()  # a start the truth calls lost is lost, whatever the grid claims
+    assert loop["success_rate"] == ok.mean() and loop["nonfinite"] == 0
+    failed = loop["failed_failure_set_first"] + loop["failed_target_not_reached"]
+    assert abs(failed - (1 - loop["success_rate"])) < 1e-9
+    assert abs(loop["grid_set_share"] - 0.75 * 2 / 4.0) < 0.03  # |x| < 0.75 of the box [-2, 2]
+    deep = {d["margin"]: d["success_rate"] for d in loop["inside_margins"]}
+    assert deep[0.1] == 1.0
