@@ -317,13 +317,14 @@ def test_oracle_run_refuses_bad_flags_in_one_line_before_reading_a_grid(flags, l
 
 def test_oracle_grid_loop_refuses_bad_flags_in_one_line_before_reading_a_grid():
     results = ROOT / "benchmarks" / "results" / "reach_avoid_grid_loop.json"
-    before = results.read_bytes()
+    read = lambda: results.read_bytes() if results.exists() else None
+    before = read()
     res = subprocess.run([sys.executable, "benchmarks/reach_avoid_oracle.py", "grid-loop", "--system",
                           "double_integrator_goal4d", "--grid-points", "3", "--dt", "0.01", "0"], cwd=ROOT,
                          capture_output=True, text=True, timeout=300, env={**os.environ, "JAX_PLATFORMS": "cpu"})
     assert res.returncode == 1 and res.stdout == ""
     assert res.stderr == "--n must be >= 1 (closed-loop rollouts) and each --dt > 0 [s]; got --n 5000 --dt 0.01 0.0\n"
-    assert results.read_bytes() == before
+    assert read() == before
 
 
 def test_a_madr_budget_is_compared_with_the_vanilla_runs_of_a_preset_alike_but_for_mpc():
