@@ -398,11 +398,13 @@ def nogrid_summary(records: list) -> list[str]:
 
 
 BUDGET_ORDER = ("quick", "medium", "focus", "hold", "warm", "warm_refresh",  # the presets in the order they came
-                "warm_refresh+search100x10_steps16k")
+                "warm_refresh+search100x10_steps16k", "warm_refresh+search100x10_steps24k")
 # A budget stored under its screen's name that later became a preset: the plot names the preset. The `warm_search`
-# preset reads its value through `model.project: read`; these records are the runs' raw readings (the read IOU is
-# in `reach_avoid_projection.json`, +0.0009 in 3D and +0.0033 in 4D on average over 3 seeds).
-PRESET_OF = {"warm_refresh+search100x10_steps16k": "warm_search\n(raw)"}
+# and `warm_long` presets read their value through `model.project: read`; these records are the runs' raw readings
+# (the read IOU is in `reach_avoid_projection.json`: `warm_search` +0.0009 in 3D and +0.0033 in 4D, `warm_long`
+# +0.0008 in 3D, on average over 3 seeds).
+PRESET_OF = {"warm_refresh+search100x10_steps16k": "warm_search\n(raw)",
+             "warm_refresh+search100x10_steps24k": "warm_long\n(raw)"}
 MARKS = {"iou": 0.98, "closed_loop_success": 0.99}  # issue 29's marks at medium
 
 
