@@ -306,7 +306,9 @@ def grid_closed_loop(system, grid, n: int, seed: int, dt: float) -> dict:
     """The grid's own closed loop: its ``u*`` against its own ``d*`` (``grid_players``), RK4 with inputs held
     for ``dt`` over the horizon, from ``n`` uniform box states with ``V_grid(x, T) > 0`` (seeded), scored as
     ``madr evaluate safety`` scores a value's (``rollout_outcome``): the share that enters the target with the
-    failure set never touched (reach-avoid), how the others failed, the same from starts deeper inside. Returns
+    failure set never touched (reach-avoid), how the others failed, the same from starts deeper inside, and the share
+    of rollouts that left the grid's domain on a non-periodic axis (where the grid clamps its states, so its
+    gradient is not the value's) with the success of those that did not. Returns
     the record's fields and, under ``_x0`` / ``_ok``, the starts and which succeeded."""
     import jax
     import jax.numpy as jnp
@@ -315,9 +317,12 @@ def grid_closed_loop(system, grid, n: int, seed: int, dt: float) -> dict:
     from madr.evaluate.brt import check_grid_matches
     from madr.evaluate.safety import INSIDE_MARGINS
     from madr.grid import lifted_value
-    from madr.rollout import rollout_outcome
+    from madr.grid import is_lifted
+    from madr.rollout import play, rollout_outcome, steps_of
 
     check_grid_matches(system, grid)
+    if is_lifted(grid):
+        raise ValueError("grid-loop plays on the grid's own state: a lifted grid (of a reduction) is not supported")
     T = float(system.horizon)
     if abs(float(grid.taus[-1]) - T) > 1e-6:
         raise ValueError(f"the grid stores times-to-go up to {float(grid.taus[-1]):g} s, the game lasts {T:g} s")
@@ -329,15 +334,25 @@ def grid_closed_loop(system, grid, n: int, seed: int, dt: float) -> dict:
 
     rows, share = rejection_sample(draw, lambda rows: rows[:, -1] > 0, n, 200, "states with V_grid > 0")
     x0, v0 = rows[:, :-1], rows[:, -1]
-    run = rollout_outcome(system, *grid_players(system, grid), T, dt, grid.objective)
+    players = grid_players(system, grid)
+    run = rollout_outcome(system, *players, T, dt, grid.objective)
     both = lambda part: np.column_stack([np.asarray(a, np.float64) for a in run(jnp.asarray(part, jnp.float32))])
     payoff, first = map_chunks(both, x0, n, jit=False).T
     finite, ok = np.isfinite(payoff), payoff > 0
     failed = finite & ~ok
+    # Whether the rollout left the grid's domain on a non-periodic axis (there the grid clamps: not the value).
+    lo, hi = (jnp.asarray([a[k] for a in grid.axes], jnp.float32) for k in (0, -1))
+    free = jnp.asarray([i not in grid.periodic for i in range(len(grid.axes))])
+    outside = lambda x: jnp.any(((x < lo - 1e-6) | (x > hi + 1e-6)) & free, axis=1)
+    left_fn = jax.jit(lambda x: play(system, *players, x, steps_of(T, dt), dt,
+                                     lambda acc, nxt, u, d: (acc | outside(nxt), None), outside(x))[1])
+    left = map_chunks(lambda part: np.asarray(left_fn(jnp.asarray(part, jnp.float32))), x0, n, jit=False)
     return {"n": n, "dt": dt, "starts": "V_grid > 0 (uniform in the box)", "grid_set_share": share,
             "success_rate": float(ok.mean()), "nonfinite": int((~finite).sum()),
             "failed_failure_set_first": float(np.mean(failed & (first > 0))),
             "failed_target_not_reached": float(np.mean(failed & ~(first > 0))),
+            "left_grid_domain": float(left.mean()), "failed_and_left_grid_domain": float(np.mean(~ok & left)),
+            "success_rate_in_grid_domain": float(np.mean(ok[~left])) if (~left).any() else None,
             "inside_margins": [{"margin": m, "share": float(np.mean(v0 > m)),
                                 "success_rate": float(np.mean(ok[v0 > m])) if (v0 > m).any() else None}
                                for m in INSIDE_MARGINS],
@@ -370,7 +385,9 @@ def grid_loop(args) -> None:
                              for d in rec["inside_margins"] if d["success_rate"] is not None)
             print(f"{args.system} grid {args.grid_points} dt {dt:g} seed {seed}: success {100 * rec['success_rate']:.2f}% "
                   f"(failure set first {100 * rec['failed_failure_set_first']:.2f}%, target not reached "
-                  f"{100 * rec['failed_target_not_reached']:.2f}%, non-finite {rec['nonfinite']}); {deep}; "
+                  f"{100 * rec['failed_target_not_reached']:.2f}%, non-finite {rec['nonfinite']}); {deep}; left the grid's "
+                  f"domain {100 * rec['left_grid_domain']:.2f}% (failed after: {100 * rec['failed_and_left_grid_domain']:.2f}%), "
+                  f"success of the rest {100 * rec['success_rate_in_grid_domain']:.2f}%; "
                   f"{rec['wall_s']:.0f} s", flush=True)
 
 

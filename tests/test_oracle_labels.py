@@ -86,3 +86,5 @@ def test_the_grids_own_closed_loop_wins_where_the_closed_form_says(grid):
     assert abs(loop["grid_set_share"] - 0.75 * 2 / 4.0) < 0.03  # |x| < 0.75 of the box [-2, 2]
     deep = {d["margin"]: d["success_rate"] for d in loop["inside_margins"]}
     assert deep[0.1] == 1.0
+    # Every start moves towards the target at 0.5 m/s or stays in it: no rollout leaves [-2, 2].
+    assert loop["left_grid_domain"] == 0 and loop["success_rate_in_grid_domain"] == loop["success_rate"]
