@@ -307,8 +307,8 @@ def grid_closed_loop(system, grid, n: int, seed: int, dt: float) -> dict:
     for ``dt`` over the horizon, from ``n`` uniform box states with ``V_grid(x, T) > 0`` (seeded), scored as
     ``madr evaluate safety`` scores a value's (``rollout_outcome``): the share that enters the target with the
     failure set never touched (reach-avoid), how the others failed, the same from starts deeper inside, and the share
-    of rollouts that left the grid's domain on a non-periodic axis (where the grid clamps its states, so its
-    gradient is not the value's) with the success of those that did not. Returns
+    of rollouts that left the grid's domain on a non-periodic axis outside the failure set (where the grid clamps
+    its states, so its gradient is not the value's) with the success of those that did not. Returns
     the record's fields and, under ``_x0`` / ``_ok``, the starts and which succeeded."""
     import jax
     import jax.numpy as jnp
@@ -318,7 +318,7 @@ def grid_closed_loop(system, grid, n: int, seed: int, dt: float) -> dict:
     from madr.evaluate.safety import INSIDE_MARGINS
     from madr.grid import lifted_value
     from madr.grid import is_lifted
-    from madr.rollout import play, rollout_outcome, steps_of
+    from madr.rollout import batch_failure_margin, play, rollout_outcome, steps_of
 
     check_grid_matches(system, grid)
     if is_lifted(grid):
@@ -340,10 +340,12 @@ def grid_closed_loop(system, grid, n: int, seed: int, dt: float) -> dict:
     payoff, first = map_chunks(both, x0, n, jit=False).T
     finite, ok = np.isfinite(payoff), payoff > 0
     failed = finite & ~ok
-    # Whether the rollout left the grid's domain on a non-periodic axis (there the grid clamps: not the value).
+    # Whether the rollout left the grid's domain on a non-periodic axis outside the failure set (there the grid
+    # clamps its states: its gradient is not the value's; a wall at the domain's edge is a failure, not an exit).
     lo, hi = (jnp.asarray([a[k] for a in grid.axes], jnp.float32) for k in (0, -1))
     free = jnp.asarray([i not in grid.periodic for i in range(len(grid.axes))])
-    outside = lambda x: jnp.any(((x < lo - 1e-6) | (x > hi + 1e-6)) & free, axis=1)
+    outside = lambda x: (jnp.any(((x < lo - 1e-6) | (x > hi + 1e-6)) & free, axis=1)
+                         & (batch_failure_margin(system, x) > 0))
     left_fn = jax.jit(lambda x: play(system, *players, x, steps_of(T, dt), dt,
                                      lambda acc, nxt, u, d: (acc | outside(nxt), None), outside(x))[1])
     left = map_chunks(lambda part: np.asarray(left_fn(jnp.asarray(part, jnp.float32))), x0, n, jit=False)
