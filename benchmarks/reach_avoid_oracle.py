@@ -83,6 +83,7 @@ def run(args) -> None:
     from madr.evaluate.brt import check_grid_matches, set_metrics
     from madr.evaluate.safety import safety_metrics
     from madr.grid import GridSolution, lifted_value
+    from madr.rollout import rollout_payoff
     from madr.systems.registry import make_system
     from madr.training.config import ConfigError, apply_overrides, load_preset, parse_overrides, steps_overrides
     from madr.training.trainer import TrainedValue
@@ -131,6 +132,21 @@ def run(args) -> None:
             # As reach_avoid.py scores a stored run (`madr evaluate safety RUN --grid G --n N --dt DT --seed S`).
             loop = {} if not args.n else closed_loop_fields(safety_metrics(trained, n=args.n, seed=seed, dt=args.dt,
                                                                            grid=grid))
+            if args.n:  # the same starts and players: which rollouts left the box the network was trained on
+                from madr import policies as P
+                from madr.evaluate.safety import safe_states
+
+                x0 = safe_states(trained, args.n, seed, grid=grid)[0]
+                T = float(system.horizon)
+                players = [P.value_player(trained, side, "remaining", T) for side in ("evader", "pursuer")]
+                left = domain_exits(system, *players, x0, T, args.dt, system.in_domain)
+                payoff = np.asarray(rollout_payoff(system, *players, T, args.dt, cfg.objective)(
+                    jnp.asarray(x0, jnp.float32)))
+                if float(np.mean(payoff > 0)) != loop["closed_loop_success"]:  # they are the same rollouts
+                    print(f"warning: the domain pass's success {np.mean(payoff > 0)} is not the closed loop's "
+                          f"{loop['closed_loop_success']}", file=sys.stderr)
+                loop.update(closed_loop_left_domain=float(left.mean()),
+                            closed_loop_success_in_domain=float(np.mean(payoff[~left] > 0)) if (~left).any() else None)
             rec = {"system": args.system, "objective": cfg.objective, "mode": mode, "budget": budget,
                    "seed": seed, "grid_points": args.grid_points, "iou": m["iou"], "false_safe": m["false_safe"],
                    "false_unsafe": m["false_unsafe"], "learned_set_share": 1.0 - m["learned_unsafe_volume"],
@@ -282,6 +298,22 @@ def errors(args) -> None:
               f"{vt.max():.3f} ({float(np.max(lifted_value(grid, xs, i, system))):.3f}) |")
 
 
+def domain_exits(system, control, adversary, x0, duration: float, dt: float, inside) -> np.ndarray:
+    """(B,) bool: whether the closed loop from each of ``x0`` left the domain ``inside(xs) -> (B,) bool`` at some
+    step while outside the failure set (``l > 0``): where a grid clamps its states or a network extrapolates. A
+    wall at the domain's edge is a failure, not an exit."""
+    import jax
+    import jax.numpy as jnp
+
+    from madr.batching import map_chunks
+    from madr.rollout import batch_failure_margin, play, steps_of
+
+    out = lambda x: ~inside(x) & (batch_failure_margin(system, x) > 0)
+    fn = jax.jit(lambda x: play(system, control, adversary, x, steps_of(duration, dt), dt,
+                                lambda acc, nxt, u, d: (acc | out(nxt), None), out(x))[1])
+    return map_chunks(lambda part: np.asarray(fn(jnp.asarray(part, jnp.float32))), x0, len(x0), jit=False)
+
+
 def grid_players(system, grid):
     """The grid value's ``u*`` and ``d*``: from the gradient of ``V_grid(x, T - t)`` (multilinear in x, linear in
     tau between the stored times), the time-to-go left in a game of the system's horizon T."""
@@ -318,7 +350,7 @@ def grid_closed_loop(system, grid, n: int, seed: int, dt: float) -> dict:
     from madr.evaluate.safety import INSIDE_MARGINS
     from madr.grid import lifted_value
     from madr.grid import is_lifted
-    from madr.rollout import batch_failure_margin, play, rollout_outcome, steps_of
+    from madr.rollout import rollout_outcome
 
     check_grid_matches(system, grid)
     if is_lifted(grid):
@@ -340,15 +372,11 @@ def grid_closed_loop(system, grid, n: int, seed: int, dt: float) -> dict:
     payoff, first = map_chunks(both, x0, n, jit=False).T
     finite, ok = np.isfinite(payoff), payoff > 0
     failed = finite & ~ok
-    # Whether the rollout left the grid's domain on a non-periodic axis outside the failure set (there the grid
-    # clamps its states: its gradient is not the value's; a wall at the domain's edge is a failure, not an exit).
+    # Whether the rollout left the grid's domain on a non-periodic axis (there the grid clamps its states).
     lo, hi = (jnp.asarray([a[k] for a in grid.axes], jnp.float32) for k in (0, -1))
     free = jnp.asarray([i not in grid.periodic for i in range(len(grid.axes))])
-    outside = lambda x: (jnp.any(((x < lo - 1e-6) | (x > hi + 1e-6)) & free, axis=1)
-                         & (batch_failure_margin(system, x) > 0))
-    left_fn = jax.jit(lambda x: play(system, *players, x, steps_of(T, dt), dt,
-                                     lambda acc, nxt, u, d: (acc | outside(nxt), None), outside(x))[1])
-    left = map_chunks(lambda part: np.asarray(left_fn(jnp.asarray(part, jnp.float32))), x0, n, jit=False)
+    left = domain_exits(system, *players, x0, T, dt,
+                        lambda x: ~jnp.any(((x < lo - 1e-6) | (x > hi + 1e-6)) & free, axis=1))
     return {"n": n, "dt": dt, "starts": "V_grid > 0 (uniform in the box)", "grid_set_share": share,
             "success_rate": float(ok.mean()), "nonfinite": int((~finite).sum()),
             "failed_failure_set_first": float(np.mean(failed & (first > 0))),
