@@ -44,6 +44,10 @@ at the time-to-go left), from ``--n`` uniform states with ``V_grid(x, T) > 0`` p
 as ``madr evaluate safety`` scores a learned value (success, the failure split, the rate from deeper inside).
 Stored in ``benchmarks/results/reach_avoid_grid_loop.json`` keyed by ``system, objective, grid_points, seed, n,
 dt``. A learned loop starts where both the value and the grid say reach-avoid-able, this one where the grid does.
+Each record also says which share of the rollouts left the grid's domain outside the failure set (``domain_exits``;
+there the grid clamps its states, so its gradient is not the value's) and the success of the rest; ``run`` records
+the same for its network's closed loop and the box it was trained on (``closed_loop_left_domain``,
+``closed_loop_success_in_domain``).
 
 ``errors`` says where a trained run's set is wrong (printed only): on ``--samples`` uniform box samples (seed 0)
 at tau = T, for each class of state (false unsafe: the grid's set, not the value's; true safe; true unsafe; false
@@ -348,8 +352,7 @@ def grid_closed_loop(system, grid, n: int, seed: int, dt: float) -> dict:
     from madr.batching import map_chunks, rejection_sample
     from madr.evaluate.brt import check_grid_matches
     from madr.evaluate.safety import INSIDE_MARGINS
-    from madr.grid import lifted_value
-    from madr.grid import is_lifted
+    from madr.grid import is_lifted, lifted_value
     from madr.rollout import rollout_outcome
 
     check_grid_matches(system, grid)
@@ -417,8 +420,13 @@ def grid_loop(args) -> None:
                   f"(failure set first {100 * rec['failed_failure_set_first']:.2f}%, target not reached "
                   f"{100 * rec['failed_target_not_reached']:.2f}%, non-finite {rec['nonfinite']}); {deep}; left the grid's "
                   f"domain {100 * rec['left_grid_domain']:.2f}% (failed after: {100 * rec['failed_and_left_grid_domain']:.2f}%), "
-                  f"success of the rest {100 * rec['success_rate_in_grid_domain']:.2f}%; "
+                  f"success of the rest {fmt_share(rec['success_rate_in_grid_domain'])}; "
                   f"{rec['wall_s']:.0f} s", flush=True)
+
+
+def fmt_share(x) -> str:
+    """A share as a percentage, ``-`` where there is none."""
+    return "-" if x is None else f"{100 * x:.2f}%"
 
 
 def _grid_loop_arguments(p) -> None:
