@@ -87,7 +87,7 @@ def run(args) -> None:
     from madr.evaluate.brt import check_grid_matches, set_metrics
     from madr.evaluate.safety import safety_metrics
     from madr.grid import GridSolution, lifted_value
-    from madr.rollout import rollout_payoff
+    from madr import policies as P
     from madr.systems.registry import make_system
     from madr.training.config import ConfigError, apply_overrides, load_preset, parse_overrides, steps_overrides
     from madr.training.trainer import TrainedValue
@@ -134,23 +134,16 @@ def run(args) -> None:
             trained = TrainedValue(cfg, system, model, params, cfg.train.steps, {})
             read = dataclasses.replace(trained, model=dataclasses.replace(model, project="read"))
             # As reach_avoid.py scores a stored run (`madr evaluate safety RUN --grid G --n N --dt DT --seed S`).
-            loop = {} if not args.n else closed_loop_fields(safety_metrics(trained, n=args.n, seed=seed, dt=args.dt,
-                                                                           grid=grid))
-            if args.n:  # the same starts and players: which rollouts left the box the network was trained on
-                from madr import policies as P
-                from madr.evaluate.safety import safe_states
-
-                x0 = safe_states(trained, args.n, seed, grid=grid)[0]
+            loop = {}
+            if args.n:
+                c = safety_metrics(trained, n=args.n, seed=seed, dt=args.dt, grid=grid)
+                # The same starts and players: which rollouts left the box the network was trained on.
                 T = float(system.horizon)
                 players = [P.value_player(trained, side, "remaining", T) for side in ("evader", "pursuer")]
-                left = domain_exits(system, *players, x0, T, args.dt, system.in_domain)
-                payoff = np.asarray(rollout_payoff(system, *players, T, args.dt, cfg.objective)(
-                    jnp.asarray(x0, jnp.float32)))
-                if float(np.mean(payoff > 0)) != loop["closed_loop_success"]:  # they are the same rollouts
-                    print(f"warning: the domain pass's success {np.mean(payoff > 0)} is not the closed loop's "
-                          f"{loop['closed_loop_success']}", file=sys.stderr)
-                loop.update(closed_loop_left_domain=float(left.mean()),
-                            closed_loop_success_in_domain=float(np.mean(payoff[~left] > 0)) if (~left).any() else None)
+                left = domain_exits(system, *players, c["_starts"], T, args.dt, system.in_domain)
+                ok = c["_success"]
+                loop = {**closed_loop_fields(c), "closed_loop_left_domain": float(left.mean()),
+                        "closed_loop_success_in_domain": float(ok[~left].mean()) if (~left).any() else None}
             rec = {"system": args.system, "objective": cfg.objective, "mode": mode, "budget": budget,
                    "seed": seed, "grid_points": args.grid_points, "iou": m["iou"], "false_safe": m["false_safe"],
                    "false_unsafe": m["false_unsafe"], "learned_set_share": 1.0 - m["learned_unsafe_volume"],

@@ -27,7 +27,9 @@ step inside the target, or at any step if it was never entered; ``madr.rollout.r
 ``failed_target_not_reached`` (the target never entered, the failure set never touched); with ``nonfinite / n``
 they add up to ``1 - success_rate``.
 
-``evaluate_run`` scores a run and writes ``safety.json`` and the histogram ``cost_error.png``.
+``evaluate_run`` scores a run and writes ``safety.json`` and the histogram ``cost_error.png``. ``safety_metrics`` also
+returns, under private keys that ``evaluate_run`` does not write, each rollout's start (``_starts``), whether it
+succeeded (``_success``) and the finite cost errors (``_errors``).
 """
 from __future__ import annotations
 
@@ -130,6 +132,7 @@ def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, 
              "success_rate": float(np.mean(min_l[v_grid > m] > 0)) if (v_grid > m).any() else None}
             for m in INSIDE_MARGINS]
     out["_errors"] = err[finite]
+    out["_starts"], out["_success"] = x0, min_l > 0  # each rollout's start and whether it succeeded
     return out
 
 
@@ -197,6 +200,7 @@ def evaluate_run(trained, out: Path, *, n: int = 100_000, seed: int = 0, dt: flo
     except ValueError as exc:
         raise ValueError(f"grid: {exc}" if grid is not None else str(exc)) from None
     errors = m.pop("_errors")
+    del m["_starts"], m["_success"]
     name = trained.system.name
     png = try_figure(plot_cost_error, errors, Path(out) / "cost_error.png",
                      f"{name}: safe rate {100 * m['safe_rate']:.1f}% of {m['n']:,}", warn=warn)
