@@ -344,7 +344,7 @@ def grid_closed_loop(system, grid, n: int, seed: int, dt: float) -> dict:
 
     from madr.batching import map_chunks, rejection_sample
     from madr.evaluate.brt import check_grid_matches
-    from madr.evaluate.safety import INSIDE_MARGINS
+    from madr.evaluate.safety import inside_margin_rates
     from madr.grid import is_lifted, lifted_value
     from madr.rollout import rollout_outcome
 
@@ -379,9 +379,7 @@ def grid_closed_loop(system, grid, n: int, seed: int, dt: float) -> dict:
             "failed_target_not_reached": float(np.mean(failed & ~(first > 0))),
             "left_grid_domain": float(left.mean()), "failed_and_left_grid_domain": float(np.mean(~ok & left)),
             "success_rate_in_grid_domain": float(np.mean(ok[~left])) if (~left).any() else None,
-            "inside_margins": [{"margin": m, "share": float(np.mean(v0 > m)),
-                                "success_rate": float(np.mean(ok[v0 > m])) if (v0 > m).any() else None}
-                               for m in INSIDE_MARGINS],
+            "inside_margins": inside_margin_rates(v0, ok),
             "_x0": x0, "_ok": ok}
 
 

@@ -127,10 +127,7 @@ def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, 
         from madr.grid import lifted_value
 
         v_grid = np.asarray(lifted_value(grid, jnp.asarray(x0), grid.tau_index(T), system))
-        out["inside_margins"] = [
-            {"margin": m, "share": float(np.mean(v_grid > m)),
-             "success_rate": float(np.mean(min_l[v_grid > m] > 0)) if (v_grid > m).any() else None}
-            for m in INSIDE_MARGINS]
+        out["inside_margins"] = inside_margin_rates(v_grid, min_l > 0)
     out["_errors"] = err[finite]
     out["_starts"], out["_success"] = x0, min_l > 0  # each rollout's start and whether it succeeded
     return out
@@ -138,6 +135,15 @@ def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, 
 
 # Depths (in units of l) inside the grid's set from which the closed loop's success is also reported.
 INSIDE_MARGINS = (0.02, 0.05, 0.1)
+
+
+def inside_margin_rates(v_grid, ok) -> list[dict]:
+    """For each of ``INSIDE_MARGINS``: the share of the starts with ``V_grid > margin`` and the success rate
+    (``ok``, (B,) bool) from those starts (None where there are none)."""
+    v_grid, ok = np.asarray(v_grid), np.asarray(ok, bool)
+    return [{"margin": m, "share": float(np.mean(v_grid > m)),
+             "success_rate": float(np.mean(ok[v_grid > m])) if (v_grid > m).any() else None}
+            for m in INSIDE_MARGINS]
 
 
 @dataclass(frozen=True)
