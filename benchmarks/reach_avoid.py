@@ -81,7 +81,9 @@ def closed_loop_fields(c: dict) -> dict:
                 closed_loop_starts=c["starts"], closed_loop_nonfinite=c["nonfinite"], closed_loop_adversary="value",
                 value_set_share=c["claimed_safe_fraction"], closed_loop_inside=c.get("inside_margins"),
                 closed_loop_failed_failure_set_first=c.get("failed_failure_set_first"),
-                closed_loop_failed_target_not_reached=c.get("failed_target_not_reached"))
+                closed_loop_failed_target_not_reached=c.get("failed_target_not_reached"),
+                closed_loop_left_domain=c.get("left_domain"),
+                closed_loop_success_in_domain=c.get("success_rate_in_domain"))
 
 
 def run(args) -> None:

@@ -44,8 +44,9 @@ at the time-to-go left), from ``--n`` uniform states with ``V_grid(x, T) > 0`` p
 as ``madr evaluate safety`` scores a learned value (success, the failure split, the rate from deeper inside).
 Stored in ``benchmarks/results/reach_avoid_grid_loop.json`` keyed by ``system, objective, grid_points, seed, n,
 dt``. A learned loop starts where both the value and the grid say reach-avoid-able, this one where the grid does.
-Each record also says which share of the rollouts left the grid's domain outside the failure set (``domain_exits``;
-there the grid clamps its states, so its gradient is not the value's) and the success of the rest; ``run`` records
+Each record also says which share of the rollouts left the grid's domain outside the failure set (the rollout's
+``left_domain``, ``madr.rollout.rollout_outcome``, for the grid's axes; there the grid clamps its states, so its
+gradient is not the value's) and the success of the rest; ``run`` records
 the same for its network's closed loop and the box it was trained on (``closed_loop_left_domain``,
 ``closed_loop_success_in_domain``).
 
@@ -87,7 +88,6 @@ def run(args) -> None:
     from madr.evaluate.brt import check_grid_matches, set_metrics
     from madr.evaluate.safety import safety_metrics
     from madr.grid import GridSolution, lifted_value
-    from madr import policies as P
     from madr.systems.registry import make_system
     from madr.training.config import ConfigError, apply_overrides, load_preset, parse_overrides, steps_overrides
     from madr.training.trainer import TrainedValue
@@ -137,11 +137,8 @@ def run(args) -> None:
             loop = {}
             if args.n:
                 c = safety_metrics(trained, n=args.n, seed=seed, dt=args.dt, grid=grid)
-                # The same starts and players: which rollouts left the box the network was trained on.
-                T = float(system.horizon)
-                players = [P.value_player(trained, side, "remaining", T) for side in ("evader", "pursuer")]
-                left = domain_exits(system, *players, c["_starts"], T, args.dt, system.in_domain)
-                ok = c["_success"]
+                # Which of its rollouts left the box the network was trained on, and how the others did.
+                left, ok = c["_left"], c["_success"]
                 loop = {**closed_loop_fields(c), "closed_loop_left_domain": float(left.mean()),
                         "closed_loop_success_in_domain": float(ok[~left].mean()) if (~left).any() else None}
             rec = {"system": args.system, "objective": cfg.objective, "mode": mode, "budget": budget,
@@ -295,22 +292,6 @@ def errors(args) -> None:
               f"{vt.max():.3f} ({float(np.max(lifted_value(grid, xs, i, system))):.3f}) |")
 
 
-def domain_exits(system, control, adversary, x0, duration: float, dt: float, inside) -> np.ndarray:
-    """(B,) bool: whether the closed loop from each of ``x0`` left the domain ``inside(xs) -> (B,) bool`` at some
-    step while outside the failure set (``l > 0``): where a grid clamps its states or a network extrapolates. A
-    wall at the domain's edge is a failure, not an exit."""
-    import jax
-    import jax.numpy as jnp
-
-    from madr.batching import map_chunks
-    from madr.rollout import batch_failure_margin, play, steps_of
-
-    out = lambda x: ~inside(x) & (batch_failure_margin(system, x) > 0)
-    fn = jax.jit(lambda x: play(system, control, adversary, x, steps_of(duration, dt), dt,
-                                lambda acc, nxt, u, d: (acc | out(nxt), None), out(x))[1])
-    return map_chunks(lambda part: np.asarray(fn(jnp.asarray(part, jnp.float32))), x0, len(x0), jit=False)
-
-
 def grid_players(system, grid):
     """The grid value's ``u*`` and ``d*``: from the gradient of ``V_grid(x, T - t)`` (multilinear in x, linear in
     tau between the stored times), the time-to-go left in a game of the system's horizon T."""
@@ -363,16 +344,15 @@ def grid_closed_loop(system, grid, n: int, seed: int, dt: float) -> dict:
     rows, share = rejection_sample(draw, lambda rows: rows[:, -1] > 0, n, 200, "states with V_grid > 0")
     x0, v0 = rows[:, :-1], rows[:, -1]
     players = grid_players(system, grid)
-    run = rollout_outcome(system, *players, T, dt, grid.objective)
-    both = lambda part: np.column_stack([np.asarray(a, np.float64) for a in run(jnp.asarray(part, jnp.float32))])
-    payoff, first = map_chunks(both, x0, n, jit=False).T
-    finite, ok = np.isfinite(payoff), payoff > 0
-    failed = finite & ~ok
     # Whether the rollout left the grid's domain on a non-periodic axis (there the grid clamps its states).
     lo, hi = (jnp.asarray([a[k] for a in grid.axes], jnp.float32) for k in (0, -1))
     free = jnp.asarray([i not in grid.periodic for i in range(len(grid.axes))])
-    left = domain_exits(system, *players, x0, T, dt,
-                        lambda x: ~jnp.any(((x < lo - 1e-6) | (x > hi + 1e-6)) & free, axis=1))
+    on_grid = lambda x: ~jnp.any(((x < lo - 1e-6) | (x > hi + 1e-6)) & free, axis=1)
+    run = rollout_outcome(system, *players, T, dt, grid.objective, domain=on_grid)
+    columns = lambda part: np.column_stack([np.asarray(a, np.float64) for a in run(jnp.asarray(part, jnp.float32))])
+    payoff, first, left = map_chunks(columns, x0, n, jit=False).T
+    finite, ok, left = np.isfinite(payoff), payoff > 0, left > 0
+    failed = finite & ~ok
     return {"n": n, "dt": dt, "starts": "V_grid > 0 (uniform in the box)", "grid_set_share": share,
             "success_rate": float(ok.mean()), "nonfinite": int((~finite).sum()),
             "failed_failure_set_first": float(np.mean(failed & (first > 0))),

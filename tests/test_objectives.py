@@ -236,15 +236,17 @@ def test_closed_loop_of_the_exact_value_wins_where_v_is_positive_and_loses_where
 
 def test_rollout_outcome_splits_failures_as_brute_force_does():
     """Both players hold constant inputs, so x(t) = x0 + (u + d) t exactly: the first step inside the
-    target (|x| < 0.25) and the first on the wall (x >= 1.5) are known, and with them which came first."""
+    target (|x| < 0.25), the first on the wall (x >= 1.5) and the steps outside a domain |x| < 0.5 are known,
+    and with them which came first and which rollouts left the domain off the wall."""
     from madr.rollout import rollout_outcome, rollout_payoff
 
     dt, T, rate = 0.01, 1.0, 0.5  # u = +1, d = -0.5: the state drifts right at 0.5 m/s
     u = lambda x, t: jnp.ones((x.shape[0], 1), x.dtype)
     d = lambda x, t: jnp.full((x.shape[0], 1), -0.5, x.dtype)
     x0 = np.linspace(-1.9515, 1.9485, 300)  # off the thresholds at every step
-    payoff, failed_first = (np.asarray(a) for a in rollout_outcome(SYS, u, d, T, dt, "reach_avoid")(
-        jnp.asarray(x0[:, None], jnp.float32)))
+    x0j = jnp.asarray(x0[:, None], jnp.float32)
+    domain = lambda xs: jnp.abs(xs[:, 0]) < 0.5
+    payoff, failed_first, left = (np.asarray(a) for a in rollout_outcome(SYS, u, d, T, dt, "reach_avoid", domain)(x0j))
     xs = x0[None, :] + rate * dt * np.arange(101)[:, None]
     first = lambda m: np.where(m.any(axis=0), np.argmax(m, axis=0), np.inf)
     t_reach, t_fail = first(np.abs(xs) < SYS.radius), first(xs >= SYS.wall)
@@ -252,14 +254,47 @@ def test_rollout_outcome_splits_failures_as_brute_force_does():
     np.testing.assert_array_equal(failed_first, np.isfinite(t_fail) & (t_fail <= t_reach))
     kinds = [(payoff > 0).sum(), failed_first.sum(), ((payoff <= 0) & ~failed_first).sum()]
     assert all(k > 20 for k in kinds) and sum(kinds) == 300, kinds  # all three outcomes occur
-    # The payoff is rollout_payoff's to the bit; reach ignores the failure set; avoid has no target.
-    np.testing.assert_array_equal(payoff, np.asarray(rollout_payoff(SYS, u, d, T, dt, "reach_avoid")(
-        jnp.asarray(x0[:, None], jnp.float32))))
-    reach_payoff, reach_first = rollout_outcome(SYS, u, d, T, dt, "reach")(jnp.asarray(x0[:, None], jnp.float32))
-    assert not np.asarray(reach_first).any()
-    np.testing.assert_array_equal(np.asarray(reach_payoff) > 0, np.isfinite(t_reach))
-    with pytest.raises(ValueError, match="objective 'avoid' has no target"):
-        rollout_outcome(SYS, u, d, T, dt, "avoid")
+    exits = ((np.abs(xs) >= 0.5) & (xs < SYS.wall)).any(axis=0)  # outside the domain, off the wall, at some step
+    np.testing.assert_array_equal(left, exits)
+    ok = payoff > 0
+    assert (left & ok).sum() > 5 and (~left & ok).sum() > 5 and (left & ~ok).sum() > 5  # an exit decides nothing
+    # The payoff is rollout_payoff's to the bit (the carried exits change nothing in it); reach ignores the
+    # failure set; the default domain is the sampling box [-2, 2], which no rollout here leaves off the wall.
+    np.testing.assert_array_equal(payoff, np.asarray(rollout_payoff(SYS, u, d, T, dt, "reach_avoid")(x0j)))
+    reach = rollout_outcome(SYS, u, d, T, dt, "reach")(x0j)
+    assert not np.asarray(reach.failed_first).any() and not np.asarray(reach.left_domain).any()
+    np.testing.assert_array_equal(np.asarray(reach.payoff) > 0, np.isfinite(t_reach))
+    # Avoid (no target): its payoff is min_t l, rollout_payoff's to the bit; every failure touched the wall.
+    avoid = rollout_outcome(SYS, u, d, T, dt, "avoid", domain)(x0j)
+    np.testing.assert_array_equal(np.asarray(avoid.payoff), np.asarray(rollout_payoff(SYS, u, d, T, dt, "avoid")(x0j)))
+    np.testing.assert_array_equal(np.asarray(avoid.failed_first), np.isfinite(t_fail))
+    np.testing.assert_array_equal(np.asarray(avoid.left_domain), exits)
+
+
+@pytest.mark.parametrize("objective", ["avoid", "reach_avoid"])
+def test_rollout_outcome_payoff_is_rollout_payoffs_on_a_nonlinear_game(objective):
+    """The 4D double integrator with players that are smooth functions of the state (sines of products; RK4's
+    weighted sums are multiply-adds XLA could contract differently once the domain exits are carried): the
+    payoffs agree to the bit, and the exits are those of the brute-force trajectories (``madr.simulate``) from
+    the sampling box, whose speeds |v| <= 1.5 m/s the players can exceed."""
+    from madr.rollout import rollout_outcome, rollout_payoff
+    from madr.simulate import simulate
+    from madr.systems.registry import make_system
+
+    system = make_system("double_integrator_goal4d")
+    u = lambda x, t: system.accel * jnp.sin(jnp.stack([3.0 * x[:, 2] + x[:, 0] * x[:, 1] + t,
+                                                       2.0 * x[:, 3] - x[:, 0] * t], axis=1))
+    d = lambda x, t: system.push * jnp.cos(jnp.stack([x[:, 1] * x[:, 2], x[:, 0] + x[:, 3] * t], axis=1))
+    x0 = system.sample_states(jax.random.PRNGKey(3), 400)
+    T, dt = float(system.horizon), 0.01
+    out = rollout_outcome(system, u, d, T, dt, objective)(x0)
+    payoff = rollout_payoff(system, u, d, T, dt, objective)(x0)
+    np.testing.assert_array_equal(np.asarray(out.payoff), np.asarray(payoff))
+    xs = jnp.asarray(simulate(system, u, d, x0, T, dt).xs)  # (steps + 1, B, n)
+    l = np.asarray(jax.vmap(system.batch_boundary)(xs))
+    exits = (~np.asarray(system.in_domain(xs)) & (l > 0)).any(axis=0)
+    np.testing.assert_array_equal(np.asarray(out.left_domain), exits)
+    assert 0 < exits.sum() < len(exits)  # some leave the box, some do not
 
 
 def test_a_learned_reach_avoid_value_agrees_with_the_grid(tmp_path):

@@ -24,4 +24,12 @@ def test_learned_safe_set_is_safe_and_cli_reports(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert 0.0 <= out["safe_rate"] <= 1.0 and out["n"] == 500
     assert (tmp_path / "p" / "cost_error.png").exists()
+    # The rollouts that left the box (the safe player runs from the disc) split the safe rate in two.
+    assert 0.0 <= out["left_domain"] <= 1.0 and "_left" not in out
+    if out["left_domain"] < 1.0:
+        assert out["success_rate_in_domain"] >= out["safe_rate"] - out["left_domain"]
+    assert main(["evaluate", "safety", str(tmp_path / "p"), "--n", "500", "--dt", "0.02"]) == 0
+    table = capsys.readouterr().out
+    row = f"| left the sampling box (the value's domain) outside the failure set | {100 * out['left_domain']:.2f}% |"
+    assert row in table
     assert main(["evaluate", "safety", str(tmp_path / "p"), "--n", "0"]) == 2

@@ -8,7 +8,7 @@ trajectories (``madr.simulate``), margins for an objective's payoff or a running
 """
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -78,22 +78,37 @@ def rollout_payoff(system: System, control: Callable, adversary: Callable, durat
     return run
 
 
+class Outcome(NamedTuple):
+    """What ``rollout_outcome`` returns for each start (B,): ``payoff`` (``rollout_payoff``'s), ``failed_first``
+    (bool: the failure set ``l <= 0`` touched at or before the first step inside the target ``h > 0``, or at any
+    step if the target was never entered; with no target, at any step), ``left_domain`` (bool: at some step,
+    the start's included, the state was outside the domain while ``l > 0``: where a value is extrapolated)."""
+
+    payoff: jax.Array
+    failed_first: jax.Array
+    left_domain: jax.Array
+
+
 def rollout_outcome(system: System, control: Callable, adversary: Callable, duration: float, dt: float,
-                    objective: str):
-    """Compiled ``x0 (B, n) -> (payoff, failed_first)`` for an objective with a target (reach, reach-avoid):
-    ``payoff`` is ``rollout_payoff``'s to the bit; ``failed_first`` (B,) bool is true where the failure set
-    was touched (``l <= 0``) at or before the first step inside the target (``h > 0``), or at any step if
-    the target was never entered. A finite rollout of reach-avoid fails iff it touched the
-    failure set first (``failed_first``) or never entered the target, so the two split its failures; for
-    reach (which ignores ``l``) ``failed_first`` is all false."""
+                    objective: str, domain: Callable | None = None):
+    """Compiled ``x0 (B, n) -> Outcome`` of the closed loop (``Outcome``'s fields), for any objective.
+
+    ``payoff`` is ``rollout_payoff``'s to the bit (``tests/test_objectives.py`` checks it). A finite rollout of
+    reach-avoid fails iff it touched the failure set first or never entered the target, so ``failed_first``
+    splits its failures; for reach (which ignores ``l``) it is all false; for avoid it is ``payoff <= 0`` where
+    finite. ``domain(xs) -> (B,) bool`` is where the states are trusted (default ``system.in_domain``: the
+    sampling box a learned value was trained on); a wall at its edge is a failure, not an exit."""
     obj = get_objective(objective)
+    steps, domain = steps_of(duration, dt), (system.in_domain if domain is None else domain)
     if not obj.needs_target:
-        raise ValueError(f"objective {objective!r} has no target: its payoff is rollout_payoff's")
-    return jax.jit(_margins_outcome(system, control, adversary, steps_of(duration, dt), dt, obj))
+        return jax.jit(_min_l_outcome(system, control, adversary, steps, dt, domain))
+    return jax.jit(_margins_outcome(system, control, adversary, steps, dt, obj, domain))
 
 
-def _margins_outcome(system: System, control: Callable, adversary: Callable, steps: int, dt: float, obj):
-    """``x0 -> (payoff, failed_first)`` traced (the body of ``rollout_payoff`` and ``rollout_outcome``)."""
+def _margins_outcome(system: System, control: Callable, adversary: Callable, steps: int, dt: float, obj,
+                     domain: Callable | None = None):
+    """``x0 -> (payoff, failed_first)`` traced (the body of ``rollout_payoff``); with ``domain``, ``x0 ->
+    Outcome`` (of ``rollout_outcome``), the exits carried beside the margins."""
     margins = jax.vmap(lambda x: obj.margins(system, x))
 
     def finite_margins(x):
@@ -101,16 +116,42 @@ def _margins_outcome(system: System, control: Callable, adversary: Callable, ste
         ok = jnp.isfinite(l) & jnp.isfinite(h) & jnp.all(jnp.isfinite(x), axis=1)
         return l, h, ok
 
+    exits = lambda x, l, ok: ~domain(x) & ok & (l > 0)
+
     def outcome(x0):
-        keep = lambda acc, nxt, u, d: (acc, finite_margins(nxt))
-        _, _, (ls, hs, oks) = play(system, control, adversary, x0, steps, dt, keep)
+        if domain is None:  # traced as before the exits were carried: rollout_payoff's program is unchanged
+            keep, start = (lambda acc, nxt, u, d: (acc, finite_margins(nxt))), None
+        else:
+            def keep(left, nxt, u, d):
+                l, h, ok = finite_margins(nxt)
+                return left | exits(nxt, l, ok), (l, h, ok)
+
+            l0, _, ok0 = finite_margins(x0)
+            start = exits(x0, l0, ok0)
+        _, left, (ls, hs, oks) = play(system, control, adversary, x0, steps, dt, keep, start)
         l0, h0, ok0 = finite_margins(x0)
         ls, hs = jnp.concatenate([l0[None], ls]), jnp.concatenate([h0[None], hs])
         payoff = obj.trajectory_payoff(ls, hs)[0]
         inside = hs > 0
         not_yet = (jnp.cumsum(inside, axis=0) - inside) == 0  # no step strictly before this one was inside
         failed_first = jnp.any((ls <= 0) & not_yet, axis=0) if obj.uses_failure else jnp.zeros(payoff.shape, bool)
-        return jnp.where(ok0 & jnp.all(oks, axis=0), payoff, -jnp.inf), failed_first
+        payoff = jnp.where(ok0 & jnp.all(oks, axis=0), payoff, -jnp.inf)
+        return (payoff, failed_first) if domain is None else Outcome(payoff, failed_first, left)
+
+    return outcome
+
+
+def _min_l_outcome(system: System, control: Callable, adversary: Callable, steps: int, dt: float, domain: Callable):
+    """``x0 -> Outcome`` of the avoid objective: ``_rollout_min_l``'s running minimum with the exits beside it."""
+    def carry(acc, x):
+        l = batch_failure_margin(system, x)
+        return jnp.minimum(acc[0], l), acc[1] | (~domain(x) & (l > 0))
+
+    def outcome(x0):
+        l0 = batch_failure_margin(system, x0)
+        _, (low, left), _ = play(system, control, adversary, x0, steps, dt,
+                                 lambda acc, nxt, u, d: (carry(acc, nxt), None), (l0, ~domain(x0) & (l0 > 0)))
+        return Outcome(low, low <= 0, left)
 
     return outcome
 

@@ -25,11 +25,14 @@ are over the finite rollouts. With a target (reach, reach-avoid) the finite roll
 two shares of the starts: ``failed_failure_set_first`` (reach-avoid only: ``l <= 0`` at or before the first
 step inside the target, or at any step if it was never entered; ``madr.rollout.rollout_outcome``) and
 ``failed_target_not_reached`` (the target never entered, the failure set never touched); with ``nonfinite / n``
-they add up to ``1 - success_rate``.
+they add up to ``1 - success_rate``. ``left_domain`` is the share of rollouts whose state left the sampling box (the
+domain the value was trained on; an angle is never outside) at some step while outside the failure set: there the
+players act on an extrapolated gradient. ``success_rate_in_domain`` is the success rate of the others (None if none).
+All come from one compiled pass per chunk (``madr.rollout.rollout_outcome``).
 
 ``evaluate_run`` scores a run and writes ``safety.json`` and the histogram ``cost_error.png``. ``safety_metrics`` also
 returns, under private keys that ``evaluate_run`` does not write, each rollout's start (``_starts``), whether it
-succeeded (``_success``) and the finite cost errors (``_errors``).
+succeeded (``_success``), whether it left the box (``_left``) and the finite cost errors (``_errors``).
 """
 from __future__ import annotations
 
@@ -88,19 +91,17 @@ def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, 
     else:
         raise ValueError(f"disturbance must be value or mpc; got {disturbance!r}")
     from madr.objectives import get_objective
-    from madr.rollout import rollout_outcome, rollout_payoff
+    from madr.rollout import rollout_outcome
 
     objective = trained.config.objective
     obj = get_objective(objective)
     with_target = obj.needs_target
-    if with_target:  # the payoff and whether the failure set was touched before the target was entered
-        run = rollout_outcome(system, u_pol, d_pol, T, dt, objective)
-        both = lambda part: np.column_stack([np.asarray(a, np.float64) for a in run(jnp.asarray(part, jnp.float32))])
-        min_l, first = map_chunks(both, x0, chunk, jit=False).T
-        min_l, first = min_l.astype(np.float32), first > 0  # float32 -> float64 -> float32 is exact
-    else:
-        run = rollout_payoff(system, u_pol, d_pol, T, dt, objective)  # avoid: min_t l, -inf where non-finite
-        min_l = map_chunks(lambda part: np.asarray(run(jnp.asarray(part, jnp.float32))), x0, chunk, jit=False)
+    # The payoff (min_t l for avoid), whether the failure set was touched before the target was entered, and
+    # whether the state left the sampling box (the value's domain) outside the failure set, in one pass.
+    run = rollout_outcome(system, u_pol, d_pol, T, dt, objective)
+    columns = lambda part: np.column_stack([np.asarray(a, np.float64) for a in run(jnp.asarray(part, jnp.float32))])
+    min_l, first, left = map_chunks(columns, x0, chunk, jit=False).T
+    min_l, first, left = min_l.astype(np.float32), first > 0, left > 0  # float32 -> float64 -> float32 is exact
     err = min_l - v0
     finite = np.isfinite(err)
     fin = err[finite] if finite.any() else np.array([np.nan])
@@ -115,6 +116,8 @@ def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, 
         if obj.uses_failure:
             out["failed_failure_set_first"] = float(np.mean(failed & first))
         out["failed_target_not_reached"] = float(np.mean(failed & ~first))
+    out["left_domain"] = float(np.mean(left))
+    out["success_rate_in_domain"] = float(np.mean(min_l[~left] > 0)) if (~left).any() else None
     subsets = {}
     for name, (mask, description) in system.evaluation_subsets(x0).items():
         mask = np.asarray(mask, bool)
@@ -129,7 +132,7 @@ def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, 
         v_grid = np.asarray(lifted_value(grid, jnp.asarray(x0), grid.tau_index(T), system))
         out["inside_margins"] = inside_margin_rates(v_grid, min_l > 0)
     out["_errors"] = err[finite]
-    out["_starts"], out["_success"] = x0, min_l > 0  # each rollout's start and whether it succeeded
+    out["_starts"], out["_success"], out["_left"] = x0, min_l > 0, left  # each rollout's start, success and exit
     return out
 
 
@@ -181,6 +184,12 @@ class SafetyResult:
             rows.append(("failed: the target not entered in time" + (", the failure set never touched"
                                                                       if "failed_failure_set_first" in m else ""),
                          f"{100 * m['failed_target_not_reached']:.2f}%"))
+        if "left_domain" in m:
+            inside = m["success_rate_in_domain"]
+            rows += [("left the sampling box (the value's domain) outside the failure set",
+                      f"{100 * m['left_domain']:.2f}%"),
+                     (f"{'safe' if avoid else 'success'} rate of the rollouts that stayed in it",
+                      "-" if inside is None else f"{100 * inside:.2f}%")]
         for name, description in m.get("subsets", {}).items():
             rate = m[f"{name}_safe_rate"]
             rows.append((f"{name.replace('_', '-')} subset ({description}), n = {m[f'{name}_n']}",
@@ -206,7 +215,7 @@ def evaluate_run(trained, out: Path, *, n: int = 100_000, seed: int = 0, dt: flo
     except ValueError as exc:
         raise ValueError(f"grid: {exc}" if grid is not None else str(exc)) from None
     errors = m.pop("_errors")
-    del m["_starts"], m["_success"]
+    del m["_starts"], m["_success"], m["_left"]
     name = trained.system.name
     png = try_figure(plot_cost_error, errors, Path(out) / "cost_error.png",
                      f"{name}: safe rate {100 * m['safe_rate']:.1f}% of {m['n']:,}", warn=warn)
