@@ -166,6 +166,22 @@ CASES = [
      "needs a target g(x)", None),
     ("grid-reach-without-target", ["grid", "integrator1d", "--objective", "reach", "--out", "g.npz"], 2,
      "needs a target g(x)", None),
+    ("grid-points-not-numbers", ["grid", "integrator1d", "--grid", "41x", "--out", "g.npz"], 2,
+     "one integer or one per dimension", None),
+    ("grid-points-per-dim-count", ["grid", "point2d", "--grid", "41,41,41", "--out", "g.npz"], 2,
+     "--grid must be one count or 2 (one per dimension of point2d: x, y), got 41,41,41", None),
+    ("grid-bounds-syntax", ["grid", "integrator1d", "--bounds", "x=-3", "--out", "g.npz"], 2,
+     "--bounds: expected STATE=LO:HI", None),
+    ("grid-bounds-unknown-state", ["grid", "integrator1d", "--bounds", "v=-3:3", "--out", "g.npz"], 2,
+     "--bounds: 'v' is not a state of integrator1d (its states: x)", None),
+    ("grid-bounds-inside-the-box", ["grid", "integrator1d", "--bounds", "x=-1:3", "--out", "g.npz"], 2,
+     "must contain the sampling box's -2:2", None),
+    ("grid-bounds-nan", ["grid", "integrator1d", "--bounds", "x=nan:3", "--out", "g.npz"], 2,
+     "x needs finite lo < hi", None),
+    ("grid-bounds-angle", ["grid", "dubins_goal3d", "--bounds", "theta=-4:4", "--out", "g.npz"], 2,
+     "theta is an angle", None),
+    ("grid-bounds-through-a-reduction", ["grid", "dubins6d", "--bounds", "x_e=-4:4", "--out", "g.npz"], 2,
+     "solved through its reduction", None),
 ]
 
 

@@ -78,6 +78,23 @@ def test_grid_matches_the_closed_form(objective):
     assert err.max() < 0.03 and err.mean() < 0.01  # numerical diffusion at the kinks, dx = 0.02
 
 
+def test_a_grid_on_a_wider_domain_knows_the_game_beyond_the_box(tmp_path):
+    """``madr grid --bounds x=-3:3``: the grid spans the given range (the box is [-2, 2]) at the requested points,
+    and its value matches the closed form there too, beyond the box where a grid on the box has no states."""
+    from madr.grid import GridSolution
+
+    out = tmp_path / "wide.npz"
+    assert main(["grid", "reach_integrator1d", "--objective", "reach_avoid", "--grid", "301", "--bounds", "x=-3:3",
+                 "--times", "3", "--out", str(out), "--no-progress"]) == 0
+    sol = GridSolution.load(out)
+    x = sol.axes[0]
+    assert len(x) == 301 and x[0] == pytest.approx(-3.0) and x[-1] == pytest.approx(3.0)
+    assert sol.settings["domain_lo"] == [-3.0] and sol.settings["domain_hi"] == [3.0]
+    err = np.abs(sol.values[-1] - np.asarray(SYS.exact_value(jnp.asarray(x[:, None]), 1.0, "reach_avoid")))
+    beyond = np.abs(x) > 2.0
+    assert beyond.sum() > 90 and err.max() < 0.03 and err.mean() < 0.01 and err[beyond].max() < 0.03
+
+
 def test_value_model_boundary_condition_is_the_objectives_terminal_value():
     model = ValueModel.build(SYS, width=16, depth=1, objective="reach_avoid", boundary_feature=True)
     params = model.init(jax.random.PRNGKey(0))

@@ -161,12 +161,40 @@ def cmd_grid(args) -> int:
     _check_count("--times", args.times, 2)
     _check_seconds("--max-hours", args.max_hours, "hours")
     _check_seconds("--horizon", args.horizon)
-    with _flags(GRID_PARAMETERS, points="--grid", params="--param"):
+    with _flags(GRID_PARAMETERS, points="--grid", params="--param", bounds="--bounds"):
         res = solve_to_file(args.system, args.out, points=args.grid, params=params, objective=args.objective,
                             times=args.times, horizon=args.horizon, accuracy=args.accuracy, max_hours=args.max_hours,
-                            progress=not args.no_progress, log=lambda m: print(m, file=sys.stderr))
+                            progress=not args.no_progress, bounds=_bounds(args.bounds or []),
+                            log=lambda m: print(m, file=sys.stderr))
     print(res.to_markdown())
     return 0
+
+
+def _grid_points(text: str):
+    """``--grid``: one count (``101``) or one per state dimension (``41,41,81,81``)."""
+    try:
+        counts = [int(k) for k in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"points per state dimension: one integer or one per dimension separated "
+                                         f"by commas (e.g. 41,41,81,81); got {text!r}") from None
+    return counts[0] if len(counts) == 1 else tuple(counts)
+
+
+def _bounds(items) -> dict:
+    """``--bounds NAME=LO:HI`` (repeatable) -> ``{NAME: (LO, HI)}``; the library checks the ranges."""
+    from madr.training.config import ConfigError
+
+    out = {}
+    for item in items:
+        name, _, rng = item.partition("=")
+        lo, sep, hi = rng.partition(":")
+        try:
+            out[name.strip()] = (float(lo), float(hi))
+        except ValueError:
+            sep = ""
+        if not name.strip() or not sep:
+            raise ConfigError(f"--bounds: expected STATE=LO:HI (e.g. vx=-3:3), got {item!r}")
+    return out
 
 
 def _run_dir(run) -> Path:
@@ -616,7 +644,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     g = sub.add_parser("grid", help="ground truth by grid dynamic programming (hj_reachability)")
     g.add_argument("system", help="a system name or an import path package.module:factory")
-    g.add_argument("--grid", type=int, default=101, help="points per state dimension")
+    g.add_argument("--grid", type=_grid_points, default=101,
+                   help="points per state dimension: one count, or one per dimension (e.g. 41,41,81,81)")
     g.add_argument("--out", required=True, help="output .npz (axes, taus, values, settings)")
     g.add_argument("--objective", default="avoid", choices=OBJECTIVE_NAMES, help="the game's objective (default avoid)")
     g.add_argument("--times", type=int, default=11, help="stored times-to-go, evenly spaced from 0 to the horizon")
@@ -625,6 +654,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="hj_reachability's spatial and time-integration order (default very_high)")
     g.add_argument("--param", action="append", metavar="NAME=VALUE",
                    help="system parameter (e.g. speed=0.6) or reduction option (e.g. extent=2.5 for dubins6d)")
+    g.add_argument("--bounds", action="append", metavar="STATE=LO:HI",
+                   help="the grid's range on a state dimension, containing the sampling box's (default: the box); "
+                        "e.g. vx=-3:3 where play from the box leaves it")
     g.add_argument("--max-hours", type=float, default=2.0, help="refuse grids estimated to take longer (default 2)")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
     g.set_defaults(func=cmd_grid)

@@ -16,7 +16,10 @@ Control maximises and disturbance minimises (``control_mode="max"``,
 ``disturbance_mode="min"``), matching ``System.hamiltonian``.
 
 ``solve_to_file`` solves a system spec's game within a memory and time budget and saves it; its errors are
-``ValueError``s whose message starts with the parameter at fault (``points 21: ...``).
+``ValueError``s whose message starts with the parameter at fault (``points 21: ...``). Its ``bounds`` widen the
+grid's domain beyond the sampling box on named state dimensions (``grid_domain``): where play from the box
+leaves it (a speed the box bounds but the dynamics do not), a grid on the box alone clamps its states at the
+edge and its value there is not the game's.
 """
 from __future__ import annotations
 
@@ -193,7 +196,8 @@ def grid_cost(system: System, shape: Sequence[int], n_times: int, horizon: float
     for i in system.angle_dims:
         widths[i] = 2 * np.pi
     dx = widths / np.maximum(shape - 1, 1)
-    xs = system.sample_states(jax.random.PRNGKey(0), 4096)
+    xs = system.sample_states(jax.random.PRNGKey(0), 4096) if domain is system.sampling_box else \
+        system.project(domain.sample(jax.random.PRNGKey(0), (4096,)))
     us = jnp.asarray(np.broadcast_to(system.control_set.sample(jax.random.PRNGKey(1), (4096,)),
                                      (4096, system.control_dim)))
     ds = jnp.asarray(np.broadcast_to(system.disturbance_set.sample(jax.random.PRNGKey(2), (4096,)),
@@ -322,21 +326,24 @@ def solve_grid(system: System, points: int | Sequence[int] = 101, taus: Sequence
 def solve_game(system: System, points: int | Sequence[int] = 101, taus: Sequence[float] | None = None,
                objective: str = "avoid", accuracy: str = "very_high", reduction_options: dict | None = None,
                spec: str | None = None, system_params: dict | None = None, progress: bool = True,
-               max_seconds: float | None = None) -> GridSolution:
+               max_seconds: float | None = None, domain: Box | None = None) -> GridSolution:
     """Ground truth for ``system``: on its own grid, or, where it declares ``reduction()``, on the reduced
     system's grid, lifted back by ``lifted_value``. The solution records the game it describes
     (``settings["game"]``, the full system's fingerprint), how to rebuild it (``system_spec``,
     ``system_params``) and the reduction (``reduction``: system, options, note, exact, and ``game``, the
-    reduced game's fingerprint, which is what the values depend on)."""
+    reduced game's fingerprint, which is what the values depend on). ``domain`` (default the sampling box) is
+    the grid's, on the system's own state (``grid_domain``); not with a reduction."""
     from madr.systems.provenance import fingerprint
 
     options = dict(reduction_options or {})
     red = system.reduction(**options)
     target = red.system if red is not None else system
+    if domain is not None:
+        _check_no_reduction(system, red)
     if taus is None:
         taus = np.linspace(0.0, system.horizon, 11)
     sol = solve_grid(target, points, taus, objective=objective, accuracy=accuracy, progress=progress,
-                     max_seconds=max_seconds)
+                     max_seconds=max_seconds, domain=domain)
     reduced_game = sol.settings["game"]  # what solve_grid recorded: the game it solved
     sol.settings["game"] = fingerprint(system)
     sol.settings["system_spec"] = spec
@@ -377,22 +384,23 @@ class GridReport:
                 f"{m['values_mb']:.1f} MB, peak process memory {m['peak_mb']:,.0f} MB -> {m['out']}")
 
 
-def solve_to_file(spec: str, out: str | Path, *, points: int = 101, params: dict | None = None,
+def solve_to_file(spec: str, out: str | Path, *, points: int | Sequence[int] = 101, params: dict | None = None,
                   objective: str = "avoid", times: int = 11, horizon: float | None = None,
                   accuracy: str = "very_high", max_hours: float = 2.0, progress: bool = True,
-                  log=None) -> GridReport:
+                  bounds: dict | None = None, log=None) -> GridReport:
     """``solve_game`` for the system ``spec`` with ``params`` (``split_grid_params``: the system's and its
-    reduction's), ``points`` per dimension and ``times`` times-to-go evenly spaced to ``horizon`` (default
-    the system's), saved to ``out``. Refused before solving where ``grid_cost`` exceeds the free memory or
-    ``max_hours``; the solve itself stops at ``max_hours``. ``log``: told the reduction solved and the
-    estimate."""
+    reduction's), ``points`` per dimension (one count for all, or one per dimension) and ``times`` times-to-go
+    evenly spaced to ``horizon`` (default the system's), on the domain ``grid_domain(system, bounds)``, saved
+    to ``out``. Refused before solving where ``grid_cost`` exceeds the free memory or ``max_hours``; the solve
+    itself stops at ``max_hours``. ``log``: told the reduction solved and the estimate."""
     import resource
 
     from madr.training.run import available_memory
 
     system, system_params, options = split_grid_params(spec, dict(params or {}))
-    if points < 5:
-        raise ValueError(f"points must be >= 5 points per dimension, got {points}")
+    counts = [points] if isinstance(points, int) else list(points)
+    if not counts or any(k < 5 for k in counts):
+        raise ValueError(f"points must be >= 5 points per dimension, got {_points_text(points)}")
     if times < 2:
         raise ValueError(f"times must be an integer >= 2, got {times}")
     if not (math.isfinite(max_hours) and max_hours > 0):
@@ -409,8 +417,16 @@ def solve_to_file(spec: str, out: str | Path, *, points: int = 101, params: dict
     if target.state_dim > MAX_GRID_DIMS:
         raise ValueError(f"grid solving supports at most {MAX_GRID_DIMS} state dims; {target.name} has "
                          f"{target.state_dim} (a system can declare an exact reduction())")
-    cost = grid_cost(target, (points,) * target.state_dim, times, horizon)
+    if len(counts) not in (1, target.state_dim):
+        raise ValueError(f"points must be one count or {target.state_dim} (one per dimension of {target.name}: "
+                         f"{', '.join(target.state_names)}), got {_points_text(points)}")
+    shape = tuple(counts) * (target.state_dim // len(counts))
+    domain = grid_domain(system, bounds) if bounds else None
+    if domain is not None:
+        _check_no_reduction(system, red)
+    cost = grid_cost(target, shape, times, horizon, domain)
     free = available_memory()
+    points = _points_text(points)
     if free and cost["bytes"] > free:
         raise ValueError(f"points {points}: {cost['cells']:,.0f} cells need about {cost['bytes'] / 2**30:,.1f} GiB, "
                          f"{free / 2**30:.1f} GiB are free; use fewer points per dimension")
@@ -424,14 +440,49 @@ def solve_to_file(spec: str, out: str | Path, *, points: int = 101, params: dict
     log(f"estimated: about {cost['bytes'] / 2**20:,.3g} MB and {cost['seconds']:,.3g} s (a factor of a few either "
         f"way)")
     try:
-        sol = solve_game(system, points, np.linspace(0.0, horizon, times), objective=objective, accuracy=accuracy,
+        sol = solve_game(system, shape, np.linspace(0.0, horizon, times), objective=objective, accuracy=accuracy,
                          reduction_options=options, spec=spec, system_params=system_params, progress=progress,
-                         max_seconds=max_hours * 3600)
+                         max_seconds=max_hours * 3600, domain=domain)
     except GridSolveError as exc:  # over the time limit: named by the parameter that set it
         msg = str(exc).replace(f"limit of {max_hours * 3600:g} s", f"`max_hours` {max_hours:g}")
         raise GridSolveError(msg) from None
     sol.save(out)
     return GridReport(out, sol, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+
+
+def _check_no_reduction(system: System, red) -> None:
+    if red is not None:
+        raise ValueError(f"bounds: {system.name} is solved through its reduction {red.system.name}, whose state "
+                         f"is not the system's; a wider domain is not supported there")
+
+
+def _points_text(points) -> str:
+    return str(points) if isinstance(points, int) else ",".join(map(str, points))
+
+
+def grid_domain(system: System, bounds: dict) -> Box:
+    """The sampling box with the ranges ``bounds`` names (state name -> ``(lo, hi)``) in place of its own: a grid's
+    domain wider than the states a learned value is trained and compared on. Refused (``ValueError`` starting
+    with ``bounds``) for a name that is not one of the system's states, an angle (periodic on [-pi, pi)), a
+    range that is not finite with lo < hi, or one that does not contain the box's own (outside its domain a
+    grid clamps the state, so a comparison on the box would read clamped values)."""
+    box = system.sampling_box
+    lo, hi = np.array(box.lo, float), np.array(box.hi, float)
+    names = list(system.state_names)
+    for name, pair in bounds.items():
+        if name not in names:
+            raise ValueError(f"bounds: {name!r} is not a state of {system.name} (its states: {', '.join(names)})")
+        i = names.index(name)
+        a, b = (float(v) for v in pair)
+        if i in system.angle_dims:
+            raise ValueError(f"bounds: {name} is an angle, periodic on [-pi, pi); its range is fixed")
+        if not (math.isfinite(a) and math.isfinite(b) and a < b):
+            raise ValueError(f"bounds: {name} needs finite lo < hi, got {a:g}:{b:g}")
+        if a > lo[i] or b < hi[i]:
+            raise ValueError(f"bounds: {name}={a:g}:{b:g} must contain the sampling box's {lo[i]:g}:{hi[i]:g} "
+                             f"(the states a learned value is compared on)")
+        lo[i], hi[i] = a, b
+    return Box(lo, hi)
 
 
 def split_grid_params(spec: str, params: dict):
