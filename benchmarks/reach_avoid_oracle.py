@@ -9,6 +9,10 @@
         --grid-points 41
     .venv/bin/python benchmarks/reach_avoid_oracle.py grid-loop --system double_integrator_goal4d --grid-points 41 \\
         --seeds 0 1 2 --dt 0.01 0.005
+    .venv/bin/madr grid double_integrator_goal4d --objective reach_avoid --grid 41,41,81,81 --bounds vx=-3:3 \\
+        --bounds vy=-3:3 --out runs/reach_avoid/double_integrator_goal4d_grid41_v3.npz
+    .venv/bin/python benchmarks/reach_avoid_oracle.py grid-compare --system double_integrator_goal4d \\
+        --grid-points 41 --reference runs/reach_avoid/double_integrator_goal4d_grid41_v3.npz
 
 Issue 29 asks for a reach-avoid set IOU >= 0.98 against the grid. MADR's labels come from short MPC rollouts
 that bootstrap on the network's own value; no label can be better than the exact one, so this measures what
@@ -50,6 +54,13 @@ gradient is not the value's) and the success of the rest; ``run`` records
 the same for its network's closed loop and the box it was trained on (``closed_loop_left_domain``,
 ``closed_loop_success_in_domain``).
 
+``grid-compare`` asks whether the grid a benchmark scores against is the game's truth on the sampling box: the
+``--grid-points`` grid (on the box) against a ``--reference`` grid of the same game, typically one whose domain
+is wider on a dimension the box bounds and the dynamics do not (``madr grid --bounds``): IOU of their sets at
+every stored time on ``--samples`` uniform box samples (seed 0), and where they disagree by depth in the box
+along the widened dimensions. Stored in ``benchmarks/results/reach_avoid_grid_domain.json``. ``grid-loop
+--grid FILE`` plays such a grid's own closed loop (records then carry its ``grid_domain``).
+
 ``errors`` says where a trained run's set is wrong (printed only): on ``--samples`` uniform box samples (seed 0)
 at tau = T, for each class of state (false unsafe: the grid's set, not the value's; true safe; true unsafe; false
 safe) its share of the box, the mean value error, dV/dtau, |HJI residual|, target margin h = -g and failure
@@ -60,6 +71,7 @@ from __future__ import annotations
 
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -73,6 +85,7 @@ from benchmarks.reach_avoid import closed_loop_fields, grid_path  # noqa: E402
 RESULTS = REPO / "benchmarks" / "results" / "reach_avoid_oracle.json"
 LABELS = REPO / "benchmarks" / "results" / "reach_avoid_labels.json"
 GRID_LOOP = REPO / "benchmarks" / "results" / "reach_avoid_grid_loop.json"
+GRID_DOMAIN = REPO / "benchmarks" / "results" / "reach_avoid_grid_domain.json"
 STORED = REPO / "benchmarks" / "results" / "reach_avoid.json"
 IDENTITY = ("system", "objective", "mode", "budget", "seed", "grid_points", "label_pool")
 MODES = ("pde", "pde+oracle", "oracle")
@@ -365,14 +378,13 @@ def grid_closed_loop(system, grid, n: int, seed: int, dt: float) -> dict:
 
 def grid_loop(args) -> None:
     """``grid_closed_loop`` for each ``--dt`` and seed, stored in ``reach_avoid_grid_loop.json``."""
-    from madr.grid import GridSolution
     from madr.systems.registry import make_system
 
     if args.n < 1 or not all(dt > 0 for dt in args.dt):
         sys.exit(f"--n must be >= 1 (closed-loop rollouts) and each --dt > 0 [s]; got --n {args.n} --dt "
                  f"{' '.join(map(str, args.dt))}")
-    grid = GridSolution.load(grid_path(args.system, args.grid_points))
     system = make_system(args.system)
+    grid, points, domain = grid_of(system, args.grid, args.grid_points)
     for dt in args.dt:
         for seed in args.seeds:
             t0 = time.perf_counter()
@@ -380,14 +392,14 @@ def grid_loop(args) -> None:
                 loop = grid_closed_loop(system, grid, args.n, seed, dt)
             except ValueError as e:
                 sys.exit(str(e))
-            rec = {"system": args.system, "objective": grid.objective, "grid_points": args.grid_points,
+            rec = {"system": args.system, "objective": grid.objective, "grid_points": points, "grid_domain": domain,
                    "seed": seed, **{k: v for k, v in loop.items() if not k.startswith("_")},
                    "wall_s": round(time.perf_counter() - t0, 1),
                    "command": " ".join(["benchmarks/reach_avoid_oracle.py", *sys.argv[1:]]), **provenance()}
-            store(GRID_LOOP, rec, ("system", "objective", "grid_points", "seed", "n", "dt"))
+            store(GRID_LOOP, rec, ("system", "objective", "grid_points", "grid_domain", "seed", "n", "dt"))
             deep = ", ".join(f"{100 * d['success_rate']:.2f}% from V_grid > {d['margin']:g}"
                              for d in rec["inside_margins"] if d["success_rate"] is not None)
-            print(f"{args.system} grid {args.grid_points} dt {dt:g} seed {seed}: success {100 * rec['success_rate']:.2f}% "
+            print(f"{args.system} grid {points} dt {dt:g} seed {seed}: success {100 * rec['success_rate']:.2f}% "
                   f"(failure set first {100 * rec['failed_failure_set_first']:.2f}%, target not reached "
                   f"{100 * rec['failed_target_not_reached']:.2f}%, non-finite {rec['nonfinite']}); {deep}; left the grid's "
                   f"domain {100 * rec['left_grid_domain']:.2f}% (failed after: {100 * rec['failed_and_left_grid_domain']:.2f}%), "
@@ -395,14 +407,112 @@ def grid_loop(args) -> None:
                   f"{rec['wall_s']:.0f} s", flush=True)
 
 
+def grid_of(system, path, points):
+    """The grid at ``path`` (``--grid``) or the harness's box grid of ``points`` (``--grid-points``), with its
+    record fields: ``grid_points`` (one count, or one per dimension) and ``grid_domain`` (None where the grid
+    covers the sampling box, else its ``lo`` / ``hi``). A grid of another game is refused in one line."""
+    from madr.evaluate.brt import check_grid_matches
+    from madr.grid import GridSolution
+
+    if (path is None) == (points is None):
+        sys.exit("give --grid FILE or --grid-points N (the harness's grid runs/reach_avoid/<system>_grid<N>.npz)")
+    grid = GridSolution.load(path or grid_path(system.name, points))
+    try:
+        check_grid_matches(system, grid)
+    except ValueError as e:
+        sys.exit(f"{path or points}: {e}")
+    shape = [len(a) for a in grid.axes]
+    lo, hi = np.asarray(grid.settings["domain_lo"]), np.asarray(grid.settings["domain_hi"])
+    box = system.sampling_box
+    free = np.array([i not in system.angle_dims for i in range(system.state_dim)])
+    same = np.allclose(lo[free], box.lo[free], atol=1e-6) and np.allclose(hi[free], box.hi[free], atol=1e-6)
+    return (grid, shape[0] if len(set(shape)) == 1 else shape,
+            None if same else {"lo": lo.tolist(), "hi": hi.tolist()})
+
+
+def compare_grids(system, grid, ref, samples: int) -> dict:
+    """``grid`` against ``ref`` (two grids of the system's game, same objective and stored times) on ``samples``
+    uniform box states (seed 0): IOU of the sets ``V > 0`` at tau = T and at every stored time, the share only
+    one calls winnable, and the disagreement by depth in the box along the dimensions ``ref``'s domain widens
+    (0 at the box's edge, 1 at its centre; all samples in the last band where none is widened)."""
+    import jax
+    import jax.numpy as jnp
+
+    from madr.evaluate.brt import set_metrics
+    from madr.grid import lifted_value
+
+    same_taus = len(grid.taus) == len(ref.taus) and np.allclose(grid.taus, ref.taus)
+    if grid.objective != ref.objective or not same_taus:
+        raise ValueError(f"the reference solves {ref.objective} at times-to-go {np.round(ref.taus, 3).tolist()}, "
+                         f"the grid {grid.objective} at {np.round(grid.taus, 3).tolist()}: not comparable")
+    xs = jnp.asarray(system.sample_states(jax.random.PRNGKey(0), samples))
+    by_tau = {}
+    for i, tau in enumerate(np.asarray(grid.taus)):
+        if i == 0:
+            continue
+        a, b = (np.asarray(lifted_value(g, xs, i, system)) for g in (grid, ref))
+        m = set_metrics(a, b)
+        by_tau[f"{tau:.2f}"] = round(m["iou"], 5)
+    box, lo, hi = system.sampling_box, ref.settings["domain_lo"], ref.settings["domain_hi"]
+    wide = [i for i in range(system.state_dim) if i not in system.angle_dims
+            and (lo[i] < box.lo[i] - 1e-6 or hi[i] > box.hi[i] + 1e-6)]
+    x = np.asarray(xs)
+    depth = (np.min([1 - np.abs(x[:, i] - box.center[i]) / box.half_width[i] for i in wide], axis=0) if wide
+             else np.ones(len(x)))
+    differ = (a > 0) != (b > 0)
+    bands = []
+    for d0, d1 in ((0.0, 1 / 3), (1 / 3, 2 / 3), (2 / 3, 1.0 + 1e-9)):
+        sel = (depth >= d0) & (depth < d1)
+        bands.append({"depth": [round(d0, 4), round(min(d1, 1.0), 4)], "share_of_samples": float(np.mean(sel)),
+                      "disagree": float(np.mean(differ[sel])) if sel.any() else None})
+    return {"widened": [system.state_names[i] for i in wide], "samples": samples, "iou": m["iou"],
+            "grid_only": m["false_safe"], "reference_only": m["false_unsafe"],
+            "grid_set_share": 1.0 - m["learned_unsafe_volume"], "reference_set_share": 1.0 - m["grid_unsafe_volume"],
+            "iou_by_tau": by_tau, "disagree_by_depth": bands}
+
+
+def grid_compare(args) -> None:
+    """``compare_grids`` of the box grid and ``--reference``, stored in ``reach_avoid_grid_domain.json``."""
+    from madr.systems.registry import make_system
+
+    if args.samples < 1:
+        sys.exit(f"--samples must be >= 1 (uniform box states), got {args.samples}")
+    system = make_system(args.system)
+    grid, points, domain = grid_of(system, None, args.grid_points)
+    ref, ref_points, ref_domain = grid_of(system, args.reference, None)
+    try:
+        c = compare_grids(system, grid, ref, args.samples)
+    except ValueError as e:
+        sys.exit(f"--reference: {e}")
+    rec = {"system": args.system, "objective": grid.objective, "grid_points": points, "grid_domain": domain,
+           "reference": Path(args.reference).name, "reference_points": ref_points, "reference_domain": ref_domain,
+           **c, "command": " ".join(["benchmarks/reach_avoid_oracle.py", *sys.argv[1:]]), **provenance()}
+    store(GRID_DOMAIN, rec, ("system", "objective", "grid_points", "grid_domain", "reference_points",
+                             "reference_domain", "samples"))
+    print(f"{args.system}: grid {points} against {rec['reference']} ({', '.join(c['widened']) or 'no dimension'} "
+          f"widened) on {args.samples:,} box samples: IOU {c['iou']:.4f} at tau = T "
+          f"({', '.join(f'{k}: {v:.4f}' for k, v in c['iou_by_tau'].items())}); winnable for the grid only "
+          f"{fmt_share(c['grid_only'])}, for the reference only {fmt_share(c['reference_only'])}; disagreement "
+          f"by depth in the box {', '.join(fmt_share(d['disagree']) for d in c['disagree_by_depth'])} (edge to "
+          f"centre)", flush=True)
+
+
 def fmt_share(x) -> str:
     """A share as a percentage, ``-`` where there is none."""
     return "-" if x is None else f"{100 * x:.2f}%"
 
 
-def _grid_loop_arguments(p) -> None:
+def _grid_compare_arguments(p) -> None:
     p.add_argument("--system", required=True, help="dubins_goal3d or double_integrator_goal4d")
     p.add_argument("--grid-points", type=int, required=True, help="the grid runs/reach_avoid/<system>_grid<N>.npz")
+    p.add_argument("--reference", required=True, help="a grid file of the same game (e.g. on a wider domain)")
+    p.add_argument("--samples", type=int, default=200_000, help="uniform box samples (seed 0)")
+
+
+def _grid_loop_arguments(p) -> None:
+    p.add_argument("--system", required=True, help="dubins_goal3d or double_integrator_goal4d")
+    p.add_argument("--grid-points", type=int, help="the grid runs/reach_avoid/<system>_grid<N>.npz")
+    p.add_argument("--grid", help="or a grid file of the same game (e.g. on a wider domain, madr grid --bounds)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds of the start states")
     p.add_argument("--n", type=int, default=5000, help="closed-loop rollouts per seed, from uniform states with "
                    "V_grid(x, T) > 0")
@@ -453,7 +563,8 @@ def _run_arguments(p) -> None:
 
 def main() -> None:
     subcommands(__doc__, {"run": (run, _run_arguments), "table": (table, None), "labels": (labels, _labels_arguments),
-                           "errors": (errors, _errors_arguments), "grid-loop": (grid_loop, _grid_loop_arguments)})
+                           "errors": (errors, _errors_arguments), "grid-loop": (grid_loop, _grid_loop_arguments),
+                           "grid-compare": (grid_compare, _grid_compare_arguments)})
 
 
 if __name__ == "__main__":

@@ -327,6 +327,21 @@ def test_oracle_grid_loop_refuses_bad_flags_in_one_line_before_reading_a_grid():
     assert read() == before
 
 
+def test_oracle_grid_compare_and_grid_loop_refuse_bad_flags_in_one_line_before_reading_a_grid():
+    from argparse import Namespace
+
+    from benchmarks.reach_avoid_oracle import GRID_DOMAIN, GRID_LOOP, grid_compare, grid_loop
+
+    read = lambda p: p.read_bytes() if p.exists() else None
+    before = read(GRID_DOMAIN), read(GRID_LOOP)
+    with pytest.raises(SystemExit, match=r"^--samples must be >= 1 \(uniform box states\), got 0$"):
+        grid_compare(Namespace(system="double_integrator_goal4d", grid_points=3, reference="x.npz", samples=0))
+    with pytest.raises(SystemExit, match=r"^give --grid FILE or --grid-points N \("):
+        grid_loop(Namespace(system="double_integrator_goal4d", grid_points=41, grid="x.npz", n=10, dt=[0.01],
+                            seeds=[0]))
+    assert (read(GRID_DOMAIN), read(GRID_LOOP)) == before
+
+
 def test_a_madr_budget_is_compared_with_the_vanilla_runs_of_a_preset_alike_but_for_mpc():
     """vanilla ignores `mpc:`, so MADR's `warm` runs (hold + other MPC labels) are ranked against vanilla `hold`."""
     from benchmarks.reach_avoid import same_but_mpc

@@ -88,3 +88,27 @@ def test_the_grids_own_closed_loop_wins_where_the_closed_form_says(grid):
     assert deep[0.1] == 1.0
     # Every start moves towards the target at 0.5 m/s or stays in it: no rollout leaves [-2, 2].
     assert loop["left_grid_domain"] == 0 and loop["success_rate_in_grid_domain"] == loop["success_rate"]
+
+
+def test_grid_compare_of_a_wider_domain_agrees_on_the_box_up_to_a_cell(grid):
+    """reach_avoid_oracle.py grid-compare: the box grid against one on [-3, 3] (same spacing) call the same states
+    winnable except within a cell of the set's edge |x| = 0.75 (depth 0.625 in the box, the middle band); a
+    reference of other stored times is refused."""
+    from benchmarks.reach_avoid_oracle import compare_grids
+    from madr.sets import Box
+
+    wide = solve_grid(SYS, 151, np.linspace(0.0, 1.0, 5), objective="reach_avoid", progress=False,
+                      domain=Box([-3.0], [3.0]))
+    c = compare_grids(SYS, grid, wide, 4000)
+    assert c["widened"] == ["x"] and c["samples"] == 4000
+    cell = 0.04
+    assert c["grid_only"] + c["reference_only"] <= 2 * cell / 4.0 + 0.005 and c["iou"] > 0.95
+    assert abs(c["reference_set_share"] - 0.75 * 2 / 4.0) < 0.03
+    bands = c["disagree_by_depth"]
+    assert abs(sum(b["share_of_samples"] for b in bands) - 1.0) < 1e-9
+    assert bands[0]["disagree"] == 0 and bands[2]["disagree"] == 0  # far from the set's edge they agree
+    assert set(c["iou_by_tau"]) == {"0.25", "0.50", "0.75", "1.00"}
+    assert c["iou_by_tau"]["1.00"] == round(c["iou"], 5)
+    other = solve_grid(SYS, 101, np.linspace(0.0, 1.0, 3), objective="reach_avoid", progress=False)
+    with pytest.raises(ValueError, match="not comparable"):
+        compare_grids(SYS, grid, other, 100)
