@@ -150,10 +150,7 @@ def run(args) -> None:
             loop = {}
             if args.n:
                 c = safety_metrics(trained, n=args.n, seed=seed, dt=args.dt, grid=grid)
-                # Which of its rollouts left the box the network was trained on, and how the others did.
-                left, ok = c["_left"], c["_success"]
-                loop = {**closed_loop_fields(c), "closed_loop_left_domain": float(left.mean()),
-                        "closed_loop_success_in_domain": float(ok[~left].mean()) if (~left).any() else None}
+                loop = closed_loop_fields(c)  # with which rollouts left the box it was trained on
             rec = {"system": args.system, "objective": cfg.objective, "mode": mode, "budget": budget,
                    "seed": seed, "grid_points": args.grid_points, "iou": m["iou"], "false_safe": m["false_safe"],
                    "false_unsafe": m["false_unsafe"], "learned_set_share": 1.0 - m["learned_unsafe_volume"],

@@ -31,8 +31,7 @@ players act on an extrapolated gradient. ``success_rate_in_domain`` is the succe
 All come from one compiled pass per chunk (``madr.rollout.rollout_outcome``).
 
 ``evaluate_run`` scores a run and writes ``safety.json`` and the histogram ``cost_error.png``. ``safety_metrics`` also
-returns, under private keys that ``evaluate_run`` does not write, each rollout's start (``_starts``), whether it
-succeeded (``_success``), whether it left the box (``_left``) and the finite cost errors (``_errors``).
+returns, under a private key that ``evaluate_run`` does not write, the finite cost errors (``_errors``).
 """
 from __future__ import annotations
 
@@ -132,7 +131,6 @@ def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, 
         v_grid = np.asarray(lifted_value(grid, jnp.asarray(x0), grid.tau_index(T), system))
         out["inside_margins"] = inside_margin_rates(v_grid, min_l > 0)
     out["_errors"] = err[finite]
-    out["_starts"], out["_success"], out["_left"] = x0, min_l > 0, left  # each rollout's start, success and exit
     return out
 
 
@@ -215,7 +213,6 @@ def evaluate_run(trained, out: Path, *, n: int = 100_000, seed: int = 0, dt: flo
     except ValueError as exc:
         raise ValueError(f"grid: {exc}" if grid is not None else str(exc)) from None
     errors = m.pop("_errors")
-    del m["_starts"], m["_success"], m["_left"]
     name = trained.system.name
     png = try_figure(plot_cost_error, errors, Path(out) / "cost_error.png",
                      f"{name}: safe rate {100 * m['safe_rate']:.1f}% of {m['n']:,}", warn=warn)
