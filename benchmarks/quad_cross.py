@@ -21,24 +21,17 @@ import time
 
 
 def common_safe_states(runs: dict, n: int, seed: int):
-    """Up to ``n`` uniform box states with V(x, T) > 0 under every run; also the share of the box that is."""
-    import jax
+    """``n`` uniform box states with V(x, T) > 0 under every run; also the share of the box that is."""
     import jax.numpy as jnp
     import numpy as np
 
+    from madr.evaluate.safety import positive_states
+
     system = next(iter(runs.values())).system
-    found, total, drawn = [], 0, 0
-    for r in range(200):
-        xs = system.sample_states(jax.random.fold_in(jax.random.PRNGKey(seed), r), 50_000)
-        drawn += 50_000
-        ok = np.ones(len(xs), bool)
-        for tv in runs.values():
-            ok &= np.asarray(tv.value(xs, jnp.full(len(xs), system.horizon))) > 0
-        found.append(np.asarray(xs)[ok])
-        total += ok.sum()
-        if total >= n:
-            break
-    return np.concatenate(found)[:n], total / drawn
+    T = jnp.full(50_000, system.horizon)
+    lowest = lambda xs: np.min(np.stack([np.asarray(tv.value(xs, T)) for tv in runs.values()]), axis=0)
+    x0, _, share = positive_states(system, lowest, n, seed, what="states every run calls safe")
+    return x0, share
 
 
 def high_speed(x0):

@@ -333,9 +333,9 @@ def grid_closed_loop(system, grid, n: int, seed: int, dt: float) -> dict:
     import jax
     import jax.numpy as jnp
 
-    from madr.batching import map_chunks, rejection_sample
+    from madr.batching import map_chunks
     from madr.evaluate.brt import check_grid_matches
-    from madr.evaluate.safety import inside_margin_rates
+    from madr.evaluate.safety import inside_margin_rates, positive_states
     from madr.grid import is_lifted, lifted_value
     from madr.rollout import rollout_outcome
 
@@ -346,13 +346,7 @@ def grid_closed_loop(system, grid, n: int, seed: int, dt: float) -> dict:
     if abs(float(grid.taus[-1]) - T) > 1e-6:
         raise ValueError(f"the grid stores times-to-go up to {float(grid.taus[-1]):g} s, the game lasts {T:g} s")
     at_T = jax.jit(lambda xs: lifted_value(grid, xs, -1, system))
-
-    def draw(r):
-        xs = system.sample_states(jax.random.fold_in(jax.random.PRNGKey(seed), r), 50_000)
-        return np.column_stack([np.asarray(xs), np.asarray(at_T(xs))])
-
-    rows, share = rejection_sample(draw, lambda rows: rows[:, -1] > 0, n, 200, "states with V_grid > 0")
-    x0, v0 = rows[:, :-1], rows[:, -1]
+    x0, v0, share = positive_states(system, at_T, n, seed, what="states with V_grid > 0")
     players = grid_players(system, grid)
     # Whether the rollout left the grid's domain on a non-periodic axis (there the grid clamps its states).
     lo, hi = (jnp.asarray([a[k] for a in grid.axes], jnp.float32) for k in (0, -1))

@@ -49,6 +49,22 @@ from madr.files import json_text, write_json
 from madr.tables import markdown_table
 
 
+def positive_states(system, value: Callable, n: int, seed: int = 0, batch: int = 50_000, max_rounds: int = 200,
+                    what: str = "states with V > 0"):
+    """``n`` states uniform in the system's sampling box (projected onto its manifold) with ``value(xs) > 0``,
+    where ``value`` maps a batch (b, state_dim) to (b,) (called as given: jit it yourself). Round ``r`` draws
+    ``batch`` states from ``fold_in(PRNGKey(seed), r)``. Returns the states, their values and the share of all
+    drawn states that were accepted (an unbiased estimate of the box's share with value > 0); a NaN value is
+    never accepted. Raises ``RuntimeError`` naming ``what`` after ``max_rounds`` rounds."""
+
+    def draw(r):  # states with their values as a last column, so each value is computed once
+        xs = system.sample_states(jax.random.fold_in(jax.random.PRNGKey(seed), r), batch)
+        return np.column_stack([np.asarray(xs), np.asarray(value(xs))])
+
+    rows, share = rejection_sample(draw, lambda rows: rows[:, -1] > 0, n, max_rounds, what)
+    return rows[:, :-1], rows[:, -1], share
+
+
 def safe_states(trained, n: int, seed: int = 0, batch: int = 50_000, max_rounds: int = 200, grid=None):
     """n states with V(x, T) > 0 (uniform in the sampling box), their values, and the share of sampled states
     with V > 0 (the fraction of the box the value calls safe). With ``grid`` (a ``GridSolution`` of the same
@@ -61,16 +77,14 @@ def safe_states(trained, n: int, seed: int = 0, batch: int = 50_000, max_rounds:
     value = jax.jit(lambda xs: trained.value(xs, jnp.full(xs.shape[0], T)))
     k = None if grid is None else grid.tau_index(T)
 
-    def draw(r):  # states with their values as a last column, so each value is computed once
-        xs = system.sample_states(jax.random.fold_in(jax.random.PRNGKey(seed), r), batch)
+    def joint(xs):  # a state the grid calls lost gets a non-positive value
         v = np.asarray(value(xs))
-        if grid is not None:  # a state the grid calls lost is marked by a non-positive column
+        if grid is not None:
             v = np.where(np.asarray(lifted_value(grid, xs, k, system)) > 0, v, -np.inf)
-        return np.column_stack([np.asarray(xs), v])
+        return v
 
     what = "states with V > 0" + ("" if grid is None else " and V_grid > 0")
-    rows, claimed = rejection_sample(draw, lambda rows: rows[:, -1] > 0, n, max_rounds, what)
-    return rows[:, :-1], rows[:, -1], claimed
+    return positive_states(system, joint, n, seed, batch, max_rounds, what)
 
 
 def safety_metrics(trained, n: int = 100_000, seed: int = 0, dt: float = 0.005, chunk: int = 100_000,
