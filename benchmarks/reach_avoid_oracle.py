@@ -7,6 +7,8 @@
         --grid-points 41 --mpc 10x0.05:50:5 10x0.05:100:10 30x0.1:50:5 30x0.1:100:10
     .venv/bin/python benchmarks/reach_avoid_oracle.py errors runs/reach_avoid/double_integrator_goal4d-madr-hold-s0 \\
         --grid-points 41
+    .venv/bin/python benchmarks/reach_avoid_oracle.py errors runs/reach_avoid/double_integrator_goal4d-madr-hold-s0 \\
+        --grid runs/reach_avoid/double_integrator_goal4d_grid41_v3.npz
     .venv/bin/python benchmarks/reach_avoid_oracle.py grid-loop --system double_integrator_goal4d --grid-points 41 \\
         --seeds 0 1 2 --dt 0.01 0.005
     .venv/bin/madr grid double_integrator_goal4d --objective reach_avoid --grid 41,41,81,81 --bounds vx=-3:3 \\
@@ -65,7 +67,10 @@ along the widened dimensions. Stored in ``benchmarks/results/reach_avoid_grid_do
 at tau = T, for each class of state (false unsafe: the grid's set, not the value's; true safe; true unsafe; false
 safe) its share of the box, the mean value error, dV/dtau, |HJI residual|, target margin h = -g and failure
 margin l; and, at three times-to-go, how often the value breaks the bounds every reach-avoid value obeys,
-``min(h, l) = V(x, 0) <= V(x, tau) <= l``.
+``min(h, l) = V(x, 0) <= V(x, tau) <= l``. With ``--grid FILE`` of a domain wider than the box (in place of
+``--grid-points``), it also gives, at three times-to-go, where the value and that grid disagree by depth in the
+box along the widened dimensions (0 on the box's face, 1 at its centre): errors the box's edge causes are
+largest at depth 0.
 """
 from __future__ import annotations
 
@@ -209,15 +214,17 @@ def grid_in_time(grid, system, xs, taus):
 
 
 def run_and_grid(args):
-    """The trained run ``args.run`` and its game's grid of ``args.grid_points`` points (refused if they describe
-    different games)."""
+    """The trained run ``args.run`` and its game's grid: ``args.grid`` (a file) or the harness's grid of
+    ``args.grid_points`` points (refused in one line if they describe different games)."""
     from madr import load_value
     from madr.evaluate.brt import check_grid_matches
-    from madr.grid import GridSolution
 
     tv = load_value(args.run)
-    grid = GridSolution.load(grid_path(tv.system.name, args.grid_points))
-    check_grid_matches(tv.system, grid, tv.config.objective)
+    grid = grid_of(tv.system, getattr(args, "grid", None), args.grid_points)[0]
+    try:
+        check_grid_matches(tv.system, grid, tv.config.objective)
+    except ValueError as e:
+        sys.exit(f"{args.run}: {e}")
     return tv, grid
 
 
@@ -284,7 +291,8 @@ def errors(args) -> None:
     v, dvdtau, dvdx = tv.value_and_grads(xs, jnp.full(xs.shape[0], T, jnp.float32))
     res = np.abs(np.asarray(hji_residual(system, objective, xs, v, dvdtau, dvdx)))
     v, dvdtau, vg = np.asarray(v), np.asarray(dvdtau), np.asarray(lifted_value(grid, xs, -1, system))
-    print(f"# {args.run} at tau = T = {T:g} s against the {args.grid_points}-point grid, {args.samples} box samples")
+    which = Path(args.grid).name if args.grid else f"the {args.grid_points}-point grid"
+    print(f"# {args.run} at tau = T = {T:g} s against {which}, {args.samples} box samples")
     print("| states | share of box | V - V_grid | dV/dtau | abs residual | h | l |")
     print("|---|---:|---:|---:|---:|---:|---:|")
     G, L = vg > 0, v > 0
@@ -300,6 +308,19 @@ def errors(args) -> None:
         vt = np.asarray(tv.value(xs, jnp.full(xs.shape[0], tau, jnp.float32)))
         print(f"| {tau:g} | {100 * np.mean(vt < np.minimum(h, l) - 1e-3):.2f}% | {100 * np.mean(vt > l + 1e-3):.2f}% | "
               f"{vt.max():.3f} ({float(np.max(lifted_value(grid, xs, i, system))):.3f}) |")
+    wide = widened_dims(system, grid)
+    if wide:  # a grid beyond the box: are the value's errors where the box cut the game off (its faces)?
+        names = ", ".join(system.state_names[i] for i in wide)
+        print(f"\n| tau s | depth in the box along {names} | share of box | V and V_grid disagree | V only | "
+              f"V_grid only |\n|---:|---|---:|---:|---:|---:|")
+        for i in sorted({len(grid.taus) // 3, 2 * len(grid.taus) // 3, len(grid.taus) - 1}):
+            tau = float(grid.taus[i])
+            vt = np.asarray(tv.value(xs, jnp.full(xs.shape[0], tau, jnp.float32)))
+            for band in disagreement_by_depth(system, np.asarray(xs), wide, vt,
+                                              np.asarray(lifted_value(grid, xs, i, system))):
+                print(f"| {tau:g} | {band['depth'][0]:.2f}-{band['depth'][1]:.2f} | "
+                      f"{100 * band['share_of_samples']:.1f}% | {fmt_share(band['disagree'])} | "
+                      f"{fmt_share(band['only_first'])} | {fmt_share(band['only_second'])} |")
 
 
 def grid_players(system, grid):
@@ -421,6 +442,35 @@ def grid_of(system, path, points):
             None if same else {"lo": lo.tolist(), "hi": hi.tolist()})
 
 
+def widened_dims(system, grid) -> list[int]:
+    """The non-angle dimensions on which ``grid``'s domain reaches beyond the system's sampling box."""
+    box, lo, hi = system.sampling_box, grid.settings["domain_lo"], grid.settings["domain_hi"]
+    return [i for i in range(system.state_dim) if i not in system.angle_dims
+            and (lo[i] < box.lo[i] - 1e-6 or hi[i] > box.hi[i] + 1e-6)]
+
+
+DEPTH_BANDS = ((0.0, 1 / 3), (1 / 3, 2 / 3), (2 / 3, 1.0 + 1e-9))
+
+
+def disagreement_by_depth(system, x, dims, a, b) -> list[dict]:
+    """Where two values ``a``, ``b`` at box states ``x`` (B, n) disagree on the sign, by depth in the box along
+    ``dims``: depth 0 on a face of the box, 1 at its centre (the least over ``dims``; all states in the last band
+    where ``dims`` is empty). Per band: its share of the states, the share where the two disagree, and the
+    shares where only ``a`` or only ``b`` is positive."""
+    box = system.sampling_box
+    depth = (np.min([1 - np.abs(x[:, i] - box.center[i]) / box.half_width[i] for i in dims], axis=0) if dims
+             else np.ones(len(x)))
+    pa, pb = a > 0, b > 0
+    share = lambda m, sel: float(np.mean(m[sel])) if sel.any() else None
+    bands = []
+    for d0, d1 in DEPTH_BANDS:
+        sel = (depth >= d0) & (depth < d1)
+        bands.append({"depth": [round(d0, 4), round(min(d1, 1.0), 4)], "share_of_samples": float(np.mean(sel)),
+                      "disagree": share(pa != pb, sel), "only_first": share(pa & ~pb, sel),
+                      "only_second": share(pb & ~pa, sel)})
+    return bands
+
+
 def compare_grids(system, grid, ref, samples: int) -> dict:
     """``grid`` against ``ref`` (two grids of the system's game, same objective and stored times) on ``samples``
     uniform box states (seed 0): IOU of the sets ``V > 0`` at tau = T and at every stored time, the share only
@@ -444,18 +494,8 @@ def compare_grids(system, grid, ref, samples: int) -> dict:
         a, b = (np.asarray(lifted_value(g, xs, i, system)) for g in (grid, ref))
         m = set_metrics(a, b)
         by_tau[f"{tau:.2f}"] = round(m["iou"], 5)
-    box, lo, hi = system.sampling_box, ref.settings["domain_lo"], ref.settings["domain_hi"]
-    wide = [i for i in range(system.state_dim) if i not in system.angle_dims
-            and (lo[i] < box.lo[i] - 1e-6 or hi[i] > box.hi[i] + 1e-6)]
-    x = np.asarray(xs)
-    depth = (np.min([1 - np.abs(x[:, i] - box.center[i]) / box.half_width[i] for i in wide], axis=0) if wide
-             else np.ones(len(x)))
-    differ = (a > 0) != (b > 0)
-    bands = []
-    for d0, d1 in ((0.0, 1 / 3), (1 / 3, 2 / 3), (2 / 3, 1.0 + 1e-9)):
-        sel = (depth >= d0) & (depth < d1)
-        bands.append({"depth": [round(d0, 4), round(min(d1, 1.0), 4)], "share_of_samples": float(np.mean(sel)),
-                      "disagree": float(np.mean(differ[sel])) if sel.any() else None})
+    wide = widened_dims(system, ref)
+    bands = disagreement_by_depth(system, np.asarray(xs), wide, a, b)
     return {"widened": [system.state_names[i] for i in wide], "samples": samples, "iou": m["iou"],
             "grid_only": m["false_safe"], "reference_only": m["false_unsafe"],
             "grid_set_share": 1.0 - m["learned_unsafe_volume"], "reference_set_share": 1.0 - m["grid_unsafe_volume"],
@@ -512,7 +552,9 @@ def _grid_loop_arguments(p) -> None:
 
 def _errors_arguments(p) -> None:
     p.add_argument("run", help="a trained run directory")
-    p.add_argument("--grid-points", type=int, required=True, help="the grid runs/reach_avoid/<system>_grid<N>.npz")
+    p.add_argument("--grid-points", type=int, help="the grid runs/reach_avoid/<system>_grid<N>.npz")
+    p.add_argument("--grid", help="or a grid file of the same game (on a wider domain: adds the errors by depth "
+                   "in the box along the widened dimensions)")
     p.add_argument("--samples", type=int, default=100_000, help="uniform box samples")
 
 

@@ -112,3 +112,26 @@ def test_grid_compare_of_a_wider_domain_agrees_on_the_box_up_to_a_cell(grid):
     other = solve_grid(SYS, 101, np.linspace(0.0, 1.0, 3), objective="reach_avoid", progress=False)
     with pytest.raises(ValueError, match="not comparable"):
         compare_grids(SYS, grid, other, 100)
+
+
+def test_disagreement_by_depth_places_errors_at_the_box_face_or_centre():
+    """The 1D box [-2, 2], depth 1 - |x| / 2: a value positive only for |x| < 1 (depth > 1/2) against one positive
+    everywhere disagrees on every state of the face band (depth < 1/3), on half of the middle band, on none of
+    the centre band, always as "only the second"; with no widened dimension all states are in the last band."""
+    from benchmarks.reach_avoid_oracle import disagreement_by_depth, widened_dims
+    from madr.sets import Box
+
+    x = np.linspace(-2.0, 2.0, 120_001)[:, None]
+    a, b = 1.0 - np.abs(x[:, 0]), np.ones(len(x))
+    face, middle, centre = disagreement_by_depth(SYS, x, [0], a, b)
+    assert [round(band["share_of_samples"], 3) for band in (face, middle, centre)] == [0.333, 0.333, 0.333]
+    assert face["disagree"] == 1.0 and face["only_second"] == 1.0 and face["only_first"] == 0.0
+    assert abs(middle["disagree"] - 0.5) < 1e-3 and middle["only_first"] == 0.0
+    assert centre["disagree"] == 0.0
+    flat = disagreement_by_depth(SYS, x, [], a, b)
+    assert flat[0]["disagree"] is None and flat[2]["share_of_samples"] == 1.0
+    assert abs(flat[2]["disagree"] - 0.5) < 1e-3
+    wide = solve_grid(SYS, 31, np.linspace(0.0, 1.0, 2), objective="reach_avoid", progress=False,
+                      domain=Box([-3.0], [3.0]))
+    box = solve_grid(SYS, 21, np.linspace(0.0, 1.0, 2), objective="reach_avoid", progress=False)
+    assert widened_dims(SYS, wide) == [0] and widened_dims(SYS, box) == []
