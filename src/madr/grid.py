@@ -181,14 +181,21 @@ class GridSolution:
 
 
 SECONDS_PER_CELL_STEP = 2e-7  # hj_reachability, very_high accuracy, this project's 2-core CPU (Dubins 101^3: 264 s)
+# Peak memory of a solve: the process before it (JAX and XLA) plus, per cell, the stored values and about 70
+# float32 working arrays of the grid's shape (hj_reachability's upwind gradients, Hamiltonian, RK stages). Fitted
+# to peak resident memory at very_high accuracy: dubins6d's 3D reduction at 101^3 956 MB, 4D 41^4 1,314 MB,
+# 4D 41 x 41 x 81 x 81 3,487 MB (MiB; this formula: 0.96x, 1.12x, 1.15x; the 16 arrays used before: 0.1-0.3x).
+RUNTIME_BYTES = 600 * 2**20
+WORKING_ARRAYS = 70
 
 
 def grid_cost(system: System, shape: Sequence[int], n_times: int, horizon: float,
               domain: Box | None = None) -> dict:
-    """Rough cost of ``solve_grid`` before it runs: ``bytes`` (stored values plus ~16 working copies of the
-    value array, float32) and ``seconds`` (cells x time steps x a measured cost per cell and step; time
-    steps from the CFL condition, 0.75 x min_i dx_i / |dx_i/dt|, with |dx/dt| the largest over 4,096
-    sampled states and the input sets' corners). An estimate, good to a factor of a few."""
+    """Rough cost of ``solve_grid`` before it runs: ``bytes``, the process's peak memory (``RUNTIME_BYTES`` plus
+    the stored values and ``WORKING_ARRAYS`` float32 arrays of the grid's shape; within about 20% where
+    measured) and ``seconds`` (cells x time steps x a measured cost per cell and step; time steps from the CFL
+    condition, 0.75 x min_i dx_i / |dx_i/dt|, with |dx/dt| the largest over 4,096 sampled states and the input
+    sets' corners; good to a factor of a few)."""
     domain = domain or system.sampling_box
     shape = np.asarray(shape)
     cells = float(np.prod(shape.astype(np.float64)))
@@ -205,7 +212,7 @@ def grid_cost(system: System, shape: Sequence[int], n_times: int, horizon: float
     speed = np.max(np.abs(np.asarray(system.batch_dynamics(xs, us, ds))), axis=0) * 1.5  # margin for extremes
     rate = float(np.sum(speed / dx))
     steps = max(1.0, horizon * rate / 0.75)
-    return {"cells": cells, "bytes": cells * 4 * (n_times + 16), "steps": steps,
+    return {"cells": cells, "bytes": RUNTIME_BYTES + cells * 4 * (n_times + WORKING_ARRAYS), "steps": steps,
             "seconds": cells * steps * SECONDS_PER_CELL_STEP}
 
 
@@ -437,8 +444,8 @@ def solve_to_file(spec: str, out: str | Path, *, points: int | Sequence[int] = 1
     log = log or (lambda m: None)
     if red is not None:
         log(f"{spec}: solving the exact reduction {red.system.name} ({red.note})")
-    log(f"estimated: about {cost['bytes'] / 2**20:,.3g} MB and {cost['seconds']:,.3g} s (a factor of a few either "
-        f"way)")
+    log(f"estimated: about {cost['bytes'] / 2**20:,.4g} MB peak memory (within about 20% where measured) and "
+        f"{cost['seconds']:,.3g} s (a factor of a few either way)")
     try:
         sol = solve_game(system, shape, np.linspace(0.0, horizon, times), objective=objective, accuracy=accuracy,
                          reduction_options=options, spec=spec, system_params=system_params, progress=progress,
