@@ -91,18 +91,20 @@ def test_warm_search_is_the_screened_variant_of_warm_refresh(system):
     assert cfg("warm_search", {})["train"]["curriculum_steps"] == curriculum  # the curriculum still ends there
 
 
-def test_warm_long_is_warm_search_trained_as_its_stored_runs_were():
-    """dubins_goal3d/warm_long is warm_refresh with the overrides of its stored runs (reach_avoid.json budget
+@pytest.mark.parametrize("system", ["dubins_goal3d", "double_integrator_goal4d"])
+def test_warm_long_is_warm_search_trained_as_its_stored_runs_were(system):
+    """SYSTEM/warm_long is warm_refresh with the overrides of its stored runs (reach_avoid.json budget
     warm_refresh+search100x10_steps24k) and the value read projected: warm_search with 24,000 steps."""
     from madr.training.config import run_config
 
     def cfg(preset, overrides):
-        return run_config("dubins_goal3d", "madr", preset=preset, overrides=overrides).to_dict()
+        return run_config(system, "madr", preset=preset, overrides=overrides).to_dict()
 
     screened = {"mpc.samples": 100, "mpc.iterations": 10, "train.steps": 24000}
     assert cfg("warm_long", {}) == cfg("warm_refresh", screened | {"model.project": "read"})
     assert cfg("warm_long", {}) == cfg("warm_search", {"train.steps": 24000})
-    assert cfg("warm_long", {})["train"]["curriculum_steps"] == 6000
+    curriculum = {"dubins_goal3d": 6000, "double_integrator_goal4d": 5000}[system]
+    assert cfg("warm_long", {})["train"]["curriculum_steps"] == curriculum
 
 
 def test_parse_overrides_reads_values_as_a_user_writes_them():
