@@ -28,8 +28,8 @@ def common_safe_states(runs: dict, n: int, seed: int):
     from madr.evaluate.safety import positive_states
 
     system = next(iter(runs.values())).system
-    T = jnp.full(50_000, system.horizon)
-    lowest = lambda xs: np.min(np.stack([np.asarray(tv.value(xs, T)) for tv in runs.values()]), axis=0)
+    T = lambda xs: jnp.full(len(xs), system.horizon)
+    lowest = lambda xs: np.min(np.stack([np.asarray(tv.value(xs, T(xs))) for tv in runs.values()]), axis=0)
     x0, _, share = positive_states(system, lowest, n, seed, what="states every run calls safe")
     return x0, share
 
