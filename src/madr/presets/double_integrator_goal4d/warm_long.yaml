@@ -3,10 +3,10 @@
 # after it; the learning rate's decay stretched over the longer run). Its
 # stored runs are `reach_avoid.json`'s budget
 # `warm_refresh+search100x10_steps24k` (the same training). At this budget,
-# seeds 0 and 1: MADR IOU with the 41-point grid 0.943 read (0.940 raw, no
-# gain over `warm_search`), closed loop 99.2% (99.32 and 99.04%; +0.45 over
-# `warm_search` on each seed); 1.8x the wall time of `warm_search` (seed 1,
-# alone on a 2-core CPU: 3,784 s against 2,154 s)
+# 3 seeds: closed loop 99.18% +- 0.14 (every seed over 99%; +0.71 over
+# `warm_search` paired, SE 0.26); MADR IOU with the 41-point grid
+# 0.939 +- 0.007 read (0.936 raw, no gain over `warm_search`). 1.8x the wall
+# time of `warm_search` (3,784-3,818 s alone on a 2-core CPU)
 # (docs/experiments/2026-12-23-reach-avoid-4d-domain.md).
 inherit: double_integrator_goal4d/warm_search
 train: {steps: 24000}
