@@ -217,15 +217,9 @@ def run_and_grid(args):
     """The trained run ``args.run`` and its game's grid: ``args.grid`` (a file) or the harness's grid of
     ``args.grid_points`` points (refused in one line if they describe different games)."""
     from madr import load_value
-    from madr.evaluate.brt import check_grid_matches
 
     tv = load_value(args.run)
-    grid = grid_of(tv.system, getattr(args, "grid", None), args.grid_points)[0]
-    try:
-        check_grid_matches(tv.system, grid, tv.config.objective)
-    except ValueError as e:
-        sys.exit(f"{args.run}: {e}")
-    return tv, grid
+    return tv, grid_of(tv.system, getattr(args, "grid", None), args.grid_points, tv.config.objective)[0]
 
 
 def labels(args) -> None:
@@ -419,10 +413,11 @@ def grid_loop(args) -> None:
                   f"{rec['wall_s']:.0f} s", flush=True)
 
 
-def grid_of(system, path, points):
+def grid_of(system, path, points, objective=None):
     """The grid at ``path`` (``--grid``) or the harness's box grid of ``points`` (``--grid-points``), with its
     record fields: ``grid_points`` (one count, or one per dimension) and ``grid_domain`` (None where the grid
-    covers the sampling box, else its ``lo`` / ``hi``). A grid of another game is refused in one line."""
+    covers the sampling box, else its ``lo`` / ``hi``). A grid of another game (or, where ``objective`` is
+    given, of another objective) is refused in one line."""
     from madr.evaluate.brt import check_grid_matches
     from madr.grid import GridSolution
 
@@ -430,7 +425,7 @@ def grid_of(system, path, points):
         sys.exit("give --grid FILE or --grid-points N (the harness's grid runs/reach_avoid/<system>_grid<N>.npz)")
     grid = GridSolution.load(path or grid_path(system.name, points))
     try:
-        check_grid_matches(system, grid)
+        check_grid_matches(system, grid, objective)
     except ValueError as e:
         sys.exit(f"{path or points}: {e}")
     shape = [len(a) for a in grid.axes]
