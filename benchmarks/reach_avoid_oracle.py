@@ -5,6 +5,8 @@
     .venv/bin/python benchmarks/reach_avoid_oracle.py table
     .venv/bin/python benchmarks/reach_avoid_oracle.py labels runs/reach_avoid/double_integrator_goal4d-madr-hold-s0 \\
         --grid-points 41 --mpc 10x0.05:50:5 10x0.05:100:10 30x0.1:50:5 30x0.1:100:10
+    .venv/bin/python benchmarks/reach_avoid_oracle.py label-pairs \\
+        runs/reach_avoid/double_integrator_goal4d-madr-warm_refresh+search100x10_steps24k-s0 --grid-points 41
     .venv/bin/python benchmarks/reach_avoid_oracle.py errors runs/reach_avoid/double_integrator_goal4d-madr-hold-s0 \\
         --grid-points 41
     .venv/bin/python benchmarks/reach_avoid_oracle.py errors runs/reach_avoid/double_integrator_goal4d-madr-hold-s0 \\
@@ -43,6 +45,16 @@ fields), trajectory labels included, each compared with the grid value linearly 
 grid's stored times. Printed and stored (``benchmarks/results/reach_avoid_labels.json``): mean label - V_grid
 (negative: pessimistic for player I) and mean |label - V_grid| near the set's edge (|V_grid| < 0.2), and the
 network's own V - V_grid at the same label states.
+
+``label-pairs`` asks whether the two perspectives' labels bracket the game's value: both perspectives label the
+same ``--starts`` uniform states at tau = T (one start label each, no trajectory labels; the search ``--mpc``,
+warm-started from the network's closed loop by default). Against a perfect search, the control label (player I's
+best response to the network's ``d*``) is at or above the value and the disturbance label (player II's best
+response to its ``u*``) at or below it. Printed and stored (``benchmarks/results/reach_avoid_label_pairs.json``),
+for all states and bands near the set's edge (``--near``): each of the network, the control label, the
+disturbance label, their midpoint and the network clipped into their bracket against the grid (mean error, mean
+|error|, the share whose sign agrees, i.e. set membership), and the share of states whose grid value lies inside
+the bracket, above it and below it.
 
 ``grid-loop`` asks whether the closed-loop mark (99% of the starts reach the target safely) is within reach of
 the truth itself: the grid value's own ``u*`` against its own ``d*`` (``grid_players``: the gradient of ``V_grid``
@@ -89,6 +101,7 @@ from benchmarks.reach_avoid import closed_loop_fields, grid_path  # noqa: E402
 
 RESULTS = REPO / "benchmarks" / "results" / "reach_avoid_oracle.json"
 LABELS = REPO / "benchmarks" / "results" / "reach_avoid_labels.json"
+LABEL_PAIRS = REPO / "benchmarks" / "results" / "reach_avoid_label_pairs.json"
 GRID_LOOP = REPO / "benchmarks" / "results" / "reach_avoid_grid_loop.json"
 GRID_DOMAIN = REPO / "benchmarks" / "results" / "reach_avoid_grid_domain.json"
 STORED = REPO / "benchmarks" / "results" / "reach_avoid.json"
@@ -222,10 +235,35 @@ def run_and_grid(args):
     return tv, grid_of(tv.system, getattr(args, "grid", None), args.grid_points, tv.config.objective)[0]
 
 
+def mpc_setting(setting: str) -> tuple[int, float, int, int]:
+    """``HxDT:N:K`` (horizon steps x step seconds, samples, iterations) -> ``(H, DT, N, K)``."""
+    try:
+        hd, n_s, n_k = setting.split(":")
+        h, dt = hd.split("x")
+        return int(h), float(dt), int(n_s), int(n_k)
+    except ValueError:
+        sys.exit(f"--mpc: each must be HxDT:N:K, e.g. 10x0.05:50:5; got {setting!r}")
+
+
+def label_mpc(tv, perspective: str, setting: tuple[int, float, int, int], warm_start: str, opponent_time,
+              trajectory_labels: bool | None = None):
+    """The run's MPC (its config's fields) from ``perspective`` with the searched ``setting`` ``(H, DT, N, K)``,
+    ``warm_start``, ``opponent_time`` (None: the run's) and ``trajectory_labels`` (None: the run's)."""
+    from madr.mpc import MPC
+
+    H, DT, N, K = setting
+    m = tv.config.mpc
+    return MPC(tv.system, tv.model.value, perspective=perspective, objective=tv.config.objective, samples=N,
+               iterations=K, horizon_steps=H, dt=DT, integrator=m.integrator, mode=m.mode,
+               temperature=m.temperature, std_decay=m.std_decay, opponent_time=opponent_time or m.opponent_time,
+               trajectory_labels=m.trajectory_labels if trajectory_labels is None else trajectory_labels,
+               warm_start=warm_start)
+
+
 def labels(args) -> None:
     import jax
 
-    from madr.mpc import MPC, generate_dataset
+    from madr.mpc import generate_dataset
 
     tv, grid = run_and_grid(args)
     system, m = tv.system, tv.config.mpc
@@ -236,18 +274,9 @@ def labels(args) -> None:
     print("| MPC (H x dt, N, K) | perspective | near labels | label - V_grid | abs | network - V_grid | abs | s |")
     print("|---|---|---:|---:|---:|---:|---:|---:|")
     for setting in args.mpc:
-        try:
-            hd, n_s, n_k = setting.split(":")
-            h, dt = hd.split("x")
-            H, DT, N, K = int(h), float(dt), int(n_s), int(n_k)
-        except ValueError:
-            sys.exit(f"--mpc: each must be HxDT:N:K, e.g. 10x0.05:50:5; got {setting!r}")
+        H, DT, N, K = mpc_setting(setting)
         for perspective in ("control", "disturbance"):
-            mpc = MPC(system, tv.model.value, perspective=perspective, objective=tv.config.objective, samples=N,
-                      iterations=K, horizon_steps=H, dt=DT, integrator=m.integrator, mode=m.mode,
-                      temperature=m.temperature, std_decay=m.std_decay,
-                      opponent_time=args.opponent_time or m.opponent_time, trajectory_labels=m.trajectory_labels,
-                      warm_start=args.warm_start)
+            mpc = label_mpc(tv, perspective, (H, DT, N, K), args.warm_start, args.opponent_time)
             t0 = time.perf_counter()
             d = generate_dataset(mpc, tv.params, jax.random.PRNGKey(args.seed), args.starts, T, T, m.chunk)
             wall = time.perf_counter() - t0
@@ -267,6 +296,81 @@ def labels(args) -> None:
             print(f"| {H} x {DT:g} s, {N}, {K} | {perspective} | {rec['near_labels']} | {rec['label_bias']:+.4f} | "
                   f"{rec['label_abs']:.4f} | {rec['network_bias']:+.4f} | {rec['network_abs']:.4f} | {wall:.0f} |",
                   flush=True)
+
+
+def bracket_statistics(v_true, estimates: dict, lower, upper, bands) -> list[dict]:
+    """How far each estimate of a value is from ``v_true`` (all arrays (B,)), in each band ``(name, max |v_true|)``
+    (None: every state): per estimate ``bias`` (mean estimate - truth), ``abs`` (mean |estimate - truth|) and
+    ``sign_agree`` (the share where ``estimate > 0`` iff ``v_true > 0``: the set's membership); and the shares
+    where the truth is inside ``[lower, upper]``, above ``upper``, below ``lower``, and where ``lower <= upper``."""
+    v_true, lower, upper = (np.asarray(a, float) for a in (v_true, lower, upper))
+    out = []
+    for name, width in bands:
+        sel = np.ones(v_true.shape, bool) if width is None else np.abs(v_true) < width
+        t = v_true[sel]
+        row = {"band": name, "max_abs_v_true": width, "n": int(sel.sum()), "estimates": {},
+               "inside": float(np.mean((lower[sel] <= t) & (t <= upper[sel]))),
+               "above_upper": float(np.mean(t > upper[sel])), "below_lower": float(np.mean(t < lower[sel])),
+               "ordered": float(np.mean(lower[sel] <= upper[sel]))}
+        for key, v in estimates.items():
+            e = np.asarray(v, float)[sel] - t
+            row["estimates"][key] = {"bias": float(e.mean()), "abs": float(np.abs(e).mean()),
+                                     "sign_agree": float(np.mean((np.asarray(v)[sel] > 0) == (t > 0)))}
+        out.append(row)
+    return out
+
+
+def label_pairs(args) -> None:
+    import jax
+    import jax.numpy as jnp
+
+    from madr.mpc import generate_dataset
+
+    tv, grid = run_and_grid(args)
+    system, m = tv.system, tv.config.mpc
+    T = float(system.horizon)
+    setting = mpc_setting(args.mpc)
+    x0 = system.sample_states(jax.random.PRNGKey(args.seed), args.starts)
+    tau0 = jnp.full((args.starts,), T, x0.dtype)
+    vg = grid_in_time(grid, system, np.asarray(x0), np.full(args.starts, T))
+    vn = np.asarray(tv.value(x0, tau0))
+    start_labels, walls = {}, {}
+    for perspective in ("control", "disturbance"):
+        mpc = label_mpc(tv, perspective, setting, args.warm_start, args.opponent_time, trajectory_labels=False)
+        t0 = time.perf_counter()
+        d = generate_dataset(mpc, tv.params, jax.random.PRNGKey(args.seed + 1), args.starts, T, T, m.chunk,
+                             starts=(x0, tau0))
+        walls[perspective] = round(time.perf_counter() - t0, 1)
+        if not np.array_equal(d["xs"], np.asarray(x0)):  # a start label each, in order
+            sys.exit(f"{perspective}: the MPC did not label every start once ({d['xs'].shape[0]} of {args.starts})")
+        start_labels[perspective] = d["values"]
+    vc, vd = start_labels["control"], start_labels["disturbance"]
+    estimates = {"network": vn, "control": vc, "disturbance": vd, "midpoint": (vc + vd) / 2,
+                 "network_in_bracket": np.clip(vn, np.minimum(vc, vd), np.maximum(vc, vd))}
+    bands = [("all", None)] + [(f"|V_grid| < {w:g}", w) for w in args.near]
+    rows = bracket_statistics(vg, estimates, vd, vc, bands)
+    H, DT, N, K = setting
+    rec = {"system": system.name, "run": str(args.run), "grid_points": args.grid_points, "horizon_steps": H, "dt": DT,
+           "samples": N, "iterations": K, "starts": args.starts, "seed": args.seed, "tau": T,
+           "warm_start": args.warm_start, "opponent_time": args.opponent_time or m.opponent_time, "bands": rows,
+           "wall_s": walls, **provenance()}
+    store(LABEL_PAIRS, rec, ("system", "run", "grid_points", "horizon_steps", "dt", "samples", "iterations",
+                             "starts", "seed", "warm_start", "opponent_time"))
+    print(f"# {args.run}: start labels of both perspectives from the same {args.starts} uniform states at tau = T = "
+          f"{T:g} s ({H} x {DT:g} s, N {N}, K {K}; search start {args.warm_start}; opponent at "
+          f"{rec['opponent_time']}), against the {args.grid_points}-point grid; control {walls['control']:.0f} s, "
+          f"disturbance {walls['disturbance']:.0f} s")
+    print("| band | states | estimate | - V_grid | abs | sign agrees |")
+    print("|---|---:|---|---:|---:|---:|")
+    for r in rows:
+        for key, e in r["estimates"].items():
+            print(f"| {r['band']} | {r['n']} | {key} | {e['bias']:+.4f} | {e['abs']:.4f} | {e['sign_agree']:.4f} |")
+    print("\n| band | states | disturbance <= V_grid <= control | V_grid > control | V_grid < disturbance | "
+          "disturbance <= control |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for r in rows:
+        print(f"| {r['band']} | {r['n']} | {fmt_share(r['inside'])} | {fmt_share(r['above_upper'])} | "
+              f"{fmt_share(r['below_lower'])} | {fmt_share(r['ordered'])} |")
 
 
 def errors(args) -> None:
@@ -567,6 +671,20 @@ def _labels_arguments(p) -> None:
                    help="the opponent's gradient at tau_c (= T) or at the remaining time (default: the run's)")
 
 
+def _label_pairs_arguments(p) -> None:
+    p.add_argument("run", help="a trained run directory")
+    p.add_argument("--grid-points", type=int, required=True, help="the grid runs/reach_avoid/<system>_grid<N>.npz")
+    p.add_argument("--mpc", default="30x0.1:100:10", help="the search, HxDT:N:K")
+    p.add_argument("--starts", type=int, default=3000, help="uniform start states (both perspectives label each)")
+    p.add_argument("--seed", type=int, default=7, help="seed of the starts (the searches: seed + 1)")
+    p.add_argument("--near", type=float, nargs="+", default=[0.2, 0.05],
+                   help="bands |V_grid| < each (near the set's edge), beside all states")
+    p.add_argument("--warm-start", choices=("centre", "policy"), default="policy",
+                   help="the search's first nominal (madr.mpc's warm_start)")
+    p.add_argument("--opponent-time", choices=("curriculum", "remaining"),
+                   help="the opponent's gradient at tau_c (= T) or at the remaining time (default: the run's)")
+
+
 def _run_arguments(p) -> None:
     p.add_argument("--system", required=True, help="dubins_goal3d or double_integrator_goal4d")
     p.add_argument("--grid-points", type=int, required=True, help="the grid runs/reach_avoid/<system>_grid<N>.npz")
@@ -591,6 +709,7 @@ def _run_arguments(p) -> None:
 
 def main() -> None:
     subcommands(__doc__, {"run": (run, _run_arguments), "table": (table, None), "labels": (labels, _labels_arguments),
+                           "label-pairs": (label_pairs, _label_pairs_arguments),
                            "errors": (errors, _errors_arguments), "grid-loop": (grid_loop, _grid_loop_arguments),
                            "grid-compare": (grid_compare, _grid_compare_arguments)})
 

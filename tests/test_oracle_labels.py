@@ -135,3 +135,23 @@ def test_disagreement_by_depth_places_errors_at_the_box_face_or_centre():
                       domain=Box([-3.0], [3.0]))
     box = solve_grid(SYS, 21, np.linspace(0.0, 1.0, 2), objective="reach_avoid", progress=False)
     assert widened_dims(SYS, wide) == [0] and widened_dims(SYS, box) == []
+
+
+def test_bracket_statistics_scores_each_estimate_and_where_the_truth_lies_against_the_bracket():
+    """Hand-counted on 8 states: the truth inside, above and below a bracket, the bands by |truth|, each estimate's
+    mean error, mean |error| and sign agreement (set membership) against a brute-force count."""
+    from benchmarks.reach_avoid_oracle import bracket_statistics
+
+    truth = np.array([-0.3, -0.1, -0.04, -0.01, 0.01, 0.03, 0.1, 0.5])
+    lower = truth - np.array([0.1, 0.1, 0.1, -0.05, 0.1, -0.02, 0.1, 0.1])  # truth below lower at 3 and 5
+    upper = truth + np.array([0.1, -0.2, 0.1, 0.1, -0.03, 0.1, 0.1, 0.1])  # truth above upper at 1 and 4
+    est = truth + np.array([0.02, 0.2, 0.05, -0.02, -0.02, 0.0, -0.2, 0.1])
+    every, near = bracket_statistics(truth, {"e": est}, lower, upper, [("all", None), ("near", 0.05)])
+    assert every["n"] == 8 and near["n"] == 4  # |truth| < 0.05: states 2, 3, 4, 5
+    assert every["inside"] == 4 / 8 and every["above_upper"] == 2 / 8 and every["below_lower"] == 2 / 8
+    assert near["inside"] == 1 / 4 and near["above_upper"] == 1 / 4 and near["below_lower"] == 2 / 4
+    assert every["ordered"] == 7 / 8  # state 1's bracket is upside down (upper = truth - 0.2 < lower)
+    e = every["estimates"]["e"]
+    assert np.isclose(e["bias"], np.mean(est - truth)) and np.isclose(e["abs"], np.mean(np.abs(est - truth)))
+    # sign flips: state 1 (-0.1 -> +0.1), state 2 (-0.04 -> +0.01), state 4 (+0.01 -> -0.01), state 6 (+0.1 -> -0.1)
+    assert e["sign_agree"] == 4 / 8 and near["estimates"]["e"]["sign_agree"] == 2 / 4
