@@ -7,6 +7,8 @@
 # `warm_search` paired, SE 0.26); MADR IOU with the 41-point grid
 # 0.939 +- 0.007 read (0.936 raw, no gain over `warm_search`). 1.8x the wall
 # time of `warm_search` (3,784-3,818 s alone on a 2-core CPU)
-# (docs/experiments/2026-12-23-reach-avoid-4d-domain.md).
+# (docs/experiments/2026-12-23-reach-avoid-4d-domain.md). Vanilla trained the
+# same way: IOU 0.884, closed loop 95.97%, 3 seeds
+# (docs/experiments/2026-12-24-reach-avoid-labels-at-the-edge.md).
 inherit: double_integrator_goal4d/warm_search
 train: {steps: 24000}
