@@ -313,9 +313,10 @@ def bracket_statistics(v_true, estimates: dict, lower, upper, bands) -> list[dic
                "above_upper": float(np.mean(t > upper[sel])), "below_lower": float(np.mean(t < lower[sel])),
                "ordered": float(np.mean(lower[sel] <= upper[sel]))}
         for key, v in estimates.items():
-            e = np.asarray(v, float)[sel] - t
+            est = np.asarray(v, float)[sel]
+            e = est - t
             row["estimates"][key] = {"bias": float(e.mean()), "abs": float(np.abs(e).mean()),
-                                     "sign_agree": float(np.mean((np.asarray(v)[sel] > 0) == (t > 0)))}
+                                     "sign_agree": float(np.mean((est > 0) == (t > 0)))}
         out.append(row)
     return out
 
