@@ -8,5 +8,8 @@
 # alone on a 2-core CPU). Its stored runs are `reach_avoid.json`'s budget
 # `warm_refresh+search100x10_steps24k` (the same training)
 # (docs/experiments/2026-12-22-reach-avoid-read.md, "Half as many steps again").
+# Vanilla trained the same way: IOU 0.935, closed loop 99.47%, 3 seeds (the
+# closed-loop mark met without labels, the IOU mark not)
+# (docs/experiments/2026-12-24-reach-avoid-labels-at-the-edge.md).
 inherit: dubins_goal3d/warm_search
 train: {steps: 24000}
