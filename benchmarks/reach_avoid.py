@@ -22,6 +22,7 @@ deviation over seeds, MADR minus vanilla with its standard error, and the certif
         --set model.project=true --variant project
     .venv/bin/python benchmarks/reach_avoid.py projection --system double_integrator_goal4d --grid-points 41
     .venv/bin/python benchmarks/reach_avoid.py converge --system dubins_goal3d --points 101 151
+    .venv/bin/python benchmarks/reach_avoid.py converge-plot --system double_integrator_goal4d
     .venv/bin/python benchmarks/reach_avoid.py table
     .venv/bin/python benchmarks/reach_avoid.py plot
 
@@ -34,7 +35,9 @@ closed loop of each reading).
 finest grid's on the same uniform samples, and every stored run of the system against the coarsest and the
 finest (``benchmarks/results/reach_avoid_grid_convergence.json``). ``plot`` draws the grid games' records
 (``benchmarks/results/reach_avoid.png``): IOU and closed-loop success by budget, each seed a dot, the mean a dash,
-the issue's marks (IOU 0.98, 99%) dashed.
+the issue's marks (IOU 0.98, 99%) dashed. ``converge-plot`` draws a system's convergence records
+(``benchmarks/results/reach_avoid_grid_convergence_<system>.png``): the grid's set against its points per
+dimension, and each stored run's IOU against each grid it was scored with.
 """
 from __future__ import annotations
 
@@ -423,7 +426,7 @@ def plot(args=None) -> Path:
     if not games:
         sys.exit(f"{RESULTS} holds no grid-game records of the budgets {', '.join(BUDGET_ORDER)}")
     fig, axes = plt.subplots(len(games), 2, figsize=(14, 3.6 * len(games)), squeeze=False)
-    colours = {"madr": "tab:blue", "vanilla": "tab:orange"}
+    colours = {"vanilla": "tab:orange", "mpc": "tab:green", "madr": "tab:blue"}
     for row, (system, points) in zip(axes, games):
         mine = [r for r in records if (r["system"], r["grid_points"]) == (system, points)]
         budgets = [b for b in BUDGET_ORDER if any(r["budget"] == b for r in mine)]
@@ -433,14 +436,15 @@ def plot(args=None) -> Path:
                  else f"{PRESET_OF.get(b, b)}\n(vanilla:\n{vanilla_stand_in(system, b, with_vanilla) or 'none'})"
                  for b in budgets]
         for ax, key, label in zip(row, ("iou", "closed_loop_success"), ("IOU with the grid", "closed-loop success")):
-            for j, method in enumerate(("vanilla", "madr")):
+            methods = [m for m in colours if any(r["method"] == m for r in mine)]
+            for j, method in enumerate(methods):
                 shown = [b for b in budgets if has(b, method)]
                 for i, b in enumerate(budgets):
                     ys = [r[key] for r in mine if r["budget"] == b and r["method"] == method]
                     if not ys:
                         continue
-                    x = i + (j - 0.5) * 0.36
-                    ax.hlines(np.mean(ys), x - 0.15, x + 0.15, color=colours[method], lw=2,
+                    x = i + (j - (len(methods) - 1) / 2) * 0.72 / len(methods)
+                    ax.hlines(np.mean(ys), x - 0.3 / len(methods), x + 0.3 / len(methods), color=colours[method], lw=2,
                               label=method if b == shown[0] else None)
                     ax.plot([x] * len(ys), ys, "o", ms=4, color=colours[method], alpha=0.7)
             ax.axhline(MARKS[key], ls="--", lw=1, color="k")
@@ -460,13 +464,81 @@ def plot(args=None) -> Path:
     return out
 
 
-def _grid_arguments(p) -> None:
+def converge_plot(args) -> Path:
+    """The grid's set share against its points per dimension, and each stored run's IOU against each grid it was
+    scored with (a dot a seed, a line through the means of a method and budget), from ``CONVERGENCE``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [r for r in (json.loads(CONVERGENCE.read_text()) if CONVERGENCE.exists() else [])
+            if r["system"] == args.system]
+    points = lambda name: int(name.removeprefix("grid"))
+    share = {}
+    for r in rows:
+        if r["compared"].startswith("grid"):
+            share[points(r["compared"])] = r["set_share"]
+            share[points(r["reference"])] = r["reference_set_share"]
+    if not share:
+        sys.exit(f"{CONVERGENCE} holds no grid-against-grid rows of {args.system}: run `reach_avoid.py converge "
+                 f"--system {args.system} --points N1 N2 ...` first")
+    fig, (left, right) = plt.subplots(1, 2, figsize=(14, 4.2))
+    ns = sorted(share)
+    left.plot(ns, [100 * share[n] for n in ns], "ko-", label="grid")
+    groups: dict = {}
+    for r in rows:
+        if not r["compared"].startswith("grid"):
+            groups.setdefault((r["method"], r["budget"]), {}).setdefault(points(r["reference"]), []).append(r)
+    colours = {"vanilla": "tab:orange", "mpc": "tab:green", "madr": "tab:blue"}
+    budgets = sorted({b for _, b in groups})
+    styles = {b: ("-", "--", "-.", ":")[i % 4] for i, b in enumerate(budgets)}
+    finest = max(share)
+    for k, ((method, budget), by_grid) in enumerate(sorted(groups.items())):
+        name = f"{method}, {PRESET_OF.get(budget, budget).replace(chr(10), ' ')}"
+        colour, style = colours.get(method, f"C{k}"), styles[budget]
+        xs = sorted(by_grid)
+        for n in xs:
+            right.plot([n] * len(by_grid[n]), [r["iou"] for r in by_grid[n]], "o", ms=3, color=colour, alpha=0.6)
+        right.plot(xs, [np.mean([r["iou"] for r in by_grid[n]]) for n in xs], style, color=colour, marker="_",
+                   ms=12, label=name)
+        if finest in by_grid:  # the runs scored against the finest grid: their sets beside the grid's
+            left.axhline(100 * np.mean([r["set_share"] for r in by_grid[finest]]), ls=style, lw=1, color=colour,
+                         label=f"{name} (mean set)")
+    grid_iou = {points(r["compared"]): r["iou"] for r in rows
+                if r["compared"].startswith("grid") and points(r["reference"]) == finest}
+    if grid_iou:
+        right.plot(sorted(grid_iou), [grid_iou[n] for n in sorted(grid_iou)], "ks:", label=f"grid N vs grid {finest}")
+    right.axhline(MARKS["iou"], ls="--", lw=1, color="k")
+    left.set_xlabel("grid points per dimension")
+    left.set_ylabel("reach-avoid set at tau = T, % of the box")
+    left.set_title(f"{args.system}: the grid's set grows with its resolution", fontsize=10)
+    right.set_xlabel("reference grid, points per dimension")
+    right.set_ylabel("IOU with the reference grid")
+    right.set_title("each run against each grid it was scored with (dashed: issue 29's 0.98)", fontsize=10)
+    for ax in (left, right):
+        ax.set_xticks(ns)
+    left.legend(fontsize=7, loc="best")
+    right.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # outside: the runs fill the axes
+    fig.tight_layout()
+    out = CONVERGENCE.with_name(f"{CONVERGENCE.stem}_{args.system}.png")
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    print(out)
+    return out
+
+
+def _system_argument(p) -> None:
     p.add_argument("--system", required=True, help=GRID_SYSTEMS)
+
+
+def _grid_arguments(p) -> None:
+    _system_argument(p)
     p.add_argument("--points", type=int, default=101, help="grid points per state dimension")
 
 
 def _converge_arguments(p) -> None:
-    p.add_argument("--system", required=True, help=GRID_SYSTEMS)
+    _system_argument(p)
     p.add_argument("--points", type=int, nargs="+", default=[101, 151], help="grid sizes; the largest is the reference")
     p.add_argument("--samples", type=int, default=200_000, help="uniform box samples (those of evaluate brt, seed 0)")
 
@@ -495,6 +567,7 @@ def _run_arguments(p) -> None:
 def main() -> None:
     subcommands(__doc__.splitlines()[0], {"grid": (grid, _grid_arguments), "run": (run, _run_arguments),
                                           "converge": (converge, _converge_arguments),
+                                          "converge-plot": (converge_plot, _system_argument),
                                           "projection": (projection, _projection_arguments), "table": (table, None),
                                           "plot": (plot, None)})
 

@@ -361,6 +361,7 @@ def test_reach_avoid_plot_draws_the_grid_records_and_refuses_none(tmp_path, monk
     records = [rec("g4", m, b, s, 0.9 + s / 100) for m in ("madr", "vanilla") for b in ("quick", "hold")
                for s in range(3)] + [rec("g4", "madr", "warm", 0, 0.93), rec("q13", "madr", "quick", 0, None)]
     records.insert(-1, rec("g4", "madr", "warm_refresh+search100x10_steps16k", 0, 0.94))  # plotted as warm_search
+    records.insert(-1, rec("g4", "mpc", "warm_refresh+search100x10_steps16k", 0, 0.95))  # a third method
     monkeypatch.setattr(ra, "RESULTS", tmp_path / "reach_avoid.json")
     ra.RESULTS.write_text(json.dumps(records))
     out = ra.plot()
@@ -368,6 +369,29 @@ def test_reach_avoid_plot_draws_the_grid_records_and_refuses_none(tmp_path, monk
     ra.RESULTS.write_text(json.dumps(records[-1:]))  # no grid: nothing to draw
     with pytest.raises(SystemExit, match="holds no grid-game records"):
         ra.plot()
+
+
+def test_reach_avoid_converge_plot_draws_grids_and_runs_and_refuses_a_system_without_grid_rows(tmp_path, monkeypatch):
+    from argparse import Namespace
+
+    import benchmarks.reach_avoid as ra
+
+    grid = lambda n, ref, iou: {"system": "g4", "objective": "reach_avoid", "compared": f"grid{n}",
+                                "reference": f"grid{ref}", "iou": iou, "set_share": 0.40 + n / 1000,
+                                "reference_set_share": 0.40 + ref / 1000, "samples": 200_000}
+    run = lambda method, seed, ref, iou: {"system": "g4", "objective": "reach_avoid",
+                                          "compared": f"g4-{method}-warm_long-s{seed}", "reference": f"grid{ref}",
+                                          "iou": iou, "set_share": 0.45, "reference_set_share": 0.40 + ref / 1000,
+                                          "method": method, "budget": "warm_refresh+search100x10_steps24k",
+                                          "run_seed": seed, "samples": 200_000}
+    rows = [grid(41, 61, 0.979), grid(51, 61, 0.991)] + [run(m, s, ref, 0.93 + s / 100) for m in ("madr", "mpc")
+                                                         for s in range(3) for ref in (41, 61)]
+    monkeypatch.setattr(ra, "CONVERGENCE", tmp_path / "reach_avoid_grid_convergence.json")
+    ra.CONVERGENCE.write_text(json.dumps(rows))
+    out = ra.converge_plot(Namespace(system="g4"))
+    assert out == tmp_path / "reach_avoid_grid_convergence_g4.png" and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(SystemExit, match="no grid-against-grid rows of q13"):
+        ra.converge_plot(Namespace(system="q13"))
 
 
 def test_reach_avoid_difference_is_the_mean_gap_with_the_standard_error_of_independent_means():
