@@ -411,6 +411,7 @@ BUDGET_ORDER = ("quick", "medium", "focus", "hold", "warm", "warm_refresh",  # t
 PRESET_OF = {"warm_refresh+search100x10_steps16k": "warm_search\n(raw)",
              "warm_refresh+search100x10_steps24k": "warm_long\n(raw)"}
 MARKS = {"iou": 0.98, "closed_loop_success": 0.99}  # issue 29's marks at medium
+COLOURS = {"vanilla": "tab:orange", "mpc": "tab:green", "madr": "tab:blue"}  # the methods, in plotting order
 
 
 def plot(args=None) -> Path:
@@ -426,7 +427,6 @@ def plot(args=None) -> Path:
     if not games:
         sys.exit(f"{RESULTS} holds no grid-game records of the budgets {', '.join(BUDGET_ORDER)}")
     fig, axes = plt.subplots(len(games), 2, figsize=(14, 3.6 * len(games)), squeeze=False)
-    colours = {"vanilla": "tab:orange", "mpc": "tab:green", "madr": "tab:blue"}
     for row, (system, points) in zip(axes, games):
         mine = [r for r in records if (r["system"], r["grid_points"]) == (system, points)]
         budgets = [b for b in BUDGET_ORDER if any(r["budget"] == b for r in mine)]
@@ -436,7 +436,7 @@ def plot(args=None) -> Path:
                  else f"{PRESET_OF.get(b, b)}\n(vanilla:\n{vanilla_stand_in(system, b, with_vanilla) or 'none'})"
                  for b in budgets]
         for ax, key, label in zip(row, ("iou", "closed_loop_success"), ("IOU with the grid", "closed-loop success")):
-            methods = [m for m in colours if any(r["method"] == m for r in mine)]
+            methods = [m for m in COLOURS if any(r["method"] == m for r in mine)]
             for j, method in enumerate(methods):
                 shown = [b for b in budgets if has(b, method)]
                 for i, b in enumerate(budgets):
@@ -444,9 +444,9 @@ def plot(args=None) -> Path:
                     if not ys:
                         continue
                     x = i + (j - (len(methods) - 1) / 2) * 0.72 / len(methods)
-                    ax.hlines(np.mean(ys), x - 0.3 / len(methods), x + 0.3 / len(methods), color=colours[method], lw=2,
+                    ax.hlines(np.mean(ys), x - 0.3 / len(methods), x + 0.3 / len(methods), color=COLOURS[method], lw=2,
                               label=method if b == shown[0] else None)
-                    ax.plot([x] * len(ys), ys, "o", ms=4, color=colours[method], alpha=0.7)
+                    ax.plot([x] * len(ys), ys, "o", ms=4, color=COLOURS[method], alpha=0.7)
             ax.axhline(MARKS[key], ls="--", lw=1, color="k")
             vals = [r[key] for r in mine]
             ax.set_ylim(min(vals) - 0.02, max(max(vals), MARKS[key]) + 0.01)
@@ -490,13 +490,12 @@ def converge_plot(args) -> Path:
     for r in rows:
         if not r["compared"].startswith("grid"):
             groups.setdefault((r["method"], r["budget"]), {}).setdefault(points(r["reference"]), []).append(r)
-    colours = {"vanilla": "tab:orange", "mpc": "tab:green", "madr": "tab:blue"}
     budgets = sorted({b for _, b in groups})
     styles = {b: ("-", "--", "-.", ":")[i % 4] for i, b in enumerate(budgets)}
     finest = max(share)
     for k, ((method, budget), by_grid) in enumerate(sorted(groups.items())):
         name = f"{method}, {PRESET_OF.get(budget, budget).replace(chr(10), ' ')}"
-        colour, style = colours.get(method, f"C{k}"), styles[budget]
+        colour, style = COLOURS.get(method, f"C{k}"), styles[budget]
         xs = sorted(by_grid)
         for n in xs:
             right.plot([n] * len(by_grid[n]), [r["iou"] for r in by_grid[n]], "o", ms=3, color=colour, alpha=0.6)
