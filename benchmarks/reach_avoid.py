@@ -23,6 +23,7 @@ deviation over seeds, MADR minus vanilla with its standard error, and the certif
     .venv/bin/python benchmarks/reach_avoid.py projection --system double_integrator_goal4d --grid-points 41
     .venv/bin/python benchmarks/reach_avoid.py converge --system dubins_goal3d --points 101 151
     .venv/bin/python benchmarks/reach_avoid.py converge-plot --system double_integrator_goal4d
+    .venv/bin/python benchmarks/reach_avoid.py converge-table --system double_integrator_goal4d
     .venv/bin/python benchmarks/reach_avoid.py table
     .venv/bin/python benchmarks/reach_avoid.py plot
 
@@ -527,6 +528,46 @@ def converge_plot(args) -> Path:
     return out
 
 
+def converge_table(args) -> list[str]:
+    """Each method and budget's IOU against each reference grid (mean +- sd over seeds) and every other method's
+    paired difference from MADR at the same budget and reference (over the seeds both have: the mean of the
+    per-seed differences, SE = their sd / sqrt(n)), from ``CONVERGENCE``; printed and returned as lines."""
+    rows = [r for r in (json.loads(CONVERGENCE.read_text()) if CONVERGENCE.exists() else [])
+            if r["system"] == args.system]
+    if not rows:
+        sys.exit(f"{CONVERGENCE} holds no rows of {args.system}: run `reach_avoid.py converge --system "
+                 f"{args.system} --points N1 N2 ...` first")
+    points = lambda name: int(name.removeprefix("grid"))
+    pct = lambda rs, key: f"{100 * np.mean([r.get(key, np.nan) for r in rs]):.2f}"
+    lines = ["| compared | reference | seeds | IOU | false safe % | false unsafe % | set % | reference set % |",
+             "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for r in sorted((r for r in rows if r["compared"].startswith("grid")),
+                    key=lambda r: (points(r["reference"]), points(r["compared"]))):
+        lines.append(f"| {r['compared']} | {r['reference']} | - | {r['iou']:.4f} | {pct([r], 'false_safe')} | "
+                     f"{pct([r], 'false_unsafe')} | {pct([r], 'set_share')} | {pct([r], 'reference_set_share')} |")
+    groups: dict = {}
+    for r in rows:
+        if not r["compared"].startswith("grid"):
+            groups.setdefault((r["budget"], points(r["reference"]), r["method"]), {})[r["run_seed"]] = r
+    for (budget, ref, method), by_seed in sorted(groups.items()):
+        rs = [by_seed[s] for s in sorted(by_seed)]
+        iou = np.array([r["iou"] for r in rs])
+        spread = f" +- {iou.std(ddof=1):.4f}" if iou.size > 1 else ""
+        lines.append(f"| {method}, {budget} | grid{ref} | {iou.size} | {iou.mean():.4f}{spread} | "
+                     f"{pct(rs, 'false_safe')} | {pct(rs, 'false_unsafe')} | {pct(rs, 'set_share')} | "
+                     f"{pct(rs, 'reference_set_share')} |")
+    for (budget, ref, method), by_seed in sorted(groups.items()):
+        madr = groups.get((budget, ref, "madr"), {})
+        seeds = sorted(set(by_seed) & set(madr))
+        if method == "madr" or len(seeds) < 2:
+            continue
+        d = np.array([by_seed[s]["iou"] - madr[s]["iou"] for s in seeds])
+        lines.append(f"{args.system} {budget} against grid{ref}: {method} - madr IOU = {d.mean():+.4f} "
+                     f"(SE {d.std(ddof=1) / np.sqrt(d.size):.4f}, paired over seeds {', '.join(map(str, seeds))})")
+    print("\n".join(lines))
+    return lines
+
+
 def _system_argument(p) -> None:
     p.add_argument("--system", required=True, help=GRID_SYSTEMS)
 
@@ -567,6 +608,7 @@ def main() -> None:
     subcommands(__doc__.splitlines()[0], {"grid": (grid, _grid_arguments), "run": (run, _run_arguments),
                                           "converge": (converge, _converge_arguments),
                                           "converge-plot": (converge_plot, _system_argument),
+                                          "converge-table": (converge_table, _system_argument),
                                           "projection": (projection, _projection_arguments), "table": (table, None),
                                           "plot": (plot, None)})
 

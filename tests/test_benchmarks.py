@@ -394,6 +394,34 @@ def test_reach_avoid_converge_plot_draws_grids_and_runs_and_refuses_a_system_wit
         ra.converge_plot(Namespace(system="q13"))
 
 
+def test_reach_avoid_converge_table_gives_means_by_reference_and_paired_differences_from_madr(tmp_path, monkeypatch):
+    from argparse import Namespace
+
+    import benchmarks.reach_avoid as ra
+
+    budget = "warm_refresh+search100x10_steps24k"
+    run = lambda method, seed, ref, iou: {"system": "g4", "objective": "reach_avoid", "compared":
+                                          f"g4-{method}-{budget}-s{seed}", "reference": f"grid{ref}", "iou": iou,
+                                          "false_safe": 0.02, "false_unsafe": 0.01, "set_share": 0.45,
+                                          "reference_set_share": 0.44, "method": method, "budget": budget,
+                                          "run_seed": seed, "samples": 200_000}
+    grid = {"system": "g4", "objective": "reach_avoid", "compared": "grid41", "reference": "grid61", "iou": 0.979,
+            "false_safe": 0.0011, "false_unsafe": 0.0085, "set_share": 0.4391, "reference_set_share": 0.4465}
+    madr, mpc = (0.93, 0.94, 0.95), (0.95, 0.96, 0.98)  # differences 0.02, 0.02, 0.03: mean 0.0233, SE 0.0033
+    rows = [grid] + [run("madr", s, 61, madr[s]) for s in range(3)] + [run("mpc", s, 61, mpc[s]) for s in range(3)]
+    rows += [run("vanilla", 0, 61, 0.87)]  # one seed: a row, but no paired difference
+    monkeypatch.setattr(ra, "CONVERGENCE", tmp_path / "reach_avoid_grid_convergence.json")
+    ra.CONVERGENCE.write_text(json.dumps(rows))
+    lines = ra.converge_table(Namespace(system="g4"))
+    assert "| grid41 | grid61 | - | 0.9790 | 0.11 | 0.85 | 43.91 | 44.65 |" in lines
+    assert f"| madr, {budget} | grid61 | 3 | 0.9400 +- 0.0100 | 2.00 | 1.00 | 45.00 | 44.00 |" in lines
+    assert f"| vanilla, {budget} | grid61 | 1 | 0.8700 | 2.00 | 1.00 | 45.00 | 44.00 |" in lines
+    paired = [line for line in lines if " - madr IOU = " in line]
+    assert paired == [f"g4 {budget} against grid61: mpc - madr IOU = +0.0233 (SE 0.0033, paired over seeds 0, 1, 2)"]
+    with pytest.raises(SystemExit, match="holds no rows of q13"):
+        ra.converge_table(Namespace(system="q13"))
+
+
 def test_reach_avoid_difference_is_the_mean_gap_with_the_standard_error_of_independent_means():
     from benchmarks.reach_avoid import _difference
 
