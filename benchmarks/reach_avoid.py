@@ -465,6 +465,15 @@ def plot(args=None) -> Path:
     return out
 
 
+def convergence_rows(system: str) -> list[dict]:
+    """The rows of ``CONVERGENCE`` for ``system`` (none if the file does not exist)."""
+    return [r for r in (json.loads(CONVERGENCE.read_text()) if CONVERGENCE.exists() else []) if r["system"] == system]
+
+
+def grid_points(name: str) -> int:
+    """Points per dimension of a grid named as in ``CONVERGENCE`` (``grid61`` -> 61)."""
+    return int(name.removeprefix("grid"))
+
 def converge_plot(args) -> Path:
     """The grid's set share against its points per dimension, and each stored run's IOU against each grid it was
     scored with (a dot a seed, a line through the means of a method and budget), from ``CONVERGENCE``."""
@@ -473,9 +482,7 @@ def converge_plot(args) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = [r for r in (json.loads(CONVERGENCE.read_text()) if CONVERGENCE.exists() else [])
-            if r["system"] == args.system]
-    points = lambda name: int(name.removeprefix("grid"))
+    rows, points = convergence_rows(args.system), grid_points
     share = {}
     for r in rows:
         if r["compared"].startswith("grid"):
@@ -532,12 +539,10 @@ def converge_table(args) -> list[str]:
     """Each method and budget's IOU against each reference grid (mean +- sd over seeds) and every other method's
     paired difference from MADR at the same budget and reference (over the seeds both have: the mean of the
     per-seed differences, SE = their sd / sqrt(n)), from ``CONVERGENCE``; printed and returned as lines."""
-    rows = [r for r in (json.loads(CONVERGENCE.read_text()) if CONVERGENCE.exists() else [])
-            if r["system"] == args.system]
+    rows, points = convergence_rows(args.system), grid_points
     if not rows:
         sys.exit(f"{CONVERGENCE} holds no rows of {args.system}: run `reach_avoid.py converge --system "
                  f"{args.system} --points N1 N2 ...` first")
-    points = lambda name: int(name.removeprefix("grid"))
     pct = lambda rs, key: f"{100 * np.mean([r.get(key, np.nan) for r in rs]):.2f}"
     lines = ["| compared | reference | seeds | IOU | false safe % | false unsafe % | set % | reference set % |",
              "|---|---|---:|---:|---:|---:|---:|---:|"]
