@@ -906,16 +906,18 @@ def _on_signal(signum, frame):
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    remove_pending_temporaries()
-    what = "terminated" if signum == signal.SIGTERM else "interrupted"
-    train = len(sys.argv) > 1 and sys.argv[1] == "train"
-    tail = "the newest checkpoint is intact; continue with --resume" if train else "nothing was left half-written"
     try:
-        sys.stdout.flush()
-    except (OSError, ValueError):
-        pass
-    os.write(2, f"madr: error: {what}; {tail}\n".encode())
-    os._exit(143 if signum == signal.SIGTERM else 130)
+        remove_pending_temporaries()
+        what = "terminated" if signum == signal.SIGTERM else "interrupted"
+        train = len(sys.argv) > 1 and sys.argv[1] == "train"
+        tail = "the newest checkpoint is intact; continue with --resume" if train else "nothing was left half-written"
+        try:
+            sys.stdout.flush()
+        except (OSError, ValueError):
+            pass
+        os.write(2, f"madr: error: {what}; {tail}\n".encode())
+    finally:  # whatever failed above (a stderr no one reads: EPIPE), leave: the other thread waits on _LEAVING
+        os._exit(143 if signum == signal.SIGTERM else 130)
 
 
 _LEAVING = threading.Lock()  # taken by the first thread to act on a signal
