@@ -398,11 +398,8 @@ def test_a_signal_ends_a_command_with_one_line(world, tmp_path, sig):
         assert not list(tmp_path.rglob(".*.tmp"))
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_a_signal_ends_the_command_inside_a_long_compiled_call(sig):
-    """Python runs a signal handler only between the main thread's bytecodes; waiting on a long XLA computation
-    (``np.asarray`` of a pending result) is one call, so without the watcher thread this process ran on for the
-    whole computation (measured: still running 15 s after SIGTERM). With it, one line and the exit code at once."""
+def _computing_with_signal_handlers() -> subprocess.Popen:
+    """A Python process with madr's signal handlers, inside one long compiled call (minutes) when this returns."""
     code = ("import numpy as np, jax, jax.numpy as jnp\n"
             "from madr.cli import install_signal_handlers\n"
             "install_signal_handlers()\n"
@@ -413,7 +410,16 @@ def test_a_signal_ends_the_command_inside_a_long_compiled_call(sig):
     p = subprocess.Popen([sys.executable, "-c", code], env={**os.environ, "JAX_PLATFORMS": "cpu"},
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert p.stdout.readline().strip() == "computing"
-    time.sleep(2.0)  # compiled and computing (the loop takes minutes)
+    time.sleep(2.0)  # compiled and computing
+    return p
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_ends_the_command_inside_a_long_compiled_call(sig):
+    """Python runs a signal handler only between the main thread's bytecodes; waiting on a long XLA computation
+    (``np.asarray`` of a pending result) is one call, so without the watcher thread this process ran on for the
+    whole computation (measured: still running 15 s after SIGTERM). With it, one line and the exit code at once."""
+    p = _computing_with_signal_handlers()
     t0 = time.perf_counter()
     p.send_signal(sig)
     try:
@@ -429,24 +435,13 @@ def test_a_signal_ends_the_command_inside_a_long_compiled_call(sig):
     assert out == ""
 
 
-
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_a_signal_ends_the_command_when_no_one_reads_its_stderr(sig):
     """A parent killed before its ``madr`` child (a harness, a closed terminal) leaves the child's stderr a pipe
     with no reader: writing the one line fails (EPIPE). The process must leave all the same; before, the thread
     that failed died holding the leaving lock and the other waited on it for ever (measured: a ``madr train``
     asleep at 0% CPU long after SIGTERM, and this test still running 20 s after the signal)."""
-    code = ("import numpy as np, jax, jax.numpy as jnp\n"
-            "from madr.cli import install_signal_handlers\n"
-            "install_signal_handlers()\n"
-            "m = jnp.eye(256) * 0.5\n"
-            "f = jax.jit(lambda x: jax.lax.fori_loop(0, 10_000_000, lambda i, a: jnp.tanh(a @ m + 1.0), x))\n"
-            "print('computing', flush=True)\n"
-            "print(np.asarray(f(jnp.ones((256, 256))))[0, 0])\n")
-    p = subprocess.Popen([sys.executable, "-c", code], env={**os.environ, "JAX_PLATFORMS": "cpu"},
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    assert p.stdout.readline().strip() == "computing"
-    time.sleep(2.0)  # compiled and computing (the loop takes minutes)
+    p = _computing_with_signal_handlers()
     p.stderr.close()  # no reader left: the child's line to stderr cannot be written
     t0 = time.perf_counter()
     p.send_signal(sig)
@@ -459,6 +454,7 @@ def test_a_signal_ends_the_command_when_no_one_reads_its_stderr(sig):
     assert time.perf_counter() - t0 < 5.0
     assert p.returncode == (130 if sig == signal.SIGINT else 143)
     assert p.stdout.read() == ""
+
 
 # ----- edges (the one-line table for bad numbers and flags is tests/test_failures.py's CASES) ---------------------
 def test_a_header_that_does_not_fit_its_arrays_and_odd_metrics_lines(world, tmp_path, capsys):
