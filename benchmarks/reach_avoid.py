@@ -474,6 +474,7 @@ def grid_points(name: str) -> int:
     """Points per dimension of a grid named as in ``CONVERGENCE`` (``grid61`` -> 61)."""
     return int(name.removeprefix("grid"))
 
+
 def converge_plot(args) -> Path:
     """The grid's set share against its points per dimension, and each stored run's IOU against each grid it was
     scored with (a dot a seed, a line through the means of a method and budget), from ``CONVERGENCE``."""
@@ -482,12 +483,12 @@ def converge_plot(args) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows, points = convergence_rows(args.system), grid_points
+    rows = convergence_rows(args.system)
     share = {}
     for r in rows:
         if r["compared"].startswith("grid"):
-            share[points(r["compared"])] = r["set_share"]
-            share[points(r["reference"])] = r["reference_set_share"]
+            share[grid_points(r["compared"])] = r["set_share"]
+            share[grid_points(r["reference"])] = r["reference_set_share"]
     if not share:
         sys.exit(f"{CONVERGENCE} holds no grid-against-grid rows of {args.system}: run `reach_avoid.py converge "
                  f"--system {args.system} --points N1 N2 ...` first")
@@ -497,7 +498,7 @@ def converge_plot(args) -> Path:
     groups: dict = {}
     for r in rows:
         if not r["compared"].startswith("grid"):
-            groups.setdefault((r["method"], r["budget"]), {}).setdefault(points(r["reference"]), []).append(r)
+            groups.setdefault((r["method"], r["budget"]), {}).setdefault(grid_points(r["reference"]), []).append(r)
     budgets = sorted({b for _, b in groups})
     styles = {b: ("-", "--", "-.", ":")[i % 4] for i, b in enumerate(budgets)}
     finest = max(share)
@@ -512,8 +513,8 @@ def converge_plot(args) -> Path:
         if finest in by_grid:  # the runs scored against the finest grid: their sets beside the grid's
             left.axhline(100 * np.mean([r["set_share"] for r in by_grid[finest]]), ls=style, lw=1, color=colour,
                          label=f"{name} (mean set)")
-    grid_iou = {points(r["compared"]): r["iou"] for r in rows
-                if r["compared"].startswith("grid") and points(r["reference"]) == finest}
+    grid_iou = {grid_points(r["compared"]): r["iou"] for r in rows
+                if r["compared"].startswith("grid") and grid_points(r["reference"]) == finest}
     if grid_iou:
         right.plot(sorted(grid_iou), [grid_iou[n] for n in sorted(grid_iou)], "ks:", label=f"grid N vs grid {finest}")
     right.axhline(MARKS["iou"], ls="--", lw=1, color="k")
@@ -539,7 +540,7 @@ def converge_table(args) -> list[str]:
     """Each method and budget's IOU against each reference grid (mean +- sd over seeds) and every other method's
     paired difference from MADR at the same budget and reference (over the seeds both have: the mean of the
     per-seed differences, SE = their sd / sqrt(n)), from ``CONVERGENCE``; printed and returned as lines."""
-    rows, points = convergence_rows(args.system), grid_points
+    rows = convergence_rows(args.system)
     if not rows:
         sys.exit(f"{CONVERGENCE} holds no rows of {args.system}: run `reach_avoid.py converge --system "
                  f"{args.system} --points N1 N2 ...` first")
@@ -547,13 +548,13 @@ def converge_table(args) -> list[str]:
     lines = ["| compared | reference | seeds | IOU | false safe % | false unsafe % | set % | reference set % |",
              "|---|---|---:|---:|---:|---:|---:|---:|"]
     for r in sorted((r for r in rows if r["compared"].startswith("grid")),
-                    key=lambda r: (points(r["reference"]), points(r["compared"]))):
+                    key=lambda r: (grid_points(r["reference"]), grid_points(r["compared"]))):
         lines.append(f"| {r['compared']} | {r['reference']} | - | {r['iou']:.4f} | {pct([r], 'false_safe')} | "
                      f"{pct([r], 'false_unsafe')} | {pct([r], 'set_share')} | {pct([r], 'reference_set_share')} |")
     groups: dict = {}
     for r in rows:
         if not r["compared"].startswith("grid"):
-            groups.setdefault((r["budget"], points(r["reference"]), r["method"]), {})[r["run_seed"]] = r
+            groups.setdefault((r["budget"], grid_points(r["reference"]), r["method"]), {})[r["run_seed"]] = r
     for (budget, ref, method), by_seed in sorted(groups.items()):
         rs = [by_seed[s] for s in sorted(by_seed)]
         iou = np.array([r["iou"] for r in rs])
