@@ -90,6 +90,51 @@ def closed_loop_fields(c: dict) -> dict:
                 closed_loop_success_in_domain=c.get("success_rate_in_domain"))
 
 
+def evaluate_run(args, run_dir: Path, rec: dict, commands: list, g: Path | None, seed: int,
+                 verify_seed: int | None) -> None:
+    """Add to ``rec`` (and the commands run to ``commands``) the run's IOU against grid ``g`` (if any), its closed
+    loop against its own ``d*`` (``--n``, ``--dt``), against the MPC adversary (``--mpc-n``) and its certificate
+    (``--verify``; ``verify_seed`` None: ``madr verify``'s default, a refined run's fresh seed)."""
+    on_grid = [] if g is None else ["--grid", str(g)]
+    if g is not None:
+        brt = [MADR, "evaluate", "brt", str(run_dir), *on_grid, "--samples", str(args.samples), "--json"]
+        b = json.loads(sh(brt).stdout)
+        commands.append(brt)
+        rec.update(iou=b["iou"], false_safe=b["false_safe"], false_unsafe=b["false_unsafe"],
+                   grid_set_share=1.0 - b["grid_unsafe_volume"],
+                   learned_set_share=1.0 - b["learned_unsafe_volume"], brt_samples=b["resolution"])
+    loop = [MADR, "evaluate", "safety", str(run_dir), *on_grid, "--n", str(args.n), "--dt",
+            str(args.dt), "--seed", str(seed), "--json"]
+    c = json.loads(sh(loop).stdout)
+    commands.append(loop)
+    rec.update(closed_loop_fields(c))
+    if args.mpc_n:  # the closed loop against the online adversarial MPC (the stronger adversary)
+        loop_mpc = [MADR, "evaluate", "safety", str(run_dir), "--n", str(args.mpc_n), "--dt",
+                    str(args.mpc_dt), "--disturbance", "mpc", "--seed", str(seed), "--json"]
+        cm = json.loads(sh(loop_mpc).stdout)
+        commands.append(loop_mpc)
+        rec.update(closed_loop_success_mpc=cm["success_rate"], closed_loop_mpc_n=cm["n"],
+                   closed_loop_mpc_dt=cm["dt"])
+    if args.verify:  # the certificate at epsilon 1e-3, beta 1e-10 against the value adversary
+        ver = [MADR, "verify", str(run_dir), "--epsilon", EPSILON, "--beta", BETA, "--n",
+               str(args.verify_n), *([] if verify_seed is None else ["--seed", str(verify_seed)]),
+               "--no-progress", "--json", "--out", str(run_dir / "verify")]
+        res = subprocess.run(ver, cwd=REPO, capture_output=True, text=True)
+        print("$", " ".join(ver), flush=True)
+        commands.append(ver)
+        if res.returncode == 2 and "level set is too small" in res.stderr:  # the certified set is empty
+            rec.update(certified=False, epsilon=float(EPSILON), beta=float(BETA), certified_share=None,
+                       certificate_refused=res.stderr.strip(), adversary="value", controller="gradient")
+        elif res.returncode not in (0, 1):  # 1: not certified, still a result
+            sys.exit(f"failed ({res.returncode}): {' '.join(ver)}\n{res.stderr[-2000:]}")
+        else:
+            v = json.loads(res.stdout)
+            rec.update(certified=v["certified"], epsilon=v["epsilon"], beta=v["beta"], delta=v["delta"],
+                       k=v["k"], n=v["n"], epsilon_hat=v["epsilon_hat"],
+                       certified_share=v["certified_volume"], uncorrected_share=v["uncorrected_volume"],
+                       adversary=v["adversary"], controller=v["policy"], certificate_event=v["event"])
+
+
 def run(args) -> None:
     if bool(args.set) != bool(args.variant):
         sys.exit("--set and --variant go together: name the overrides (the budget is recorded as PRESET+VARIANT)")
@@ -114,44 +159,7 @@ def run(args) -> None:
                        "seed": seed, "grid_points": args.grid_points, "iou": None}
                 if args.set:
                     rec["overrides"] = list(args.set)
-                on_grid = [] if g is None else ["--grid", str(g)]
-                if g is not None:
-                    brt = [MADR, "evaluate", "brt", str(run_dir), *on_grid, "--samples", str(args.samples), "--json"]
-                    b = json.loads(sh(brt).stdout)
-                    commands.append(brt)
-                    rec.update(iou=b["iou"], false_safe=b["false_safe"], false_unsafe=b["false_unsafe"],
-                               grid_set_share=1.0 - b["grid_unsafe_volume"],
-                               learned_set_share=1.0 - b["learned_unsafe_volume"], brt_samples=b["resolution"])
-                loop = [MADR, "evaluate", "safety", str(run_dir), *on_grid, "--n", str(args.n), "--dt",
-                        str(args.dt), "--seed", str(seed), "--json"]
-                c = json.loads(sh(loop).stdout)
-                commands.append(loop)
-                rec.update(closed_loop_fields(c))
-                if args.mpc_n:  # the closed loop against the online adversarial MPC (the stronger adversary)
-                    loop_mpc = [MADR, "evaluate", "safety", str(run_dir), "--n", str(args.mpc_n), "--dt",
-                                str(args.mpc_dt), "--disturbance", "mpc", "--seed", str(seed), "--json"]
-                    cm = json.loads(sh(loop_mpc).stdout)
-                    commands.append(loop_mpc)
-                    rec.update(closed_loop_success_mpc=cm["success_rate"], closed_loop_mpc_n=cm["n"],
-                               closed_loop_mpc_dt=cm["dt"])
-                if args.verify:  # the certificate at epsilon 1e-3, beta 1e-10 against the value adversary
-                    ver = [MADR, "verify", str(run_dir), "--epsilon", EPSILON, "--beta", BETA, "--n",
-                           str(args.verify_n), "--seed", str(seed + 1000), "--no-progress", "--json", "--out",
-                           str(run_dir / "verify")]
-                    res = subprocess.run(ver, cwd=REPO, capture_output=True, text=True)
-                    print("$", " ".join(ver), flush=True)
-                    commands.append(ver)
-                    if res.returncode == 2 and "level set is too small" in res.stderr:  # the certified set is empty
-                        rec.update(certified=False, epsilon=float(EPSILON), beta=float(BETA), certified_share=None,
-                                   certificate_refused=res.stderr.strip(), adversary="value", controller="gradient")
-                    elif res.returncode not in (0, 1):  # 1: not certified, still a result
-                        sys.exit(f"failed ({res.returncode}): {' '.join(ver)}\n{res.stderr[-2000:]}")
-                    else:
-                        v = json.loads(res.stdout)
-                        rec.update(certified=v["certified"], epsilon=v["epsilon"], beta=v["beta"], delta=v["delta"],
-                                   k=v["k"], n=v["n"], epsilon_hat=v["epsilon_hat"],
-                                   certified_share=v["certified_volume"], uncorrected_share=v["uncorrected_volume"],
-                                   adversary=v["adversary"], controller=v["policy"], certificate_event=v["event"])
+                evaluate_run(args, run_dir, rec, commands, g, seed, verify_seed=seed + 1000)
                 summary = json.loads((run_dir / "summary.json").read_text())
                 rec.update(wall_s=summary.get("wall_s"), commands=[" ".join(x) for x in commands],
                            **provenance())
@@ -159,6 +167,61 @@ def run(args) -> None:
                 print({k: rec[k] for k in ("system", "method", "budget", "seed", "iou", "closed_loop_success",
                                            "wall_s")}, flush=True)
     table(args)
+
+
+REFINED = "+refined"  # a refined run's budget: its source's with this suffix
+
+
+def refine(args) -> None:
+    """Refine each stored run of ``--budgets`` (``madr refine``, outcome labels by default, delta chosen for the
+    certificate's ``--verify-n``) into ``<run>-refined`` and evaluate the refined value as ``run`` evaluates a
+    run; one record each, its budget the source's with ``+refined``, the refinement's rounds beside it."""
+    if args.set or args.variant or args.steps:
+        sys.exit("refine takes stored runs by their budget as recorded (e.g. --budgets warm_refresh+search100x10_steps24k); "
+                 "--set, --variant and --steps belong to run")
+    g = grid_path(args.system, args.grid_points) if args.grid_points else None
+    if g is not None and not g.exists():
+        sys.exit(f"{g} is missing: run `reach_avoid.py grid --system {args.system} --points {args.grid_points}`")
+    for budget in args.budgets.split(","):
+        for seed in args.seeds:
+            for method in args.methods.split(","):
+                source = ROOT / f"{args.system}-{method}-{budget}-s{seed}"
+                if not (source / "summary.json").is_file():
+                    sys.exit(f"{source} holds no finished run: train it with `reach_avoid.py run` first")
+                out = ROOT / f"{source.name}-refined"
+                ref = [MADR, "refine", str(source), "--out", str(out), "--epsilon", EPSILON, "--beta", BETA,
+                       "--n", str(args.verify_n), "--labels", args.labels, "--rounds", str(args.rounds),
+                       "--steps-per-round", str(args.steps_per_round), "--calibration", str(args.calibration),
+                       "--no-progress", "--json"] + (["--resume"] if out.exists() else [])
+                state = json.loads(sh(ref).stdout)
+                commands = [ref]
+                rec = {"system": args.system, "method": method, "objective": "reach_avoid",
+                       "budget": budget + REFINED, "seed": seed, "grid_points": args.grid_points, "iou": None,
+                       "refined_from": source.name,
+                       "refine": {"settings": {k: state["settings"][k] for k in (
+                                      "labels", "rounds", "steps_per_round", "calibration", "epsilon", "beta", "n",
+                                      "policy", "adversary", "dt", "pool", "pool_share", "lr")},
+                                  "stop_reason": state["stop_reason"], "selected_round": state["selected_round"],
+                                  "rounds": [{k: h[k] for k in ("round", "step", "delta", "k", "n_calibration",
+                                                                "certified_share", "uncorrected_share")}
+                                             for h in state["history"]]}}
+                evaluate_run(args, out, rec, commands, g, seed, verify_seed=None)
+                summary = json.loads((out / "summary.json").read_text())
+                rec.update(wall_s=summary.get("wall_s"), refine_wall_s=summary.get("refine_wall_s"),
+                           commands=[" ".join(x) for x in commands], **provenance())
+                store(RESULTS, rec, IDENTITY)
+                print({k: rec.get(k) for k in ("system", "method", "budget", "seed", "certified_share",
+                                               "closed_loop_success", "closed_loop_success_mpc", "wall_s")},
+                      flush=True)
+    table(args)
+
+
+def _refine_arguments(p) -> None:
+    _run_arguments(p)
+    p.add_argument("--labels", default="outcome", help="madr refine --labels (default outcome)")
+    p.add_argument("--rounds", type=int, default=6, help="madr refine --rounds (default 6)")
+    p.add_argument("--steps-per-round", type=int, default=500, help="madr refine --steps-per-round (default 500)")
+    p.add_argument("--calibration", type=int, default=20_000, help="madr refine --calibration (default 20,000)")
 
 
 PROJECTION = REPO / "benchmarks" / "results" / "reach_avoid_projection.json"
@@ -278,10 +341,14 @@ def converge(args) -> None:
 
 
 def same_but_mpc(system: str, a: str, b: str) -> bool:
-    """Presets ``a`` and ``b`` of ``system`` give one vanilla run: their configs differ at most in ``mpc:``."""
+    """Presets ``a`` and ``b`` of ``system`` give one vanilla run: their configs differ at most in ``mpc:`` (two
+    refined budgets: their sources do, and the refinements alike are the records' to say)."""
     import dataclasses
 
     from madr.training.config import load_preset
+
+    if a.endswith(REFINED) and b.endswith(REFINED):
+        a, b = a.removesuffix(REFINED), b.removesuffix(REFINED)
 
     try:
         ca, cb = (dataclasses.asdict(load_preset(system, p)) for p in (a, b))
@@ -612,6 +679,7 @@ def _run_arguments(p) -> None:
 
 def main() -> None:
     subcommands(__doc__.splitlines()[0], {"grid": (grid, _grid_arguments), "run": (run, _run_arguments),
+                                          "refine": (refine, _refine_arguments),
                                           "converge": (converge, _converge_arguments),
                                           "converge-plot": (converge_plot, _system_argument),
                                           "converge-table": (converge_table, _system_argument),

@@ -350,6 +350,9 @@ def test_a_madr_budget_is_compared_with_the_vanilla_runs_of_a_preset_alike_but_f
         assert same_but_mpc(system, "hold", "warm") and same_but_mpc(system, "warm", "hold")
         assert not same_but_mpc(system, "medium", "warm")  # collocation and curriculum differ
         assert not same_but_mpc(system, "hold", "hold-11000steps")  # a budget that is no preset
+        assert same_but_mpc(system, "hold+refined", "warm+refined")  # refined runs: their sources' presets
+        assert not same_but_mpc(system, "hold+refined", "warm") and not same_but_mpc(system, "medium+refined",
+                                                                                      "warm+refined")
 
 
 def test_reach_avoid_plot_draws_the_grid_records_and_refuses_none(tmp_path, monkeypatch):
@@ -493,3 +496,41 @@ def test_reach_avoid_projection_reads_a_stored_run_raw_and_projected_and_only_si
     with pytest.raises(SystemExit, match="is missing"):
         ra.projection(argparse.Namespace(system="reach_integrator1d", grid_points=101, methods="madr", budget="tiny",
                                          seeds=[0], samples=4000, n=64, dt=0.02))
+
+
+def test_reach_avoid_refine_records_a_refined_runs_certificate_and_closed_loop(tmp_path, monkeypatch):
+    """`reach_avoid.py refine` on a real optimistic run of the closed-form 1D reach-avoid game (true set 37.5% of
+    the box): one record, budget `tiny+refined`, with the rounds, the refined value's closed loop and a certificate
+    at (1e-3, 1e-10) from a seed the refinement did not use, naming the reach-avoid event."""
+    import argparse
+
+    import benchmarks.reach_avoid as ra
+    from madr.training import train
+    from madr.training.config import config_from_dict
+
+    monkeypatch.setattr(ra, "ROOT", tmp_path)
+    monkeypatch.setattr(ra, "RESULTS", tmp_path / "reach_avoid.json")
+    cfg = config_from_dict({"system": "reach_integrator1d", "objective": "reach_avoid", "method": "vanilla",
+                            "model": {"width": 32, "depth": 2, "omega0": 3.0},
+                            "train": {"steps": 300, "batch_size": 512, "lr": 1e-3, "curriculum_steps": 1500,
+                                      "checkpoint_every": 300, "log_every": 100, "seed": 0}})
+    train(cfg, tmp_path / "reach_integrator1d-vanilla-tiny-s0", progress=False)
+    args = argparse.Namespace(system="reach_integrator1d", grid_points=0, methods="vanilla", budgets="tiny", seeds=[0],
+                              steps=0, set=[], variant="", samples=1000, n=500, dt=0.02, mpc_n=0, mpc_dt=0.02,
+                              verify=True, verify_n=25_000, labels="outcome", rounds=2, steps_per_round=200,
+                              calibration=3000)
+    ra.refine(args)
+    (rec,) = json.loads(ra.RESULTS.read_text())
+    assert rec["budget"] == "tiny+refined" and rec["refined_from"] == "reach_integrator1d-vanilla-tiny-s0"
+    rounds = rec["refine"]["rounds"]
+    assert rounds[0]["k"] > 0 and rounds[-1]["certified_share"] > rounds[0]["certified_share"]
+    assert rec["refine"]["settings"]["labels"] == "outcome" and rec["refine"]["settings"]["n"] == 25_000
+    assert rec["certified"] and (rec["epsilon"], rec["beta"]) == (1e-3, 1e-10) and "g < 0" in rec["certificate_event"]
+    assert abs(rec["certified_share"] - 0.375) < 0.02 and "d*" in rec["adversary"] and "optimal control" in rec["controller"]
+    assert 0.9 <= rec["closed_loop_success"] <= 1 and rec["closed_loop_nonfinite"] == 0
+    assert any(" refine " in c for c in rec["commands"]) and not any("--seed" in c for c in rec["commands"]
+                                                                     if " verify " in c)
+    with pytest.raises(SystemExit, match="belong to run"):
+        ra.refine(argparse.Namespace(**{**vars(args), "set": ["train.lr=1e-4"], "variant": "x"}))
+    with pytest.raises(SystemExit, match="holds no finished run"):
+        ra.refine(argparse.Namespace(**{**vars(args), "budgets": "other"}))

@@ -190,3 +190,90 @@ def test_refining_against_another_games_grid_or_adversary_is_refused(runs, capsy
     # and an existing directory is not written into without --resume
     code = main(["refine", str(runs["optimistic"]), "--out", str(runs["dir"] / "opt-refined"), "--no-progress"])
     assert code == 2 and "pass --resume" in capsys.readouterr().err
+
+
+# ----- reach and reach-avoid values: the counterexample is a loop that does not win the objective's event ------
+def test_reach_avoid_counterexamples_follow_the_objectives_payoff():
+    """Hand-made margins of four rollouts (steps 0..4): one enters the target (h > 0) and never fails (won);
+    one enters the target and then goes non-finite (a failure, never a pass); one touches l <= 0 at step 1 and
+    enters the target later (failed; kept up to step 1); one never enters the target (failed; all of it kept).
+    Outcomes are the brute-force suffix payoffs max_s min(h_s, min_{k <= r <= s} l_r)."""
+    from madr.objectives import get_objective
+    from madr.refine import _counterexamples
+
+    inf = np.inf
+    ls = np.array([[1.0, 1.0, 1.0, 1.0], [0.8, -0.1, 0.9, 0.7], [0.6, 0.5, 0.9, 0.6], [0.5, 0.6, 0.8, 0.5],
+                   [0.4, 0.7, -inf, 0.4]], np.float32)
+    hs = np.array([[-0.5, -0.5, -0.5, -0.5], [-0.2, -0.3, -0.4, -0.4], [0.1, 0.2, -0.2, -0.3],
+                   [0.2, 0.3, 0.1, -0.2], [0.3, 0.4, 0.2, -0.1]], np.float32)
+    hs[4, 2] = np.nan  # the non-finite state of rollout 2 (its l is -inf, as madr.simulate writes it)
+    xs = np.arange(5 * 4, dtype=np.float32).reshape(5, 4, 1)
+    bad, (ce_x, ce_tau, ce_o) = _counterexamples(xs, ls, 1.0, 0.25, get_objective("reach_avoid"), hs)
+    assert bad.tolist() == [False, True, True, True]
+
+    def brute(j, k):
+        if not np.all(np.isfinite(ls[k:, j]) & np.isfinite(hs[k:, j])):
+            return -1e3
+        return max(min(hs[s, j], ls[k:s + 1, j].min()) for s in range(k, 5))
+
+    # kept: rollout 1 up to its failure at step 1, rollout 2 up to its non-finite step 4, rollout 3 all of it
+    expect = [(k, j) for j, last in ((1, 1), (2, 4), (3, 4)) for k in range(last + 1)]
+    got = sorted(zip(ce_x[:, 0].tolist(), ce_tau.tolist(), ce_o.tolist()))
+    want = sorted((float(xs[k, j, 0]), 1.0 - 0.25 * k, brute(j, k)) for k, j in expect)
+    assert len(got) == len(want)
+    np.testing.assert_allclose(np.array(got), np.array(want), rtol=0, atol=1e-6)
+    assert np.all(ce_o <= 0)
+    # the avoid objective on the same margins: a rollout fails iff l <= 0 somewhere, kept up to its first failure
+    bad_a, (xa, _, oa) = _counterexamples(xs, ls, 1.0, 0.25)
+    assert bad_a.tolist() == [False, True, True, False]
+    assert sorted(xa[:, 0].tolist()) == sorted(float(xs[k, j, 0]) for j, f in ((1, 1), (2, 4)) for k in range(f + 1))
+    assert np.all(oa <= 0)
+
+
+def test_refinement_raises_an_optimistic_reach_avoid_values_certified_share(tmp_path, capsys):
+    """reach_integrator1d's reach-avoid value at T = 1 s: V > 0 on |x| < 0.75 (closed form), 37.5% of the box.
+    Trained 300 steps with a curriculum of 1,500 it claims more; refined, the loop that does not enter the
+    target in time is a counterexample, and the share comes back to the truth; the certificate of the refined
+    run names the event, and what it certifies lies in the true set up to its epsilon."""
+    import jax.numpy as jnp
+
+    from madr import load_value
+    from madr.systems.reach import ReachIntegrator1D
+
+    cfg = tmp_path / "ra.yaml"
+    cfg.write_text(yaml.safe_dump({"objective": "reach_avoid", "model": {"width": 32, "depth": 2, "omega0": 3.0},
+                                   "train": {"steps": 300, "batch_size": 512, "curriculum_steps": 1500,
+                                             "checkpoint_every": 300, "log_every": 100, "lr": 1.0e-3}}))
+    run = tmp_path / "ra"
+    assert main(["train", "reach_integrator1d", "--config", str(cfg), "--out", str(run), "--no-progress",
+                 "--quiet"]) == 0
+    capsys.readouterr()
+    state = _refine(capsys, run, tmp_path / "ra-refined", "--rounds", "2", "--labels", "outcome")
+    h = state["history"]
+    assert h[0]["k"] > 100 and h[0]["uncorrected_share"] > 0.39        # optimistic: its loop loses from many
+    assert h[-1]["k"] < h[0]["k"] / 10 and abs(h[-1]["certified_share"] - 0.375) < 0.01
+    ckpt = read_checkpoint(list_checkpoints(tmp_path / "ra-refined")[-1][1])
+    assert np.all(ckpt["extra"]["refine.pool_outcomes"] <= 1e-6)
+    code = main(["verify", str(tmp_path / "ra-refined"), *SMALL, "--json", "--out", str(tmp_path / "v")])
+    m = json.loads(capsys.readouterr().out)
+    assert code == 0 and m["certified"] and m["objective"] == "reach_avoid" and "g < 0" in m["event"]
+    tv = load_value(tmp_path / "ra-refined")
+    xs = jnp.linspace(-2.0, 2.0, 40_001)[:, None]
+    v = np.asarray(tv.value(xs, jnp.ones(len(xs))))
+    exact = np.asarray(ReachIntegrator1D().exact_value(xs, 1.0, "reach_avoid"))
+    assert np.mean((v >= m["delta"]) & (exact <= 0)) <= 0.01          # what it certifies is (nearly) won
+    assert abs(np.mean(v >= m["delta"]) - 0.375) < 0.01
+
+
+def test_refining_a_follow_value_is_refused_in_one_line(tmp_path, capsys):
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text("model: {width: 8, depth: 1}\ntrain: {steps: 4, batch_size: 16, curriculum_steps: 2, "
+                   "checkpoint_every: 4}\n")
+    assert main(["train", "integrator1d", "--config", str(cfg), "--objective", "follow", "--out",
+                 str(tmp_path / "f"), "--no-progress", "--quiet"]) == 0
+    capsys.readouterr()
+    out = tmp_path / "never"
+    assert main(["refine", str(tmp_path / "f"), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "objective avoid, reach, reach_avoid" in err and "follow run" in err, err
+    assert not out.exists()

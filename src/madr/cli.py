@@ -807,7 +807,7 @@ def build_parser() -> argparse.ArgumentParser:
     rf.add_argument("--pool-share", type=float, default=0.5, help="share of each PDE batch taken from the pool")
     rf.add_argument("--labels", default="method", help="method (default: the method's own MPC labels for mpc / "
                     "madr, none for vanilla) or outcome (also: V at pool states no higher than the failing "
-                    "rollout's own outcome, min of l over the rest of the game; a hinge)")
+                    "rollout's own outcome, its payoff over the rest of the game (avoid: min of l); a hinge)")
     rf.add_argument("--outcome-weight", type=float, default=1.0, help="weight of the outcome hinge")
     rf.add_argument("--lr", type=float, help="learning rate (default: the training's final rate)")
     rf.add_argument("--chunk", type=int, default=10_000, help="rollouts per compiled call")

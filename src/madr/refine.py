@@ -6,8 +6,11 @@ over ``dt``, for ``tau = T`` seconds. Refinement trains the value where that clo
 Round ``r`` (``r = 0, 1, ..``):
 
 1. **calibration**: ``calibration`` states uniform in ``{x in box : V(x, T) >= 0}`` (seed
-   ``round_seed(train.seed, r)``) are rolled out in the closed loop. A rollout that reaches ``l <= 0`` (or goes
-   non-finite) is a *counterexample*: its start was called safe and is not, in this loop. The level ``delta``
+   ``round_seed(train.seed, r)``) are rolled out in the closed loop. A rollout whose payoff under the run's
+   objective is ``<= 0`` (or that goes non-finite) is a *counterexample*: its start was called won and is not,
+   in this loop (avoid: it reaches ``l <= 0``; reach-avoid: it does not enter the target ``g < 0`` within
+   ``T`` without touching ``l <= 0`` first; reach: it does not enter the target; the event ``madr verify``
+   certifies, ``madr.objectives``). The level ``delta``
    a certificate at (``epsilon``, ``beta``, ``n``) would start from is chosen from these rollouts exactly as
    ``verify.certify`` chooses it, and the *estimated certified share* = share of a fixed box sample with
    ``V >= delta`` is logged with the uncorrected share (``V >= 0``);
@@ -15,7 +18,10 @@ Round ``r`` (``r = 0, 1, ..``):
    a nearly right value's failures concentrate) are rolled out too; their failures are counterexamples like
    the calibration's, but they never enter ``delta`` or the share (those need uniform draws from ``V >= 0``);
 2. **data where it failed**: the states of every failing trajectory from its start up to its first failing
-   step, each at its remaining time-to-go ``T - t``, join a fixed-capacity *counterexample pool* (the newest
+   step (the first with ``l <= 0`` or a non-finite state; a reach or reach-avoid rollout that never touched
+   ``l <= 0`` failed all the way, so all of it), each at its remaining time-to-go ``T - t``, with the payoff of
+   the rest of the rollout from there (its *outcome*, ``<= 0`` on every such state), join a fixed-capacity
+   *counterexample pool* (the newest
    first; older rounds' states fill what is left). Every training step replaces ``pool_share`` of the PDE
    collocation batch by pool states (all methods). For ``mpc`` / ``madr`` the MPC labels of the method's
    perspectives are regenerated from ``mpc.dataset_size`` pool states (the method's own supervision, put
@@ -50,6 +56,7 @@ import optax
 from madr.evaluate import scenario as S
 from madr.evaluate import verify as Vf
 from madr.files import atomic_write_text, json_text
+from madr.objectives import get_objective
 from madr.simulate import simulate
 from madr.systems import System
 from madr.tables import markdown_table
@@ -60,6 +67,7 @@ from madr.training.trainer import DeepReach, TrainedValue, global_norm, make_los
 
 ROUND_SEED_BASE = 1_000_000
 LABELS = ("method", "outcome")
+OBJECTIVES = ("avoid", "reach", "reach_avoid")  # the objectives whose runs refinement takes
 STOP_RULES = ("rounds", "target_share", "patience", "min_gain")  # may change on --resume
 POOL_KEY = 9_000_011
 
@@ -183,9 +191,11 @@ def calibrate(trained: TrainedValue, st: Refinement, seed: int, box: np.ndarray)
     params, model = trained.params, trained.model
     value_T = jax.jit(lambda xs: model.batch_value(params, xs, jnp.full(xs.shape[0], T, xs.dtype)))
     key = jax.random.PRNGKey(seed)
+    objective = get_objective(trained.config.objective)
     x_cal, v_cal = Vf.sample_level_set(system, value_T, 0.0, st.calibration, jax.random.fold_in(key, 1))
     xs, ls = _rollouts(system, u, d, x_cal, T, st)
-    bad, (ce_x, ce_tau, ce_o) = _counterexamples(xs, ls, T, st.dt)
+    hs = _target_margins(system, objective, xs)
+    bad, (ce_x, ce_tau, ce_o) = _counterexamples(xs, ls, T, st.dt, objective, hs)
     k_allowed = S.max_violations(st.n, st.epsilon, st.beta / st.attempts)
     delta = Vf.choose_level(v_cal, bad, 0.0, st.n, k_allowed)
     v_box = np.asarray(value_T(box))
@@ -193,7 +203,7 @@ def calibrate(trained: TrainedValue, st: Refinement, seed: int, box: np.ndarray)
     stats = {
         "seed": int(seed), "controller": controller, "adversary": described,
         "delta": float(delta), "k": int(bad.sum()), "n_calibration": int(len(x_cal)),
-        "failure_rate": float(bad.mean()), "nonfinite": int(np.isneginf(ls).any(axis=0).sum()),
+        "failure_rate": float(bad.mean()), "nonfinite": int((np.isneginf(ls) | ~np.isfinite(hs)).any(axis=0).sum()),
         "above_delta_failures": int((bad & (v_cal >= delta)).sum()),
         "certified_share": float(np.mean(v_box >= delta)), "uncorrected_share": float(np.mean(v_box >= 0)),
         "failures_by_region": {**regions, "total": int(bad.sum())}, "counterexample_states": int(len(ce_x)),
@@ -202,7 +212,7 @@ def calibrate(trained: TrainedValue, st: Refinement, seed: int, box: np.ndarray)
         x_s, _ = Vf.sample_level_set(system, value_T, 0.0, st.search, jax.random.fold_in(key, 2),
                                      upper=st.search_band)
         xs_s, ls_s = _rollouts(system, u, d, x_s, T, st)
-        bad_s, extra = _counterexamples(xs_s, ls_s, T, st.dt)
+        bad_s, extra = _counterexamples(xs_s, ls_s, T, st.dt, objective, _target_margins(system, objective, xs_s))
         ce_x, ce_tau, ce_o = (np.concatenate([a, b]) for a, b in zip((ce_x, ce_tau, ce_o), extra))
         stats.update(search=int(len(x_s)), search_band=float(st.search_band), search_failures=int(bad_s.sum()),
                      counterexample_states=int(len(ce_x)))
@@ -223,19 +233,37 @@ def _rollouts(system, u, d, x0: np.ndarray, T: float, st: Refinement):
     return np.concatenate(xs_all, axis=1), np.concatenate(ls_all, axis=1)
 
 
-def _counterexamples(xs: np.ndarray, ls: np.ndarray, T: float, dt: float):
-    """``(failed (N,), (states, times-to-go, outcomes))``: which rollouts failed (``l <= 0`` at some step), and
-    the failing trajectories' states up to and with their first failure, their remaining times-to-go, and the
-    outcome from each (min of ``l`` from that step to the end; ``-inf`` as -1e3)."""
-    fail = ls <= 0
-    bad = fail.any(axis=0)
-    first = np.where(bad, np.argmax(fail, axis=0), -1)
+def _target_margins(system, objective, xs: np.ndarray) -> np.ndarray:
+    """``h = -g`` of the states (steps + 1, N, n) as (steps + 1, N) for an objective with a target; for one
+    without, ``zeros`` (its payoff ignores ``h``)."""
+    if not objective.needs_target:
+        return np.zeros(xs.shape[:2], np.float32)
+    h = jax.jit(jax.vmap(lambda x: -system.target(x)))(jnp.asarray(xs.reshape(-1, xs.shape[-1])))
+    return np.asarray(h).reshape(xs.shape[:2])
+
+
+def _counterexamples(xs: np.ndarray, ls: np.ndarray, T: float, dt: float, objective=None, hs=None):
+    """``(failed (N,), (states, times-to-go, outcomes))``: which rollouts failed (payoff ``<= 0`` under
+    ``objective``, default avoid: ``l <= 0`` at some step), and the failing trajectories' states up to and with
+    their first failing step (``l <= 0`` or non-finite; all steps where there is none), their remaining
+    times-to-go, and the outcome from each (the objective's payoff of the rest of the rollout, ``madr.objectives``;
+    avoid: the min of ``l`` from that step on; ``-inf`` as -1e3). ``ls`` is ``-inf`` where the state went
+    non-finite (``madr.simulate``); ``hs`` the target margins ``h = -g`` (ignored without a target); a non-finite
+    step makes every payoff up to it ``-inf`` (a failure, never a pass)."""
+    objective = get_objective("avoid") if objective is None else objective
+    hs = np.zeros_like(ls) if hs is None else hs
+    ok = np.isfinite(ls) & np.isfinite(hs)
+    suffix = np.asarray(objective.trajectory_payoff(jnp.asarray(np.where(ok, ls, 0.0)), jnp.asarray(np.where(ok, hs, 0.0))))
+    broken_later = np.flip(np.logical_or.accumulate(np.flip(~ok, 0), axis=0), 0)  # a non-finite step at or after k
+    suffix = np.where(broken_later, -np.inf, suffix)
+    bad = suffix[0] <= 0
+    stop = ~ok | ((ls <= 0) if objective.uses_failure else False)
+    first = np.where(stop.any(axis=0), np.argmax(stop, axis=0), xs.shape[0] - 1)
     steps = np.arange(xs.shape[0])
-    keep = steps[:, None] <= first[None, :]
+    keep = (steps[:, None] <= first[None, :]) & bad[None, :]
     ce_x = np.swapaxes(xs, 0, 1)[keep.T]
     ce_tau = np.broadcast_to(T - steps[None, :] * dt, keep.T.shape)[keep.T]
-    outcome = np.minimum.accumulate(ls[::-1], axis=0)[::-1]
-    ce_o = np.maximum(outcome.T[keep.T], -1e3)
+    ce_o = np.maximum(suffix.T[keep.T], -1e3)
     return bad, (ce_x, ce_tau, ce_o)
 
 
@@ -386,9 +414,9 @@ def refine(run: str | Path, out: str | Path, st: Refinement, resume: bool = Fals
         raise RunDirError(f"refinement needs a learned value (vanilla, mpc or madr); {run} is a "
                           f"{base.config.method} run")
     cfg, sys_ = base.config, base.system
-    if cfg.objective != "avoid":  # counterexamples here are failures (l <= 0); a reach loop fails otherwise
-        raise ValueError(f"refinement is written for the avoid objective; {run} is a {cfg.objective} run "
-                         f"(certify it with madr verify, which scores its own objective)")
+    if cfg.objective not in OBJECTIVES:  # a claim that a closed loop can fail: follow's V > 0 is not one
+        raise ValueError(f"refinement needs a value whose V > 0 claims a win a closed loop can lose (objective "
+                         f"{', '.join(OBJECTIVES)}); {run} is a {cfg.objective} run")
     if st.adversary not in Vf.ADVERSARIES:  # another run's player II: it must play this game
         if not Path(st.adversary).exists():
             raise ValueError(f"adversary must be value, mpc or a run directory; got {st.adversary!r}")
