@@ -192,14 +192,15 @@ def refine(args) -> None:
                 ref = [MADR, "refine", str(source), "--out", str(out), "--epsilon", EPSILON, "--beta", BETA,
                        "--n", str(args.verify_n), "--labels", args.labels, "--rounds", str(args.rounds),
                        "--steps-per-round", str(args.steps_per_round), "--calibration", str(args.calibration),
-                       "--no-progress", "--json"] + (["--resume"] if out.exists() else [])
+                       "--min-gain", str(args.min_gain), "--patience", str(args.patience), "--no-progress", "--json"] + (["--resume"] if out.exists() else [])
                 state = json.loads(sh(ref).stdout)
                 commands = [ref]
                 rec = {"system": args.system, "method": method, "objective": "reach_avoid",
                        "budget": budget + REFINED, "seed": seed, "grid_points": args.grid_points, "iou": None,
                        "refined_from": source.name,
                        "refine": {"settings": {k: state["settings"][k] for k in (
-                                      "labels", "rounds", "steps_per_round", "calibration", "epsilon", "beta", "n",
+                                      "labels", "rounds", "steps_per_round", "calibration", "min_gain", "patience",
+                                      "epsilon", "beta", "n",
                                       "policy", "adversary", "dt", "pool", "pool_share", "lr")},
                                   "stop_reason": state["stop_reason"], "selected_round": state["selected_round"],
                                   "rounds": [{k: h[k] for k in ("round", "step", "delta", "k", "n_calibration",
@@ -222,6 +223,9 @@ def _refine_arguments(p) -> None:
     p.add_argument("--rounds", type=int, default=6, help="madr refine --rounds (default 6)")
     p.add_argument("--steps-per-round", type=int, default=500, help="madr refine --steps-per-round (default 500)")
     p.add_argument("--calibration", type=int, default=20_000, help="madr refine --calibration (default 20,000)")
+    p.add_argument("--min-gain", type=float, default=0.002, help="madr refine --min-gain: growth of the certified "
+                   "share, as a share of the box, that counts (default 0.002; a set of 0.1%% of the box needs less)")
+    p.add_argument("--patience", type=int, default=2, help="madr refine --patience (default 2)")
 
 
 PROJECTION = REPO / "benchmarks" / "results" / "reach_avoid_projection.json"

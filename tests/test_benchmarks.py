@@ -518,7 +518,7 @@ def test_reach_avoid_refine_records_a_refined_runs_certificate_and_closed_loop(t
     args = argparse.Namespace(system="reach_integrator1d", grid_points=0, methods="vanilla", budgets="tiny", seeds=[0],
                               steps=0, set=[], variant="", samples=1000, n=500, dt=0.02, mpc_n=0, mpc_dt=0.02,
                               verify=True, verify_n=25_000, labels="outcome", rounds=2, steps_per_round=200,
-                              calibration=3000)
+                              calibration=3000, min_gain=0.002, patience=2)
     ra.refine(args)
     (rec,) = json.loads(ra.RESULTS.read_text())
     assert rec["budget"] == "tiny+refined" and rec["refined_from"] == "reach_integrator1d-vanilla-tiny-s0"
