@@ -177,8 +177,8 @@ def refine(args) -> None:
     certificate's ``--verify-n``) into ``<run>-refined`` and evaluate the refined value as ``run`` evaluates a
     run; one record each, its budget the source's with ``+refined``, the refinement's rounds beside it."""
     if args.set or args.variant or args.steps:
-        sys.exit("refine takes stored runs by their budget as recorded (e.g. --budgets warm_refresh+search100x10_steps24k); "
-                 "--set, --variant and --steps belong to run")
+        sys.exit("refine takes stored runs by their budget as recorded (e.g. --budgets "
+                 "warm_refresh+search100x10_steps24k); --set, --variant and --steps belong to run")
     g = grid_path(args.system, args.grid_points) if args.grid_points else None
     if g is not None and not g.exists():
         sys.exit(f"{g} is missing: run `reach_avoid.py grid --system {args.system} --points {args.grid_points}`")
@@ -192,7 +192,8 @@ def refine(args) -> None:
                 ref = [MADR, "refine", str(source), "--out", str(out), "--epsilon", EPSILON, "--beta", BETA,
                        "--n", str(args.verify_n), "--labels", args.labels, "--rounds", str(args.rounds),
                        "--steps-per-round", str(args.steps_per_round), "--calibration", str(args.calibration),
-                       "--min-gain", str(args.min_gain), "--patience", str(args.patience), "--no-progress", "--json"] + (["--resume"] if out.exists() else [])
+                       "--min-gain", str(args.min_gain), "--patience", str(args.patience), "--no-progress",
+                       "--json"] + (["--resume"] if out.exists() else [])
                 state = json.loads(sh(ref).stdout)
                 commands = [ref]
                 rec = {"system": args.system, "method": method, "objective": "reach_avoid",

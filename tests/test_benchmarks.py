@@ -526,7 +526,8 @@ def test_reach_avoid_refine_records_a_refined_runs_certificate_and_closed_loop(t
     assert rounds[0]["k"] > 0 and rounds[-1]["certified_share"] > rounds[0]["certified_share"]
     assert rec["refine"]["settings"]["labels"] == "outcome" and rec["refine"]["settings"]["n"] == 25_000
     assert rec["certified"] and (rec["epsilon"], rec["beta"]) == (1e-3, 1e-10) and "g < 0" in rec["certificate_event"]
-    assert abs(rec["certified_share"] - 0.375) < 0.02 and "d*" in rec["adversary"] and "optimal control" in rec["controller"]
+    assert abs(rec["certified_share"] - 0.375) < 0.02
+    assert "d*" in rec["adversary"] and "optimal control" in rec["controller"]
     assert 0.9 <= rec["closed_loop_success"] <= 1 and rec["closed_loop_nonfinite"] == 0
     assert any(" refine " in c for c in rec["commands"]) and not any("--seed" in c for c in rec["commands"]
                                                                      if " verify " in c)

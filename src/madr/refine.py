@@ -253,7 +253,8 @@ def _counterexamples(xs: np.ndarray, ls: np.ndarray, T: float, dt: float, object
     objective = get_objective("avoid") if objective is None else objective
     hs = np.zeros_like(ls) if hs is None else hs
     ok = np.isfinite(ls) & np.isfinite(hs)
-    suffix = np.asarray(objective.trajectory_payoff(jnp.asarray(np.where(ok, ls, 0.0)), jnp.asarray(np.where(ok, hs, 0.0))))
+    suffix = np.asarray(objective.trajectory_payoff(jnp.asarray(np.where(ok, ls, 0.0)),
+                                                    jnp.asarray(np.where(ok, hs, 0.0))))
     broken_later = np.flip(np.logical_or.accumulate(np.flip(~ok, 0), axis=0), 0)  # a non-finite step at or after k
     suffix = np.where(broken_later, -np.inf, suffix)
     bad = suffix[0] <= 0
