@@ -90,6 +90,22 @@ def closed_loop_fields(c: dict) -> dict:
                 closed_loop_success_in_domain=c.get("success_rate_in_domain"))
 
 
+def checked_grid(args) -> Path | None:
+    """The grid ``--grid-points`` names (None for 0: no grid); exits with a line naming the command if missing."""
+    g = grid_path(args.system, args.grid_points) if args.grid_points else None
+    if g is not None and not g.exists():
+        sys.exit(f"{g} is missing: run `reach_avoid.py grid --system {args.system} --points {args.grid_points}`")
+    return g
+
+
+def each_run(args):
+    """``(budget, seed, method)`` of every run the arguments name, in the order they are trained."""
+    for budget in args.budgets.split(","):
+        for seed in args.seeds:
+            for method in args.methods.split(","):
+                yield budget, seed, method
+
+
 def evaluate_run(args, run_dir: Path, rec: dict, commands: list, g: Path | None, seed: int,
                  verify_seed: int | None) -> None:
     """Add to ``rec`` (and the commands run to ``commands``) the run's IOU against grid ``g`` (if any), its closed
@@ -138,34 +154,30 @@ def evaluate_run(args, run_dir: Path, rec: dict, commands: list, g: Path | None,
 def run(args) -> None:
     if bool(args.set) != bool(args.variant):
         sys.exit("--set and --variant go together: name the overrides (the budget is recorded as PRESET+VARIANT)")
-    g = grid_path(args.system, args.grid_points) if args.grid_points else None
-    if g is not None and not g.exists():
-        sys.exit(f"{g} is missing: run `reach_avoid.py grid --system {args.system} --points {args.grid_points}`")
-    for budget in args.budgets.split(","):
-        for seed in args.seeds:
-            for method in args.methods.split(","):
-                label = budget if not args.steps else f"{budget}-{args.steps}steps"  # e.g. a compute-matched run
-                label += f"+{args.variant}" if args.variant else ""  # the preset with --set overrides
-                run_dir = ROOT / f"{args.system}-{method}-{label}-s{seed}"
-                train = [MADR, "train", args.system, "--method", method, "--preset", budget, "--seed", str(seed),
-                         "--out", str(run_dir), "--no-progress"] + (["--steps", str(args.steps)] if args.steps else [])
-                for override in args.set:
-                    train += ["--set", override]
-                if run_dir.exists():
-                    train.append("--resume")
-                sh(train)
-                commands = [train]
-                rec = {"system": args.system, "method": method, "objective": "reach_avoid", "budget": label,
-                       "seed": seed, "grid_points": args.grid_points, "iou": None}
-                if args.set:
-                    rec["overrides"] = list(args.set)
-                evaluate_run(args, run_dir, rec, commands, g, seed, verify_seed=seed + 1000)
-                summary = json.loads((run_dir / "summary.json").read_text())
-                rec.update(wall_s=summary.get("wall_s"), commands=[" ".join(x) for x in commands],
-                           **provenance())
-                store(RESULTS, rec, IDENTITY)
-                print({k: rec[k] for k in ("system", "method", "budget", "seed", "iou", "closed_loop_success",
-                                           "wall_s")}, flush=True)
+    g = checked_grid(args)
+    for budget, seed, method in each_run(args):
+        label = budget if not args.steps else f"{budget}-{args.steps}steps"  # e.g. a compute-matched run
+        label += f"+{args.variant}" if args.variant else ""  # the preset with --set overrides
+        run_dir = ROOT / f"{args.system}-{method}-{label}-s{seed}"
+        train = [MADR, "train", args.system, "--method", method, "--preset", budget, "--seed", str(seed),
+                 "--out", str(run_dir), "--no-progress"] + (["--steps", str(args.steps)] if args.steps else [])
+        for override in args.set:
+            train += ["--set", override]
+        if run_dir.exists():
+            train.append("--resume")
+        sh(train)
+        commands = [train]
+        rec = {"system": args.system, "method": method, "objective": "reach_avoid", "budget": label,
+               "seed": seed, "grid_points": args.grid_points, "iou": None}
+        if args.set:
+            rec["overrides"] = list(args.set)
+        evaluate_run(args, run_dir, rec, commands, g, seed, verify_seed=seed + 1000)
+        summary = json.loads((run_dir / "summary.json").read_text())
+        rec.update(wall_s=summary.get("wall_s"), commands=[" ".join(x) for x in commands],
+                   **provenance())
+        store(RESULTS, rec, IDENTITY)
+        print({k: rec[k] for k in ("system", "method", "budget", "seed", "iou", "closed_loop_success",
+                                   "wall_s")}, flush=True)
     table(args)
 
 
@@ -179,42 +191,38 @@ def refine(args) -> None:
     if args.set or args.variant or args.steps:
         sys.exit("refine takes stored runs by their budget as recorded (e.g. --budgets "
                  "warm_refresh+search100x10_steps24k); --set, --variant and --steps belong to run")
-    g = grid_path(args.system, args.grid_points) if args.grid_points else None
-    if g is not None and not g.exists():
-        sys.exit(f"{g} is missing: run `reach_avoid.py grid --system {args.system} --points {args.grid_points}`")
-    for budget in args.budgets.split(","):
-        for seed in args.seeds:
-            for method in args.methods.split(","):
-                source = ROOT / f"{args.system}-{method}-{budget}-s{seed}"
-                if not (source / "summary.json").is_file():
-                    sys.exit(f"{source} holds no finished run: train it with `reach_avoid.py run` first")
-                out = ROOT / f"{source.name}-refined"
-                ref = [MADR, "refine", str(source), "--out", str(out), "--epsilon", EPSILON, "--beta", BETA,
-                       "--n", str(args.verify_n), "--labels", args.labels, "--rounds", str(args.rounds),
-                       "--steps-per-round", str(args.steps_per_round), "--calibration", str(args.calibration),
-                       "--min-gain", str(args.min_gain), "--patience", str(args.patience), "--no-progress",
-                       "--json"] + (["--resume"] if out.exists() else [])
-                state = json.loads(sh(ref).stdout)
-                commands = [ref]
-                rec = {"system": args.system, "method": method, "objective": "reach_avoid",
-                       "budget": budget + REFINED, "seed": seed, "grid_points": args.grid_points, "iou": None,
-                       "refined_from": source.name,
-                       "refine": {"settings": {k: state["settings"][k] for k in (
-                                      "labels", "rounds", "steps_per_round", "calibration", "min_gain", "patience",
-                                      "epsilon", "beta", "n",
-                                      "policy", "adversary", "dt", "pool", "pool_share", "lr")},
-                                  "stop_reason": state["stop_reason"], "selected_round": state["selected_round"],
-                                  "rounds": [{k: h[k] for k in ("round", "step", "delta", "k", "n_calibration",
-                                                                "certified_share", "uncorrected_share")}
-                                             for h in state["history"]]}}
-                evaluate_run(args, out, rec, commands, g, seed, verify_seed=None)
-                summary = json.loads((out / "summary.json").read_text())
-                rec.update(wall_s=summary.get("wall_s"), refine_wall_s=summary.get("refine_wall_s"),
-                           commands=[" ".join(x) for x in commands], **provenance())
-                store(RESULTS, rec, IDENTITY)
-                print({k: rec.get(k) for k in ("system", "method", "budget", "seed", "certified_share",
-                                               "closed_loop_success", "closed_loop_success_mpc", "wall_s")},
-                      flush=True)
+    g = checked_grid(args)
+    for budget, seed, method in each_run(args):
+        source = ROOT / f"{args.system}-{method}-{budget}-s{seed}"
+        if not (source / "summary.json").is_file():
+            sys.exit(f"{source} holds no finished run: train it with `reach_avoid.py run` first")
+        out = ROOT / f"{source.name}-refined"
+        ref = [MADR, "refine", str(source), "--out", str(out), "--epsilon", EPSILON, "--beta", BETA,
+               "--n", str(args.verify_n), "--labels", args.labels, "--rounds", str(args.rounds),
+               "--steps-per-round", str(args.steps_per_round), "--calibration", str(args.calibration),
+               "--min-gain", str(args.min_gain), "--patience", str(args.patience), "--no-progress",
+               "--json"] + (["--resume"] if out.exists() else [])
+        state = json.loads(sh(ref).stdout)
+        commands = [ref]
+        rec = {"system": args.system, "method": method, "objective": "reach_avoid",
+               "budget": budget + REFINED, "seed": seed, "grid_points": args.grid_points, "iou": None,
+               "refined_from": source.name,
+               "refine": {"settings": {k: state["settings"][k] for k in (
+                              "labels", "rounds", "steps_per_round", "calibration", "min_gain", "patience",
+                              "epsilon", "beta", "n",
+                              "policy", "adversary", "dt", "pool", "pool_share", "lr")},
+                          "stop_reason": state["stop_reason"], "selected_round": state["selected_round"],
+                          "rounds": [{k: h[k] for k in ("round", "step", "delta", "k", "n_calibration",
+                                                        "certified_share", "uncorrected_share")}
+                                     for h in state["history"]]}}
+        evaluate_run(args, out, rec, commands, g, seed, verify_seed=None)
+        summary = json.loads((out / "summary.json").read_text())
+        rec.update(wall_s=summary.get("wall_s"), refine_wall_s=summary.get("refine_wall_s"),
+                   commands=[" ".join(x) for x in commands], **provenance())
+        store(RESULTS, rec, IDENTITY)
+        print({k: rec.get(k) for k in ("system", "method", "budget", "seed", "certified_share",
+                                       "closed_loop_success", "closed_loop_success_mpc", "wall_s")},
+              flush=True)
     table(args)
 
 
