@@ -62,6 +62,8 @@ IDENTITY = ("system", "method", "objective", "budget", "seed", "grid_points")
 GRID_SYSTEMS = "dubins_goal3d or double_integrator_goal4d (the games with a grid)"
 RUN_SYSTEMS = "dubins_goal3d, double_integrator_goal4d, or quadrotor13d_goal with --grid-points 0"
 EPSILON, BETA = "1e-3", "1e-10"  # the certificate's levels (--verify), as madr verify is given them
+TRUTH_KEYS = ("exact", "n", "seed", "band", "true_safe_share", "certified_share", "certified_recovery",
+              "certified_boundary_recovery", "certified_false_safe", "uncorrected_false_safe")  # of madr.evaluate.truth
 
 
 def grid_path(system: str, points: int) -> Path:
@@ -134,6 +136,7 @@ def evaluate_run(args, run_dir: Path, rec: dict, commands: list, g: Path | None,
     if args.verify:  # the certificate at epsilon 1e-3, beta 1e-10 against the value adversary
         ver = [MADR, "verify", str(run_dir), "--epsilon", EPSILON, "--beta", BETA, "--n",
                str(args.verify_n), *([] if verify_seed is None else ["--seed", str(verify_seed)]),
+               *on_grid, *([] if g is None else ["--truth-samples", str(args.samples)]),
                "--no-progress", "--json", "--out", str(run_dir / "verify")]
         res = subprocess.run(ver, cwd=REPO, capture_output=True, text=True)
         print("$", " ".join(ver), flush=True)
@@ -149,6 +152,8 @@ def evaluate_run(args, run_dir: Path, rec: dict, commands: list, g: Path | None,
                        k=v["k"], n=v["n"], epsilon_hat=v["epsilon_hat"],
                        certified_share=v["certified_volume"], uncorrected_share=v["uncorrected_volume"],
                        adversary=v["adversary"], controller=v["policy"], certificate_event=v["event"])
+            if "truth" in v:  # the certified set against the grid: certified but not reach-avoid-able
+                rec["certificate_truth"] = {k: v["truth"][k] for k in TRUTH_KEYS}
 
 
 def run(args) -> None:
@@ -201,7 +206,8 @@ def refine(args) -> None:
                "--n", str(args.verify_n), "--labels", args.labels, "--rounds", str(args.rounds),
                "--steps-per-round", str(args.steps_per_round), "--calibration", str(args.calibration),
                "--min-gain", str(args.min_gain), "--patience", str(args.patience), "--no-progress",
-               "--json"] + (["--resume"] if out.exists() else [])
+               "--json"] + (["--resume"] if out.exists() else []) + (
+               [] if g is None else ["--grid", str(g), "--truth-samples", str(args.samples)])
         state = json.loads(sh(ref).stdout)
         commands = [ref]
         rec = {"system": args.system, "method": method, "objective": "reach_avoid",
@@ -212,8 +218,9 @@ def refine(args) -> None:
                               "epsilon", "beta", "n",
                               "policy", "adversary", "dt", "pool", "pool_share", "lr")},
                           "stop_reason": state["stop_reason"], "selected_round": state["selected_round"],
-                          "rounds": [{k: h[k] for k in ("round", "step", "delta", "k", "n_calibration",
-                                                        "certified_share", "uncorrected_share")}
+                          "rounds": [{**{k: h[k] for k in ("round", "step", "delta", "k", "n_calibration",
+                                                           "certified_share", "uncorrected_share")},
+                                      **({"truth": h["truth"]} if "truth" in h else {})}
                                      for h in state["history"]]}}
         evaluate_run(args, out, rec, commands, g, seed, verify_seed=None)
         summary = json.loads((out / "summary.json").read_text())

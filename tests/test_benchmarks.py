@@ -500,11 +500,17 @@ def test_reach_avoid_projection_reads_a_stored_run_raw_and_projected_and_only_si
 
 def test_reach_avoid_refine_records_a_refined_runs_certificate_and_closed_loop(tmp_path, monkeypatch):
     """`reach_avoid.py refine` on a real optimistic run of the closed-form 1D reach-avoid game (true set 37.5% of
-    the box): one record, budget `tiny+refined`, with the rounds, the refined value's closed loop and a certificate
-    at (1e-3, 1e-10) from a seed the refinement did not use, naming the reach-avoid event."""
+    the box) and its real grid: one record, budget `tiny+refined`, with the rounds (each against the grid), the
+    refined value's closed loop and a certificate at (1e-3, 1e-10) from a seed the refinement did not use, naming
+    the reach-avoid event, its certified set scored against the grid."""
     import argparse
 
+    import numpy as np
+
     import benchmarks.reach_avoid as ra
+    from madr.grid import solve_grid
+    from madr.systems import ReachIntegrator1D
+    from madr.systems.provenance import fingerprint
     from madr.training import train
     from madr.training.config import config_from_dict
 
@@ -515,7 +521,11 @@ def test_reach_avoid_refine_records_a_refined_runs_certificate_and_closed_loop(t
                             "train": {"steps": 300, "batch_size": 512, "lr": 1e-3, "curriculum_steps": 1500,
                                       "checkpoint_every": 300, "log_every": 100, "seed": 0}})
     train(cfg, tmp_path / "reach_integrator1d-vanilla-tiny-s0", progress=False)
-    args = argparse.Namespace(system="reach_integrator1d", grid_points=0, methods="vanilla", budgets="tiny", seeds=[0],
+    system = ReachIntegrator1D()
+    grid = solve_grid(system, 201, np.linspace(0.0, system.horizon, 3), objective="reach_avoid", progress=False)
+    grid.settings["game"] = fingerprint(system)
+    grid.save(ra.grid_path("reach_integrator1d", 201))
+    args = argparse.Namespace(system="reach_integrator1d", grid_points=201, methods="vanilla", budgets="tiny", seeds=[0],
                               steps=0, set=[], variant="", samples=1000, n=500, dt=0.02, mpc_n=0, mpc_dt=0.02,
                               verify=True, verify_n=25_000, labels="outcome", rounds=2, steps_per_round=200,
                               calibration=3000, min_gain=0.002, patience=2)
@@ -527,6 +537,13 @@ def test_reach_avoid_refine_records_a_refined_runs_certificate_and_closed_loop(t
     assert rec["refine"]["settings"]["labels"] == "outcome" and rec["refine"]["settings"]["n"] == 25_000
     assert rec["certified"] and (rec["epsilon"], rec["beta"]) == (1e-3, 1e-10) and "g < 0" in rec["certificate_event"]
     assert abs(rec["certified_share"] - 0.375) < 0.02
+    # against the grid (the closed form up to a cell): the certified set is the truth's, each round logged against it
+    t = rec["certificate_truth"]
+    assert t["exact"] and abs(t["true_safe_share"] - 0.375) < 0.01 and t["n"] == args.samples
+    assert t["certified_false_safe"] <= 0.01 and t["certified_recovery"] >= 0.95
+    assert rounds[0]["truth"]["uncorrected_false_safe"] > 0.02  # the optimistic start claims what it cannot reach
+    assert rounds[-1]["truth"]["certified_false_safe"] <= 0.01
+    assert 0 < rec["iou"] <= 1
     assert "d*" in rec["adversary"] and "optimal control" in rec["controller"]
     assert 0.9 <= rec["closed_loop_success"] <= 1 and rec["closed_loop_nonfinite"] == 0
     assert any(" refine " in c for c in rec["commands"]) and not any("--seed" in c for c in rec["commands"]
