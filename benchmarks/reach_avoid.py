@@ -425,6 +425,10 @@ def table(_args=None) -> None:
     summary = nogrid_summary(records)
     if summary:
         print("\n" + "\n".join(summary))
+    against_truth = truth_summary(records)
+    if against_truth:
+        print("\nCertificates against the grid (`--samples` uniform box samples, V(x, T) >= delta against "
+              "V_grid(x, T) > 0):\n" + "\n".join(against_truth))
     nogrid = [r for r in records if r.get("certified") is not None]
     if nogrid:
         print("\n| system | budget | method | seed | value's set share | certified share (eps, beta) | delta | k / n | "
@@ -442,6 +446,33 @@ def table(_args=None) -> None:
             print(f"| {r['system']} | {r['budget']} | {r['method']} | {r['seed']} | " + " | ".join(cells) + " | "
                   f"{100 * r['closed_loop_success']:.2f}% | "
                   + ("-" if mpc is None else f"{100 * mpc:.2f}% (n {r['closed_loop_mpc_n']})") + " |")
+
+
+def truth_summary(records: list) -> list[str]:
+    """Lines of the certificates scored against a grid (records with ``certificate_truth``): per (system, budget,
+    method) the mean +- sd over seeds of the certified share, the truly reach-avoid-able share, the recovery (the
+    certified part of the truth), the certified false-safe share (certified, the grid says lost: mean and worst
+    seed) and the uncorrected set's false-safe share, all over the same uniform box samples."""
+    groups: dict = {}
+    for r in records:
+        if r.get("certificate_truth"):
+            groups.setdefault((r["system"], r["grid_points"], r["budget"], r["method"]), []).append(r)
+    if not groups:
+        return []
+    out = ["| system (grid) | budget | method | seeds | (eps, beta) | certified, % of box | truly reach-avoid-able | "
+           "recovery | certified false-safe, % of box (worst seed) | uncorrected false-safe |",
+           "|---|---|---|---:|---|---:|---:|---:|---:|---:|"]
+    for (system, points, budget, method), rs in sorted(groups.items()):
+        t = [r["certificate_truth"] for r in rs]
+        cell = lambda a, d=2: f"{np.mean(a):.{d}f}" + (f" +- {np.std(a, ddof=1):.{d}f}" if len(a) > 1 else "")
+        fs = [100 * x["certified_false_safe"] for x in t]
+        levels = sorted({(r["epsilon"], r["beta"]) for r in rs})
+        out.append(f"| {system} ({points}) | {budget} | {method} | {len(rs)} | "
+                   + ", ".join(f"({e:g}, {b:g})" for e, b in levels) + " | "
+                   f"{cell([100 * x['certified_share'] for x in t])}% | {cell([100 * x['true_safe_share'] for x in t])}% | "
+                   f"{cell([100 * x['certified_recovery'] for x in t], 1)}% | {cell(fs, 3)} ({max(fs):.3f}) | "
+                   f"{cell([100 * x['uncorrected_false_safe'] for x in t], 3)} |")
+    return out
 
 
 def won_share(r: dict, against: str = "mpc") -> float | None:

@@ -453,6 +453,26 @@ def test_reach_avoid_won_share_is_set_share_times_success_and_the_no_grid_summar
     assert nogrid_summary([dict(r, grid_points=41) for r in records]) == []
 
 
+def test_reach_avoid_truth_summary_averages_the_certificates_against_the_grid_by_run_group():
+    from benchmarks.reach_avoid import truth_summary
+
+    def rec(seed, certified, false_safe, budget="quick"):
+        return {"system": "g3", "method": "madr", "budget": budget, "seed": seed, "grid_points": 101,
+                "epsilon": 1e-3, "beta": 1e-10,
+                "certificate_truth": {"certified_share": certified, "true_safe_share": 0.34,
+                                      "certified_recovery": certified / 0.34, "certified_false_safe": false_safe,
+                                      "uncorrected_false_safe": 0.012}}
+
+    lines = truth_summary([rec(0, 0.17, 0.0), rec(1, 0.17, 0.0004), rec(0, 0.30, 0.001, "quick+refined"),
+                           {"system": "q", "method": "madr", "budget": "quick", "seed": 0, "grid_points": 0}])
+    assert len(lines) == 4  # header, rule, two groups; a record without a grid certificate is left out
+    row = next(x for x in lines if "| quick |" in x)
+    # certified 17% both seeds, recovery 50%, false-safe 0 and 0.04% of the box: 0.020 +- 0.028, worst 0.040
+    assert "| 2 | (0.001, 1e-10) | 17.00 +- 0.00% | 34.00 +- 0.00% | 50.0 +- 0.0% | 0.020 +- 0.028 (0.040) |" in row
+    assert "| 1 | (0.001, 1e-10) | 30.00% |" in next(x for x in lines if "| quick+refined |" in x)
+    assert truth_summary([{"system": "q", "grid_points": 0}]) == []
+
+
 def test_reach_avoid_projection_reads_a_stored_run_raw_and_projected_and_only_sign_changes_move_the_set(
         tmp_path, monkeypatch):
     """`reach_avoid.py projection` on a real tiny run of the closed-form 1D game and its real grid: the share of
