@@ -453,6 +453,20 @@ def test_reach_avoid_won_share_is_set_share_times_success_and_the_no_grid_summar
     assert nogrid_summary([dict(r, grid_points=41) for r in records]) == []
 
 
+def test_machine_names_the_cpu_generation_that_a_float32_result_depends_on(tmp_path):
+    import platform
+
+    from benchmarks.harness.commands import machine
+
+    info = tmp_path / "cpuinfo"
+    entry = "processor\t: {}\nmodel name\t: AMD EPYC\ncpu family\t: 26\nmodel\t\t: 2\nflags\t\t: fpu {}sse2\n"
+    info.write_text(entry.format(0, "avx512f ") + "\n" + entry.format(1, ""))
+    assert machine(str(info)).startswith(f"{platform.machine()}, AMD EPYC (family 26, model 2, AVX-512), ")
+    info.write_text(entry.format(0, "avx512vl "))  # a flag that only starts like avx512f
+    assert "(family 26, model 2)," in machine(str(info))
+    assert "family" not in machine(str(tmp_path / "absent"))
+
+
 def test_reach_avoid_truth_summary_averages_the_certificates_against_the_grid_by_run_group():
     from benchmarks.reach_avoid import truth_summary
 

@@ -131,6 +131,13 @@ def test_certificate_travels_into_the_export_and_the_report_shows_every_result(t
     assert main(["export", str(tiny_run), "--out", str(tmp_path / "e2"), "--format", "jax",
                  "--certificate", str(stale)]) == 2
     assert "certifies step 3" in capsys.readouterr().err and not (tmp_path / "e2").exists()
+    other = tmp_path / "other.json"  # the same step of another network (another seed's run, say)
+    other.write_text(json.dumps({**cert, "params_sha256": "0" * 64}))
+    assert main(["export", str(tiny_run), "--out", str(tmp_path / "e3"), "--format", "jax",
+                 "--certificate", str(other)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "certifies other parameters" in err and len(err.splitlines()) == 1 and not (tmp_path / "e3").exists()
+    assert man["certificate"]["params_sha256"] == cert["params_sha256"] and len(cert["params_sha256"]) == 64
     assert main(["evaluate", "safety", str(tiny_run), "--n", "50", "--dt", "0.05", "--json"]) == 0
     capsys.readouterr()
 

@@ -59,6 +59,25 @@ def test_evaluate_and_plot_brt_commands(tmp_path, capsys):
     pngs = sorted(p.name for p in (tmp_path / "p").glob("*.png"))
     assert pngs == ["brt_tau0.25.png", "brt_tau0.50.png"]
     assert (tmp_path / "p" / pngs[0]).read_bytes()[:4] == b"\x89PNG"
+    # the certified level of a certificate of this checkpoint, drawn at its time-to-go only
+    assert main(["verify", str(tmp_path / "r"), "--epsilon", "0.05", "--beta", "0.01", "--n", "300", "--calibration",
+                 "100", "--tau", "0.5", "--dt", "0.1", "--no-progress", "--out", str(tmp_path / "v")]) in (0, 1)
+    cert = tmp_path / "v" / "verify.json"
+    delta = json.loads(cert.read_text())["delta"]
+    capsys.readouterr()
+    assert main(["plot", "brt", str(tmp_path / "r"), "--grid", str(g), "--out", str(tmp_path / "pc"),
+                 "--certificate", str(cert)]) == 0
+    for name in pngs:  # only the 0.5 s figure carries the level
+        same = (tmp_path / "pc" / name).read_bytes() == (tmp_path / "p" / name).read_bytes()
+        assert same == (name == "brt_tau0.25.png"), (name, delta)
+    bad = tmp_path / "bad.json"
+    for record, msg in (({**json.loads(cert.read_text()), "tau": 0.3}, "not stored in the grid"),
+                        ({**json.loads(cert.read_text()), "params_sha256": "f" * 64}, "certifies other parameters")):
+        bad.write_text(json.dumps(record))
+        assert main(["plot", "brt", str(tmp_path / "r"), "--grid", str(g), "--out", str(tmp_path / "pb"),
+                     "--certificate", str(bad)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert msg in err and len(err.splitlines()) == 1 and not (tmp_path / "pb").exists()
 
 
 def test_slice_lattice_counts_area_without_edge_bias():

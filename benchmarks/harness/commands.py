@@ -14,16 +14,24 @@ REPO = Path(__file__).resolve().parents[2]
 MADR = str(Path(sys.executable).parent / "madr")
 
 
-def machine() -> str:
-    """This machine in words: architecture, CPU model, cores (XLA:CPU compiles for the host CPU, so a float32
-    result is reproduced to the bit only on the same kind of CPU)."""
+def machine(cpuinfo: str = "/proc/cpuinfo") -> str:
+    """This machine in words: architecture, CPU model with its family, model number and AVX-512 where
+    /proc/cpuinfo has them, cores (XLA:CPU compiles for the host CPU, so a float32 result is reproduced to the bit
+    only on the same kind of CPU: one model name covers several generations)."""
     model = platform.processor() or "cpu"
     try:
-        with open("/proc/cpuinfo") as f:
-            model = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), model)
+        with open(cpuinfo) as f:
+            info = f.read().split("\n\n")[0]  # the first processor's entry
     except OSError:
-        pass
-    return f"{platform.machine()}, {model}, {os.cpu_count()} cores"
+        info = ""
+    field = lambda key: next((ln.split(":", 1)[1].strip() for ln in info.splitlines()
+                              if ln.split(":", 1)[0].strip() == key), None)
+    model = field("model name") or model
+    kind = [f"family {field('cpu family')}, model {field('model')}"] if field("cpu family") else []
+    if " avx512f" in f" {field('flags') or ''} ":
+        kind.append("AVX-512")  # two chips of one name may compile differently (2026-12-24: seeds did not repeat)
+    detail = f" ({', '.join(kind)})" if kind else ""
+    return f"{platform.machine()}, {model}{detail}, {os.cpu_count()} cores"
 
 
 def provenance() -> dict:

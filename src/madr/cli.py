@@ -310,7 +310,16 @@ def cmd_plot_brt(args) -> int:
     out = Path(args.out) if args.out else Path(args.run) / "plots"
     args.out = str(out)  # what this command writes (commands.jsonl)
     try:
-        paths = plot_brt(trained, grid, out)
+        cert = None
+        if args.certificate:
+            from madr.export import certificate_for
+
+            cert = certificate_for(trained, Path(args.certificate))
+            try:
+                grid.tau_index(float(cert["tau"]))
+            except ValueError as exc:
+                raise ValueError(f"certificate {args.certificate}: {exc}") from None
+        paths = plot_brt(trained, grid, out, certificate=cert)
     except ValueError as exc:
         raise C.ConfigError(str(exc)) from None
     for path in paths:
@@ -844,6 +853,8 @@ def build_parser() -> argparse.ArgumentParser:
     _grid_arguments(pb, required=True)
     _system_argument(pb)
     pb.add_argument("--out", help="folder for the PNGs (default: RUN/plots)")
+    pb.add_argument("--certificate", help="a verify.json of this checkpoint: also draw its certified level V = delta "
+                    "at its time-to-go (a JSON file, read as data)")
     pb.set_defaults(func=cmd_plot_brt)
     return p
 

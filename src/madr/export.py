@@ -38,7 +38,7 @@ import numpy as np
 from madr import __version__
 from madr.deploy import file_sha256
 from madr.files import _umask, atomic_write_text, json_text
-from madr.learned import LearnedValue
+from madr.learned import LearnedValue, params_digest
 from madr.tables import markdown_table
 from madr.systems.provenance import _set_summary
 
@@ -203,16 +203,21 @@ def certificate_for(trained, path: Path) -> dict:
     if step is not None and step != trained.step:
         raise ExportError(f"certificate {path} certifies step {step}, the run's checkpoint is step {trained.step}: "
                           f"verify the run again")
+    digest = cert.get("params_sha256")
+    if digest is not None and digest != params_digest(trained.params):
+        raise ExportError(f"certificate {path} certifies other parameters than this run's step {trained.step} "
+                          f"(another run's verify.json?): verify the run again")
     keys = ("certified", "delta", "epsilon", "beta", "epsilon_hat", "k", "n", "tau", "dt", "policy", "adversary",
             "seed", "certified_volume", "uncorrected_volume", "guarantee")
     out = {key: cert.get(key) for key in keys}
     out["controller"] = out.pop("policy")
     out["covers"] = (f"states x in the sampling box with V(x, {cert.get('tau')}) >= {cert.get('delta')}, in the "
                      f"closed loop of the controller and adversary named, at steps of {cert.get('dt')} s")
-    out["step"] = step
+    out["step"], out["params_sha256"] = step, digest
     out["source"] = Path(path).name
-    if step is None:
-        out["note"] = "this verify.json does not record the step it certified (written by an older madr)"
+    if step is None or digest is None:
+        out["note"] = ("this verify.json does not record the step and parameters it certified (written by an older "
+                       "madr)")
     return out
 
 

@@ -5,7 +5,10 @@ Tell them apart with ``isinstance(run, LearnedValue)``, or ``require_learned_val
 """
 from __future__ import annotations
 
+import hashlib
 from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
 
 
 @runtime_checkable
@@ -31,3 +34,17 @@ def require_learned_value(run, need: str, name: str | None = None, error: type[E
         return run
     method = run.config.method
     raise error(f"{need}; {name} is a {method} run" if name is not None else f"{need}; a {method} run has none")
+
+
+def params_digest(params) -> str:
+    """sha256 over a network's parameter arrays (each leaf's dtype, shape and bytes, in pytree order): the
+    identity a ``verify.json`` records of the parameters it certified, so that it is never read for another
+    network with the same step count."""
+    import jax
+
+    h = hashlib.sha256()
+    for leaf in jax.tree_util.tree_leaves(params):
+        a = np.ascontiguousarray(np.asarray(leaf))
+        h.update(f"{a.dtype.str}{a.shape}".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()

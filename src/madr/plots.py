@@ -19,10 +19,13 @@ def _subplots(*args, figsize=None, **kwargs):
     return fig, fig.subplots(*args, **kwargs)
 
 
-def plot_brt(trained, grid: GridSolution, out_dir: str | Path, taus=None, n: int = 161) -> list[Path]:
+def plot_brt(trained, grid: GridSolution, out_dir: str | Path, taus=None, n: int = 161,
+             certificate: dict | None = None) -> list[Path]:
     """One PNG per stored time, one panel per 2D slice the system declares (``brt_panels``: relative
     heading psi for Dubins, the whole box for 2D systems). Learned zero level in red, grid in black; the
-    shaded region is where the grid's V <= 0 (unsafe, for the avoid objective). A run and a grid of different games are refused."""
+    shaded region is where the grid's V <= 0 (unsafe, for the avoid objective). ``certificate`` (a ``verify.json``
+    of this checkpoint: ``delta``, ``tau``, ``epsilon``, ``beta``) adds its certified level ``V = delta`` in blue at
+    its time-to-go. A run and a grid of different games are refused."""
     import jax.numpy as jnp
 
     from madr.evaluate.brt import check_grid_matches
@@ -46,6 +49,8 @@ def plot_brt(trained, grid: GridSolution, out_dir: str | Path, taus=None, n: int
             vg = np.asarray(lifted_value(grid, pn.states, k, system)).reshape(shape)
             _panel(ax, pn.xs, pn.ys, vl, vg, pn.title, pn.xlabel, pn.ylabel,
                    "grid unsafe" if trained.config.objective == "avoid" else "grid V <= 0 (player I cannot win)")
+            if certificate is not None and abs(float(certificate["tau"]) - grid.taus[k]) < 1e-6:
+                _certified_level(ax, pn.xs, pn.ys, vl, certificate)
         fig.suptitle(f"{system.name}: zero level sets at time-to-go {grid.taus[k]:.2f} s "
                      f"(learned step {trained.step})", fontsize=9 if len(panels) == 1 else None)
         fig.tight_layout()
@@ -66,6 +71,16 @@ def _panel(ax, xs, ys, vl, vg, title, xlabel, ylabel, shaded: str = "grid unsafe
     ax.set_title(title)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
+    ax.legend(loc="lower left", fontsize=7)
+
+
+def _certified_level(ax, xs, ys, vl, cert: dict) -> None:
+    """The certificate's level ``V = delta`` (its set ``V >= delta`` inside), in the panel's legend."""
+    delta = float(cert["delta"])
+    if vl.min() < delta < vl.max():
+        ax.contour(xs, ys, vl.T, levels=[delta], colors="tab:blue", linewidths=1.5)
+    ax.plot([], [], "-", color="tab:blue", lw=1.5,
+            label=f"certified V = {delta:.3g} (eps {cert['epsilon']:g}, beta {cert['beta']:g})")
     ax.legend(loc="lower left", fontsize=7)
 
 

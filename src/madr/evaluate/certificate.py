@@ -13,7 +13,7 @@ from typing import Callable
 from madr.evaluate import scenario as S
 from madr.evaluate import verify as Vf
 from madr.files import json_text, write_json
-from madr.learned import require_learned_value
+from madr.learned import params_digest, require_learned_value
 from madr.tables import markdown_table
 
 
@@ -173,6 +173,7 @@ def verify_run(trained, out: Path, *, run: str, epsilon: float = 1e-3, beta: flo
     out.mkdir(parents=True, exist_ok=True)
     m["guarantee"] = guarantee_text(m)
     m["step"] = int(trained.step)  # the checkpoint certified: madr export includes the certificate only for it
+    m["params_sha256"] = params_digest(trained.params)  # ... and only for these parameters
     m["figure"] = str(out / "certified_volume.png")
     write_json(out / "verify.json", m)  # the result first: a figure that fails loses nothing
     if try_figure(plot_certified_volume, m, out / "certified_volume.png",
