@@ -462,9 +462,9 @@ def truth_summary(records: list) -> list[str]:
     out = ["| system (grid) | budget | method | seeds | (eps, beta) | certified, % of box | truly reach-avoid-able | "
            "recovery | certified false-safe, % of box (worst seed) | uncorrected false-safe |",
            "|---|---|---|---:|---|---:|---:|---:|---:|---:|"]
+    cell = lambda a, d=2: f"{np.mean(a):.{d}f}" + (f" +- {np.std(a, ddof=1):.{d}f}" if len(a) > 1 else "")
     for (system, points, budget, method), rs in sorted(groups.items()):
         t = [r["certificate_truth"] for r in rs]
-        cell = lambda a, d=2: f"{np.mean(a):.{d}f}" + (f" +- {np.std(a, ddof=1):.{d}f}" if len(a) > 1 else "")
         fs = [100 * x["certified_false_safe"] for x in t]
         levels = sorted({(r["epsilon"], r["beta"]) for r in rs})
         out.append(f"| {system} ({points}) | {budget} | {method} | {len(rs)} | "

@@ -72,7 +72,8 @@ def test_evaluate_and_plot_brt_commands(tmp_path, capsys):
         assert same == (name == "brt_tau0.25.png"), (name, delta)
     bad = tmp_path / "bad.json"
     for record, msg in (({**json.loads(cert.read_text()), "tau": 0.3}, "not stored in the grid"),
-                        ({**json.loads(cert.read_text()), "params_sha256": "f" * 64}, "certifies other parameters")):
+                        ({**json.loads(cert.read_text()), "params_sha256": "f" * 64}, "certifies other parameters"),
+                        ({**json.loads(cert.read_text()), "tau": None}, "must be numbers")):
         bad.write_text(json.dumps(record))
         assert main(["plot", "brt", str(tmp_path / "r"), "--grid", str(g), "--out", str(tmp_path / "pb"),
                      "--certificate", str(bad)]) == 2

@@ -315,6 +315,9 @@ def cmd_plot_brt(args) -> int:
             from madr.export import certificate_for
 
             cert = certificate_for(trained, Path(args.certificate))
+            if not all(isinstance(cert[k], (int, float)) for k in ("delta", "tau", "epsilon", "beta")):
+                raise ValueError(f"certificate {args.certificate}: not a madr verify.json (delta, tau, epsilon and "
+                                 f"beta must be numbers)")
             try:
                 grid.tau_index(float(cert["tau"]))
             except ValueError as exc:
