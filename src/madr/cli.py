@@ -318,10 +318,6 @@ def cmd_plot_brt(args) -> int:
             if not all(isinstance(cert[k], (int, float)) for k in ("delta", "tau", "epsilon", "beta")):
                 raise ValueError(f"certificate {args.certificate}: not a madr verify.json (delta, tau, epsilon and "
                                  f"beta must be numbers)")
-            try:
-                grid.tau_index(float(cert["tau"]))
-            except ValueError as exc:
-                raise ValueError(f"certificate {args.certificate}: {exc}") from None
         paths = plot_brt(trained, grid, out, certificate=cert)
     except ValueError as exc:
         raise C.ConfigError(str(exc)) from None

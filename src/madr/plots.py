@@ -35,6 +35,12 @@ def plot_brt(trained, grid: GridSolution, out_dir: str | Path, taus=None, n: int
     panels = system.brt_panels(n)
     if not panels:
         raise ValueError(f"{system.name} ({system.state_dim}D) declares no 2D slices for BRT figures (brt_panels)")
+    k_certified = None
+    if certificate is not None:
+        try:
+            k_certified = grid.tau_index(float(certificate["tau"]))
+        except ValueError as exc:
+            raise ValueError(f"certificate: {exc}") from None
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     taus = [t for t in (taus if taus is not None else grid.taus[1:]) if t <= system.horizon + 1e-9]
@@ -49,7 +55,7 @@ def plot_brt(trained, grid: GridSolution, out_dir: str | Path, taus=None, n: int
             vg = np.asarray(lifted_value(grid, pn.states, k, system)).reshape(shape)
             _panel(ax, pn.xs, pn.ys, vl, vg, pn.title, pn.xlabel, pn.ylabel,
                    "grid unsafe" if trained.config.objective == "avoid" else "grid V <= 0 (player I cannot win)")
-            if certificate is not None and abs(float(certificate["tau"]) - grid.taus[k]) < 1e-6:
+            if k == k_certified:
                 _certified_level(ax, pn.xs, pn.ys, vl, certificate)
         fig.suptitle(f"{system.name}: zero level sets at time-to-go {grid.taus[k]:.2f} s "
                      f"(learned step {trained.step})", fontsize=9 if len(panels) == 1 else None)
