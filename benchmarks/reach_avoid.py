@@ -187,34 +187,41 @@ def run(args) -> None:
 
 
 REFINED = "+refined"  # a refined run's budget: its source's with this suffix
+NO_MPC = "-nompc"  # ... and this one where `madr refine --no-mpc-labels` made no MPC labels for it
 
 
 def refine(args) -> None:
     """Refine each stored run of ``--budgets`` (``madr refine``, outcome labels by default, delta chosen for the
     certificate's ``--verify-n``) into ``<run>-refined`` and evaluate the refined value as ``run`` evaluates a
-    run; one record each, its budget the source's with ``+refined``, the refinement's rounds beside it."""
+    run; one record each, its budget the source's with ``+refined`` (``+refined-nompc`` with
+    ``--no-mpc-labels``: an ``mpc`` / ``madr`` value refined without its MPC labels, in ``<run>-refined-nompc``),
+    the refinement's rounds beside it."""
     if args.set or args.variant or args.steps:
         sys.exit("refine takes stored runs by their budget as recorded (e.g. --budgets "
                  "warm_refresh+search100x10_steps24k); --set, --variant and --steps belong to run")
+    if not args.mpc_labels and "vanilla" in args.methods.split(","):
+        sys.exit("--no-mpc-labels: vanilla makes no MPC labels (its +refined records are refined that way already)")
     g = checked_grid(args)
     for budget, seed, method in each_run(args):
         source = ROOT / f"{args.system}-{method}-{budget}-s{seed}"
         if not (source / "summary.json").is_file():
             sys.exit(f"{source} holds no finished run: train it with `reach_avoid.py run` first")
-        out = ROOT / f"{source.name}-refined"
+        suffix = REFINED + ("" if args.mpc_labels else NO_MPC)
+        out = ROOT / f"{source.name}{suffix.replace('+', '-')}"
         ref = [MADR, "refine", str(source), "--out", str(out), "--epsilon", EPSILON, "--beta", BETA,
                "--n", str(args.verify_n), "--labels", args.labels, "--rounds", str(args.rounds),
                "--steps-per-round", str(args.steps_per_round), "--calibration", str(args.calibration),
                "--min-gain", str(args.min_gain), "--patience", str(args.patience), "--no-progress",
-               "--json"] + (["--resume"] if out.exists() else []) + (
+               "--json"] + ([] if args.mpc_labels else ["--no-mpc-labels"]) + (
+               ["--resume"] if out.exists() else []) + (
                [] if g is None else ["--grid", str(g), "--truth-samples", str(args.samples)])
         state = json.loads(sh(ref).stdout)
         commands = [ref]
         rec = {"system": args.system, "method": method, "objective": "reach_avoid",
-               "budget": budget + REFINED, "seed": seed, "grid_points": args.grid_points, "iou": None,
+               "budget": budget + suffix, "seed": seed, "grid_points": args.grid_points, "iou": None,
                "refined_from": source.name,
                "refine": {"settings": {k: state["settings"][k] for k in (
-                              "labels", "rounds", "steps_per_round", "calibration", "min_gain", "patience",
+                              "labels", "mpc_labels", "rounds", "steps_per_round", "calibration", "min_gain", "patience",
                               "epsilon", "beta", "n",
                               "policy", "adversary", "dt", "pool", "pool_share", "lr")},
                           "stop_reason": state["stop_reason"], "selected_round": state["selected_round"],
@@ -236,6 +243,8 @@ def refine(args) -> None:
 def _refine_arguments(p) -> None:
     _run_arguments(p)
     p.add_argument("--labels", default="outcome", help="madr refine --labels (default outcome)")
+    p.add_argument("--no-mpc-labels", dest="mpc_labels", action="store_false", help="madr refine --no-mpc-labels "
+                   "(records' budget +refined-nompc)")
     p.add_argument("--rounds", type=int, default=6, help="madr refine --rounds (default 6)")
     p.add_argument("--steps-per-round", type=int, default=500, help="madr refine --steps-per-round (default 500)")
     p.add_argument("--calibration", type=int, default=20_000, help="madr refine --calibration (default 20,000)")

@@ -561,14 +561,15 @@ def test_reach_avoid_refine_records_a_refined_runs_certificate_and_closed_loop(t
     grid.save(ra.grid_path("reach_integrator1d", 201))
     args = argparse.Namespace(system="reach_integrator1d", grid_points=201, methods="vanilla", budgets="tiny", seeds=[0],
                               steps=0, set=[], variant="", samples=1000, n=500, dt=0.02, mpc_n=0, mpc_dt=0.02,
-                              verify=True, verify_n=25_000, labels="outcome", rounds=2, steps_per_round=200,
-                              calibration=3000, min_gain=0.002, patience=2)
+                              verify=True, verify_n=25_000, labels="outcome", mpc_labels=True, rounds=2,
+                              steps_per_round=200, calibration=3000, min_gain=0.002, patience=2)
     ra.refine(args)
     (rec,) = json.loads(ra.RESULTS.read_text())
     assert rec["budget"] == "tiny+refined" and rec["refined_from"] == "reach_integrator1d-vanilla-tiny-s0"
     rounds = rec["refine"]["rounds"]
     assert rounds[0]["k"] > 0 and rounds[-1]["certified_share"] > rounds[0]["certified_share"]
     assert rec["refine"]["settings"]["labels"] == "outcome" and rec["refine"]["settings"]["n"] == 25_000
+    assert rec["refine"]["settings"]["mpc_labels"] is True
     assert rec["certified"] and (rec["epsilon"], rec["beta"]) == (1e-3, 1e-10) and "g < 0" in rec["certificate_event"]
     assert abs(rec["certified_share"] - 0.375) < 0.02
     # against the grid (the closed form up to a cell): the certified set is the truth's, each round logged against it
@@ -586,3 +587,5 @@ def test_reach_avoid_refine_records_a_refined_runs_certificate_and_closed_loop(t
         ra.refine(argparse.Namespace(**{**vars(args), "set": ["train.lr=1e-4"], "variant": "x"}))
     with pytest.raises(SystemExit, match="holds no finished run"):
         ra.refine(argparse.Namespace(**{**vars(args), "budgets": "other"}))
+    with pytest.raises(SystemExit, match="vanilla makes no MPC labels"):
+        ra.refine(argparse.Namespace(**{**vars(args), "mpc_labels": False}))

@@ -277,3 +277,46 @@ def test_refining_a_follow_value_is_refused_in_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "objective avoid, reach, reach_avoid" in err and "follow run" in err, err
     assert not out.exists()
+
+
+def test_a_madr_value_refined_without_mpc_labels_is_refined_as_a_vanilla_one(tmp_path, capsys):
+    """``--no-mpc-labels``: a madr run whose MPC labels start after its training (so its network is the vanilla
+    run's, bit for bit) refines to the vanilla refinement's parameters bit for bit; with its labels it refines
+    elsewhere and its rounds count the labels made; the setting is recorded and a resume cannot change it."""
+    import jax
+
+    from madr import load_value
+
+    def tiny(method):
+        cfg = tmp_path / f"{method}.yaml"
+        cfg.write_text(yaml.safe_dump({
+            "model": {"width": 32, "depth": 2, "omega0": 3.0},
+            "train": {"steps": 300, "batch_size": 512, "curriculum_steps": 1500, "checkpoint_every": 300,
+                      "log_every": 100, "lr": 1.0e-3},
+            "mpc": {"samples": 8, "iterations": 2, "horizon_steps": 4, "dt": 0.05, "dataset_size": 32, "chunk": 16,
+                    "start_step": 10_000, "batch_size": 64}}))
+        assert main(["train", "integrator1d", "--method", method, "--config", str(cfg), "--out",
+                     str(tmp_path / method), "--no-progress", "--quiet"]) == 0
+        return tmp_path / method
+
+    def params(run):
+        return [np.asarray(p) for p in jax.tree_util.tree_leaves(load_value(run).params)]
+
+    vanilla, madr = tiny("vanilla"), tiny("madr")
+    for a, b in zip(params(vanilla), params(madr)):
+        np.testing.assert_array_equal(a, b)  # the premise: no label was made in training
+    capsys.readouterr()
+    one = ["--rounds", "1"]
+    plain = _refine(capsys, vanilla, tmp_path / "v-refined", *one, steps="100")
+    bare = _refine(capsys, madr, tmp_path / "m-bare", *one, "--no-mpc-labels", steps="100")
+    labelled = _refine(capsys, madr, tmp_path / "m-labelled", *one, steps="100")
+    assert plain["history"][0]["k"] > 0  # the optimistic value has counterexamples to train on
+    assert bare["settings"]["mpc_labels"] is False and labelled["settings"]["mpc_labels"] is True
+    assert "labels" not in bare["history"][0] and "labels" not in plain["history"][0]
+    assert labelled["history"][0]["labels"]["control"] > 0 and labelled["history"][0]["labels"]["disturbance"] > 0
+    for a, b in zip(params(tmp_path / "v-refined"), params(tmp_path / "m-bare")):
+        np.testing.assert_array_equal(a, b)
+    assert any(not np.array_equal(a, b) for a, b in zip(params(tmp_path / "m-bare"), params(tmp_path / "m-labelled")))
+    code = main(["refine", str(madr), "--out", str(tmp_path / "m-bare"), "--resume", "--rounds", "2", *SMALL])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "mpc_labels" in err

@@ -816,6 +816,9 @@ def build_parser() -> argparse.ArgumentParser:
     rf.add_argument("--labels", default="method", help="method (default: the method's own MPC labels for mpc / "
                     "madr, none for vanilla) or outcome (also: V at pool states no higher than the failing "
                     "rollout's own outcome, its payoff over the rest of the game (avoid: min of l); a hinge)")
+    rf.add_argument("--no-mpc-labels", dest="mpc_labels", action="store_false", help="make no MPC labels for an "
+                    "mpc / madr run: refine its value as a vanilla value is refined (PDE loss on the batch with "
+                    "pool states, and the outcome hinge with --labels outcome)")
     rf.add_argument("--outcome-weight", type=float, default=1.0, help="weight of the outcome hinge")
     rf.add_argument("--lr", type=float, help="learning rate (default: the training's final rate)")
     rf.add_argument("--chunk", type=int, default=10_000, help="rollouts per compiled call")

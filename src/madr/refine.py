@@ -25,7 +25,9 @@ Round ``r`` (``r = 0, 1, ..``):
    first; older rounds' states fill what is left). Every training step replaces ``pool_share`` of the PDE
    collocation batch by pool states (all methods). For ``mpc`` / ``madr`` the MPC labels of the method's
    perspectives are regenerated from ``mpc.dataset_size`` pool states (the method's own supervision, put
-   where the loop failed); ``vanilla`` gets only the collocation, so a comparison of methods stays fair;
+   where the loop failed); ``vanilla`` gets only the collocation, so a comparison of methods stays fair.
+   ``mpc_labels=False`` makes no MPC labels for ``mpc`` / ``madr`` either: the value is then refined as a
+   vanilla value is (the PDE loss on the mixed batch, and the outcome hinge where ``labels="outcome"``);
 3. **training**: ``steps_per_round`` Adam steps at the constant rate ``lr`` on the run's own losses, the step
    keys continuing the run's (``fold_in(PRNGKey(train.seed), k)``).
 
@@ -94,6 +96,7 @@ class Refinement:
     pool: int = 20_000
     pool_share: float = 0.5
     labels: str = "method"
+    mpc_labels: bool = True
     outcome_weight: float = 1.0
     lr: float | None = None
     volume_samples: int = 200_000
@@ -127,6 +130,8 @@ class Refinement:
             raise ValueError(f"min_gain must be a finite number >= 0, got {self.min_gain}")
         if self.labels not in LABELS:
             raise ValueError(f"labels must be one of {', '.join(LABELS)}, got {self.labels!r}")
+        if not isinstance(self.mpc_labels, bool):
+            raise ValueError(f"mpc_labels must be true or false, got {self.mpc_labels!r}")
         if not (np.isfinite(self.outcome_weight) and self.outcome_weight >= 0):
             raise ValueError(f"outcome_weight must be a finite number >= 0, got {self.outcome_weight}")
         if self.labels == "outcome" and self.pool_share == 0:
@@ -449,6 +454,7 @@ def refine(run: str | Path, out: str | Path, st: Refinement, resume: bool = Fals
         if (out / "refine.json").is_file():
             done = json.loads((out / "refine.json").read_text())
             state = done if done.get("finished") else state
+        state = {**state, "settings": _with_defaults(state["settings"])}
         if state.get("finished"):
             if not _extends(state, st):
                 _finalize(out, state, cfg, sys_)  # idempotent: completes a finish that a kill interrupted
@@ -503,7 +509,7 @@ def refine(run: str | Path, out: str | Path, st: Refinement, resume: bool = Fals
                     break
                 pool = merge_pool(cal["pool"], pool, st.pool, round_seed(cfg.train.seed, r))
                 data = None
-                if method.supervisor.active:
+                if method.supervisor.active and st.mpc_labels:
                     bar.set_description(f"refine round {r}: MPC labels")
                     tl = time.perf_counter()
                     data, labels = _labels(method, pool[0], pool[1], round_seed(cfg.train.seed, r))
@@ -619,6 +625,11 @@ def _labels(method: DeepReach, pool_x, pool_t, seed: int):
     return data, counts
 
 
+def _with_defaults(settings: dict) -> dict:
+    """A stored refinement's settings with the fields added since it ran at their defaults (what it did)."""
+    return {**{k: v for k, v in asdict(Refinement()).items() if k not in settings}, **settings}
+
+
 def _check_out(out: Path, resume: bool, settings: dict, cfg):
     if out.exists() and not out.is_dir():
         raise RunDirError(f"out {out} is a file, not a directory")
@@ -627,8 +638,7 @@ def _check_out(out: Path, resume: bool, settings: dict, cfg):
         if latest is None or "refine" not in saved["meta"]:
             raise RunDirError(f"nothing to resume: {out} holds no refinement checkpoint")
         strip = lambda d: {k: v for k, v in d.items() if k not in STOP_RULES}
-        had = saved["meta"]["refine"]["settings"]
-        had = {**{k: v for k, v in asdict(Refinement()).items() if k not in had}, **had}  # fields added since
+        had = _with_defaults(saved["meta"]["refine"]["settings"])
         if strip(had) != strip(settings):
             diff = R.config_diff(strip(had), strip(settings))
             raise RunDirError(f"resume continues the refinement's own settings (only its stopping rules "
