@@ -24,6 +24,10 @@ deviation over seeds, MADR minus vanilla with its standard error, and the certif
     .venv/bin/python benchmarks/reach_avoid.py converge --system dubins_goal3d --points 101 151
     .venv/bin/python benchmarks/reach_avoid.py converge-plot --system double_integrator_goal4d
     .venv/bin/python benchmarks/reach_avoid.py converge-table --system double_integrator_goal4d
+    .venv/bin/python benchmarks/reach_avoid.py refine --system quadrotor13d_goal --grid-points 0 --methods madr \
+        --budgets warm --mpc-n 500 --verify --verify-n 25000 [--no-mpc-labels]
+    .venv/bin/python benchmarks/reach_avoid.py certificate-spread --system quadrotor13d_goal --grid-points 0 \
+        --methods madr --budgets warm+refined --verify-n 25000 --verify-seeds 101 102 103
     .venv/bin/python benchmarks/reach_avoid.py table
     .venv/bin/python benchmarks/reach_avoid.py plot
 
@@ -31,6 +35,10 @@ deviation over seeds, MADR minus vanilla with its standard error, and the certif
 overrides under ``overrides``). ``projection`` reads stored runs raw and with ``model.project`` applied after
 training, ``true`` and ``read`` (``benchmarks/results/reach_avoid_projection.json``: bound violations, IOU and
 closed loop of each reading).
+
+``certificate-spread`` certifies stored runs again from fresh draws (``madr verify --seed S`` for each
+``--verify-seeds``; ``benchmarks/results/reach_avoid_certificate_spread.json``): how much of a certified share is
+the value and how much the draw.
 
 ``converge`` asks whether the grid is the truth at the IOU the issue asks for: each coarser grid's set against the
 finest grid's on the same uniform samples, and every stored run of the system against the coarsest and the
@@ -134,26 +142,35 @@ def evaluate_run(args, run_dir: Path, rec: dict, commands: list, g: Path | None,
         rec.update(closed_loop_success_mpc=cm["success_rate"], closed_loop_mpc_n=cm["n"],
                    closed_loop_mpc_dt=cm["dt"])
     if args.verify:  # the certificate at epsilon 1e-3, beta 1e-10 against the value adversary
-        ver = [MADR, "verify", str(run_dir), "--epsilon", EPSILON, "--beta", BETA, "--n",
-               str(args.verify_n), *([] if verify_seed is None else ["--seed", str(verify_seed)]),
-               *on_grid, *([] if g is None else ["--truth-samples", str(args.samples)]),
-               "--no-progress", "--json", "--out", str(run_dir / "verify")]
-        res = subprocess.run(ver, cwd=REPO, capture_output=True, text=True)
-        print("$", " ".join(ver), flush=True)
+        fields, ver = certificate(args, run_dir, verify_seed, run_dir / "verify", g)
         commands.append(ver)
-        if res.returncode == 2 and "level set is too small" in res.stderr:  # the certified set is empty
-            rec.update(certified=False, epsilon=float(EPSILON), beta=float(BETA), certified_share=None,
-                       certificate_refused=res.stderr.strip(), adversary="value", controller="gradient")
-        elif res.returncode not in (0, 1):  # 1: not certified, still a result
-            sys.exit(f"failed ({res.returncode}): {' '.join(ver)}\n{res.stderr[-2000:]}")
-        else:
-            v = json.loads(res.stdout)
-            rec.update(certified=v["certified"], epsilon=v["epsilon"], beta=v["beta"], delta=v["delta"],
-                       k=v["k"], n=v["n"], epsilon_hat=v["epsilon_hat"],
-                       certified_share=v["certified_volume"], uncorrected_share=v["uncorrected_volume"],
-                       adversary=v["adversary"], controller=v["policy"], certificate_event=v["event"])
-            if "truth" in v:  # the certified set against the grid: certified but not reach-avoid-able
-                rec["certificate_truth"] = {k: v["truth"][k] for k in TRUTH_KEYS}
+        rec.update(fields)
+
+
+def certificate(args, run_dir: Path, verify_seed: int | None, out: Path, g: Path | None) -> tuple[dict, list]:
+    """``madr verify`` of ``run_dir`` at epsilon 1e-3, beta 1e-10 against the value adversary, ``--verify-n``
+    draws, seed ``verify_seed`` (None: its default), written to ``out`` and scored against grid ``g`` (if any):
+    a record's certificate keys and the command. A level set too small to draw the test from is recorded as
+    ``certified: false`` with the refusal (nothing is certified); any other failure ends the script."""
+    ver = [MADR, "verify", str(run_dir), "--epsilon", EPSILON, "--beta", BETA, "--n",
+           str(args.verify_n), *([] if verify_seed is None else ["--seed", str(verify_seed)]),
+           *([] if g is None else ["--grid", str(g), "--truth-samples", str(args.samples)]),
+           "--no-progress", "--json", "--out", str(out)]
+    res = subprocess.run(ver, cwd=REPO, capture_output=True, text=True)
+    print("$", " ".join(ver), flush=True)
+    if res.returncode == 2 and "level set is too small" in res.stderr:  # the certified set is empty
+        return dict(certified=False, epsilon=float(EPSILON), beta=float(BETA), certified_share=None,
+                    certificate_refused=res.stderr.strip(), adversary="value", controller="gradient"), ver
+    if res.returncode not in (0, 1):  # 1: not certified, still a result
+        sys.exit(f"failed ({res.returncode}): {' '.join(ver)}\n{res.stderr[-2000:]}")
+    v = json.loads(res.stdout)
+    fields = dict(certified=v["certified"], epsilon=v["epsilon"], beta=v["beta"], delta=v["delta"], k=v["k"],
+                  n=v["n"], epsilon_hat=v["epsilon_hat"], certified_share=v["certified_volume"],
+                  uncorrected_share=v["uncorrected_volume"], adversary=v["adversary"], controller=v["policy"],
+                  certificate_event=v["event"], verify_seed=v["seed"], attempts_used=len(v["attempts"]))
+    if "truth" in v:  # the certified set against the grid: certified but not reach-avoid-able
+        fields["certificate_truth"] = {k: v["truth"][k] for k in TRUTH_KEYS}
+    return fields, ver
 
 
 def run(args) -> None:
@@ -238,6 +255,78 @@ def refine(args) -> None:
                                        "closed_loop_success", "closed_loop_success_mpc", "wall_s")},
               flush=True)
     table(args)
+
+
+SPREAD = REPO / "benchmarks" / "results" / "reach_avoid_certificate_spread.json"
+SPREAD_IDENTITY = ("system", "method", "budget", "seed", "verify_seed")
+
+
+def run_path(system: str, method: str, budget: str, seed: int) -> Path:
+    """A stored run's directory from its record's budget (``B+refined[-nompc]``: ``<B's run>-refined[-nompc]``)."""
+    base, refined, rest = budget.partition(REFINED)
+    return ROOT / (f"{system}-{method}-{base}-s{seed}" + (f"-refined{rest}" if refined else ""))
+
+
+def certificate_spread(args) -> None:
+    """The same value certified again from fresh draws: ``madr verify`` of each stored run of ``--budgets``
+    (budgets as recorded, e.g. ``warm+refined``) at every ``--verify-seeds`` (``RUN/verify-seed<S>``), one
+    record each in ``benchmarks/results/reach_avoid_certificate_spread.json``. A certificate's level comes from the
+    few failing draws with the largest values, so a small set's certified share can move between draws of one
+    value as much as between values; these records say how much."""
+    g = checked_grid(args)
+    for budget, seed, method in each_run(args):
+        d = run_path(args.system, method, budget, seed)
+        if not (d / "summary.json").is_file():
+            sys.exit(f"{d} holds no finished run: make it with `reach_avoid.py run` or `refine` first")
+        for vs in args.verify_seeds:
+            fields, ver = certificate(args, d, vs, d / f"verify-seed{vs}", g)
+            rec = {"system": args.system, "method": method, "budget": budget, "seed": seed, "verify_seed": vs,
+                   "grid_points": args.grid_points, **fields, "command": " ".join(ver), **provenance()}
+            store(SPREAD, rec, SPREAD_IDENTITY)
+    certificate_spread_table(args)
+
+
+def certificate_spread_table(args=None) -> list[str]:
+    """Per stored run, its certified shares (% of the box) over the verify seeds (a refusal: nothing certified,
+    counted 0); per (system, method, budget), the mean over runs and draws, the spread of one run's draws (mean of
+    the runs' standard deviations) and of the runs' means (their standard deviation)."""
+    from benchmarks.harness import load_results
+
+    recs = load_results(SPREAD)
+    share = lambda r: 100 * r["certified_share"] if r["certified"] else 0.0
+    cell = lambda r: f"{share(r):.4f}" if r["certified"] else (
+        "refused" if "certificate_refused" in r else "not certified")
+    runs: dict = {}
+    for r in recs:
+        runs.setdefault((r["system"], r["method"], r["budget"]), {}).setdefault(r["seed"], []).append(r)
+    lines = ["| system | method | budget | seed | certified % of the box, by verify seed | delta | attempts |",
+             "|---|---|---|---:|---|---|---|"]
+    summary = ["| system | method | budget | runs x draws | certified % of the box | sd of one run's draws | "
+               "sd of the runs' means |", "|---|---|---|---|---:|---:|---:|"]
+    for (system, method, budget), by_seed in sorted(runs.items()):
+        means, sds = [], []
+        for seed, rs in sorted(by_seed.items()):
+            rs = sorted(rs, key=lambda r: r["verify_seed"])
+            cells = ", ".join(f"{cell(r)} (s{r['verify_seed']})" for r in rs)
+            deltas = ", ".join("-" if r.get("delta") is None else f"{r['delta']:.3g}" for r in rs)
+            lines.append(f"| {system} | {method} | {budget} | {seed} | {cells} | {deltas} | "
+                         f"{', '.join(str(r.get('attempts_used', '-')) for r in rs)} |")
+            v = np.array([share(r) for r in rs])
+            means.append(v.mean())
+            sds.append(v.std(ddof=1) if len(v) > 1 else np.nan)
+        n_draws = sum(len(rs) for rs in by_seed.values())
+        summary.append(f"| {system} | {method} | {budget} | {len(by_seed)} x {n_draws / len(by_seed):g} | "
+                       f"{np.mean(means):.4f} | {np.nanmean(sds):.4f} | "
+                       f"{np.std(means, ddof=1) if len(means) > 1 else float('nan'):.4f} |")
+    out = ["Certificates drawn again (epsilon 1e-3, beta 1e-10; a refusal counts 0):", *lines, "", *summary]
+    print("\n".join(out))
+    return out
+
+
+def _spread_arguments(p) -> None:
+    _run_arguments(p)
+    p.add_argument("--verify-seeds", type=int, nargs="+", default=[101, 102, 103],
+                   help="madr verify --seed of each certificate (fresh draws; a refined run refuses its own)")
 
 
 def _refine_arguments(p) -> None:
@@ -740,6 +829,8 @@ def _run_arguments(p) -> None:
 def main() -> None:
     subcommands(__doc__.splitlines()[0], {"grid": (grid, _grid_arguments), "run": (run, _run_arguments),
                                           "refine": (refine, _refine_arguments),
+                                          "certificate-spread": (certificate_spread, _spread_arguments),
+                                          "certificate-spread-table": (certificate_spread_table, None),
                                           "converge": (converge, _converge_arguments),
                                           "converge-plot": (converge_plot, _system_argument),
                                           "converge-table": (converge_table, _system_argument),

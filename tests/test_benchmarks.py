@@ -589,3 +589,38 @@ def test_reach_avoid_refine_records_a_refined_runs_certificate_and_closed_loop(t
         ra.refine(argparse.Namespace(**{**vars(args), "budgets": "other"}))
     with pytest.raises(SystemExit, match="vanilla makes no MPC labels"):
         ra.refine(argparse.Namespace(**{**vars(args), "mpc_labels": False}))
+    # the same refined value certified again from fresh draws: one record per draw, each its own certificate
+    monkeypatch.setattr(ra, "SPREAD", tmp_path / "spread.json")
+    again = argparse.Namespace(**{**vars(args), "budgets": "tiny+refined", "verify_seeds": [101, 102]})
+    ra.certificate_spread(again)
+    drawn = json.loads(ra.SPREAD.read_text())
+    assert [r["verify_seed"] for r in drawn] == [101, 102] and all(r["certified"] for r in drawn)
+    assert all(abs(r["certified_share"] - 0.375) < 0.02 and r["attempts_used"] >= 1 for r in drawn)
+    assert all(" verify " in r["command"] and "--seed 10" in r["command"] for r in drawn)
+    assert (tmp_path / "reach_integrator1d-vanilla-tiny-s0-refined" / "verify-seed101" / "verify.json").is_file()
+    with pytest.raises(SystemExit, match="drew this refined run's training data"):  # a seed the refinement used
+        ra.certificate_spread(argparse.Namespace(**{**vars(again), "verify_seeds": [0]}))
+
+
+def test_certificate_spread_table_counts_a_refusal_as_nothing_certified(tmp_path, monkeypatch, capsys):
+    """Hand records: per run its shares by draw; per group the mean over runs, the mean spread of one run's draws and
+    the spread of the runs' means; a refused certificate (a set too small to test) and one not certified count 0."""
+    import benchmarks.reach_avoid as ra
+
+    assert ra.run_path("q", "madr", "warm+refined-nompc", 2).name == "q-madr-warm-s2-refined-nompc"
+    assert ra.run_path("q", "madr", "a+b_c+refined", 0).name == "q-madr-a+b_c-s0-refined"
+    assert ra.run_path("q", "vanilla", "quick", 1).name == "q-vanilla-quick-s1"
+
+    def rec(seed, vs, share, **kw):
+        return {"system": "q", "method": "madr", "budget": "warm+refined", "seed": seed, "verify_seed": vs,
+                "certified": share is not None, "certified_share": share, "delta": 0.1, "attempts_used": 1, **kw}
+
+    monkeypatch.setattr(ra, "SPREAD", tmp_path / "spread.json")
+    ra.SPREAD.write_text(json.dumps([rec(0, 101, 0.002), rec(0, 102, 0.004),
+                                     rec(1, 101, None, certificate_refused="madr: error: only 3 ..."),
+                                     rec(1, 102, None)]))
+    out = ra.certificate_spread_table()
+    assert "| q | madr | warm+refined | 0 | 0.2000 (s101), 0.4000 (s102) | 0.1, 0.1 | 1, 1 |" in out
+    assert "refused (s101), not certified (s102)" in out[4]
+    # runs' means 0.3 and 0; one run's sd: 0.1414 (seed 0) and 0 (seed 1), mean 0.0707; sd of the means 0.2121
+    assert out[-1] == "| q | madr | warm+refined | 2 x 2 | 0.1500 | 0.0707 | 0.2121 |"
