@@ -163,10 +163,11 @@ def certificate(args, run_dir: Path, verify_seed: int | None, out: Path, g: Path
                     certificate_refused=res.stderr.strip(), adversary="value", controller="gradient"), ver
     if res.returncode not in (0, 1):  # 1: not certified, still a result
         sys.exit(f"failed ({res.returncode}): {' '.join(ver)}\n{res.stderr[-2000:]}")
-    v = json.loads(res.stdout)
+    v = json.loads(res.stdout)  # certified_share only where certified; tested_share: the box above the last level
     fields = dict(certified=v["certified"], epsilon=v["epsilon"], beta=v["beta"], delta=v["delta"], k=v["k"],
-                  n=v["n"], epsilon_hat=v["epsilon_hat"], certified_share=v["certified_volume"],
-                  uncorrected_share=v["uncorrected_volume"], adversary=v["adversary"], controller=v["policy"],
+                  n=v["n"], epsilon_hat=v["epsilon_hat"],
+                  certified_share=v["certified_volume"] if v["certified"] else None,
+                  tested_share=v["certified_volume"], uncorrected_share=v["uncorrected_volume"], adversary=v["adversary"], controller=v["policy"],
                   certificate_event=v["event"], verify_seed=v["seed"], attempts_used=len(v["attempts"]))
     if "truth" in v:  # the certified set against the grid: certified but not reach-avoid-able
         fields["certificate_truth"] = {k: v["truth"][k] for k in TRUTH_KEYS}
@@ -535,9 +536,12 @@ def table(_args=None) -> None:
         for r in sorted(nogrid, key=lambda r: (r["system"], r["budget"], r["method"], r["seed"])):
             mpc = r.get("closed_loop_success_mpc")
             levels = f"({r['epsilon']:g}, {r['beta']:g})"
-            if r["certified_share"] is None:  # refused: the calibrated level set is too small to sample
+            if "certificate_refused" in r:  # refused: the calibrated level set is too small to sample
                 why = r["certificate_refused"].removeprefix("madr: error: ").split("; ")[0]
                 cells = [f"{100 * r['value_set_share']:.2f}%", f"empty {levels}: {why}", "-", "-"]
+            elif not r["certified"]:  # every attempt's test failed: nothing is certified
+                cells = [f"{100 * r['uncorrected_share']:.2f}%", f"not certified {levels}: epsilon_hat "
+                         f"{r['epsilon_hat']:.3g} at the last level", f"{r['delta']:.4g}", f"{r['k']} / {r['n']}"]
             else:
                 cells = [f"{100 * r['uncorrected_share']:.2f}%", f"{100 * r['certified_share']:.2f}% {levels}",
                          f"{r['delta']:.4g}", f"{r['k']} / {r['n']}"]
@@ -550,7 +554,8 @@ def truth_summary(records: list) -> list[str]:
     """Lines of the certificates scored against a grid (records with ``certificate_truth``): per (system, budget,
     method) the mean +- sd over seeds of the certified share, the truly reach-avoid-able share, the recovery (the
     certified part of the truth), the certified false-safe share (certified, the grid says lost: mean and worst
-    seed) and the uncorrected set's false-safe share, all over the same uniform box samples."""
+    seed) and the uncorrected set's false-safe share, all over the same uniform box samples. A run whose test
+    failed (``certified`` false) certified nothing: its certified share, recovery and false-safe count 0."""
     groups: dict = {}
     for r in records:
         if r.get("certificate_truth"):
@@ -562,7 +567,8 @@ def truth_summary(records: list) -> list[str]:
            "|---|---|---|---:|---|---:|---:|---:|---:|---:|"]
     cell = lambda a, d=2: f"{np.mean(a):.{d}f}" + (f" +- {np.std(a, ddof=1):.{d}f}" if len(a) > 1 else "")
     for (system, points, budget, method), rs in sorted(groups.items()):
-        t = [r["certificate_truth"] for r in rs]
+        nothing = dict.fromkeys(("certified_share", "certified_recovery", "certified_false_safe"), 0.0)
+        t = [r["certificate_truth"] if r.get("certified", True) else {**r["certificate_truth"], **nothing} for r in rs]
         fs = [100 * x["certified_false_safe"] for x in t]
         levels = sorted({(r["epsilon"], r["beta"]) for r in rs})
         out.append(f"| {system} ({points}) | {budget} | {method} | {len(rs)} | "

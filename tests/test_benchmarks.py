@@ -485,6 +485,36 @@ def test_reach_avoid_truth_summary_averages_the_certificates_against_the_grid_by
     assert "| 2 | (0.001, 1e-10) | 17.00 +- 0.00% | 34.00 +- 0.00% | 50.0 +- 0.0% | 0.020 +- 0.028 (0.040) |" in row
     assert "| 1 | (0.001, 1e-10) | 30.00% |" in next(x for x in lines if "| quick+refined |" in x)
     assert truth_summary([{"system": "q", "grid_points": 0}]) == []
+    failed = {**rec(2, 0.17, 0.0004), "certified": False}  # its test failed: the level it tried certifies nothing
+    row = truth_summary([rec(0, 0.17, 0.0), failed])[2]
+    assert "| 2 | (0.001, 1e-10) | 8.50 +- 12.02% | 34.00 +- 0.00% | 25.0 +- 35.4% | 0.000 +- 0.000 (0.000) |" in row
+
+
+def test_reach_avoid_table_shows_a_failed_test_as_not_certified(tmp_path, monkeypatch, capsys):
+    """A no-grid record whose every attempt failed is printed as not certified with its epsilon_hat, never as a
+    certified share; a refused one as empty; a certified one with its share."""
+    import benchmarks.reach_avoid as ra
+
+    def rec(seed, **kw):
+        return {"system": "q13", "method": "madr", "objective": "reach_avoid", "budget": "warm+refined", "seed": seed,
+                "grid_points": 0, "iou": None, "closed_loop_success": 0.99, "closed_loop_success_mpc": 0.99,
+                "closed_loop_mpc_n": 500, "value_set_share": 0.002, "uncorrected_share": 0.002, "epsilon": 1e-3,
+                "beta": 1e-10, "wall_s": 400.0, **kw}
+
+    monkeypatch.setattr(ra, "RESULTS", tmp_path / "r.json")
+    ra.RESULTS.write_text(json.dumps([
+        rec(0, certified=True, certified_share=0.0014, tested_share=0.0014, delta=0.06, k=0, n=25000,
+            epsilon_hat=9.2e-4),
+        rec(1, certified=False, certified_share=None, tested_share=0.0016, delta=0.048, k=1, n=25000,
+            epsilon_hat=1.1e-3),
+        rec(2, certified=False, certified_share=None, certificate_refused="madr: error: only 34 of 500,000 box "
+            "samples have V >= 0.272 (share 6.80e-05); the level set is too small")]))
+    ra.table(None)
+    rows = {int(x.split(" | ")[3]): x for x in capsys.readouterr().out.splitlines()
+            if x.startswith("| q13 | warm+refined | madr |")}
+    assert "| 0.14% (0.001, 1e-10) | 0.06 | 0 / 25000 |" in rows[0]
+    assert "not certified (0.001, 1e-10): epsilon_hat 0.0011 at the last level | 0.048 | 1 / 25000 |" in rows[1]
+    assert "0.16" not in rows[1] and "empty (0.001, 1e-10): only 34 of 500,000" in rows[2]
 
 
 def test_reach_avoid_projection_reads_a_stored_run_raw_and_projected_and_only_sign_changes_move_the_set(

@@ -148,6 +148,8 @@ def test_certificate_travels_into_the_export_and_the_report_shows_every_result(t
                     "id=exports"):
         assert section in page, section
     assert "madr verify " in page and "madr export " in page  # the commands that made the results
+    shown = "certified share of the box" if cert["certified"] else "share of the box above delta (NOT certified)"
+    assert shown in page  # a failed test's level is never shown as a certified share
     srcs = re.findall(r'src="([^"]*)"', page)
     assert srcs and all(s.startswith("data:image/png;base64,") for s in srcs)
     assert not re.search(r'(href|src)="(https?:)?//', page)

@@ -105,3 +105,17 @@ def test_too_few_samples_names_the_n_needed():
         certify(system, vb, u, d, epsilon=1e-3, beta=1e-10, n=1000, attempts=1, progress=False)
     with pytest.raises(ValueError, match="epsilon must be in"):
         certify(system, vb, u, d, epsilon=1.5, progress=False)
+
+
+def test_a_failed_test_never_reads_as_a_certified_share(tmp_path):
+    """The printed certificate calls the share above delta certified only when the test passed."""
+    from madr.evaluate.certificate import Certificate
+
+    system = Integrator1D(u_max=0.5, d_max=1.0, radius=0.5, horizon=1.0, extent=2.0)
+    vb, u, d = _players(system, 0.2)
+    out = certify(system, vb, u, d, epsilon=0.01, beta=1e-6, n=3000, dt=0.05, chunk=3000, volume_samples=20_000,
+                  progress=False)
+    passed = Certificate(tmp_path, "t", {**out, "guarantee": "g", "figure": None}).to_markdown()
+    failed = Certificate(tmp_path, "t", {**out, "certified": False, "guarantee": "g", "figure": None}).to_markdown()
+    assert "box share, certified V >= delta" in passed and "NOT certified" not in passed
+    assert "box share, V >= delta (NOT certified)" in failed and "certified V >= delta" not in failed

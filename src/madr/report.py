@@ -168,7 +168,8 @@ def _certificates(run_dir: Path) -> str:
                 ["epsilon", _fmt(m.get("epsilon"))], ["beta", _fmt(m.get("beta"))], ["N", m.get("n")],
                 ["violations k", m.get("k")], ["controller", m.get("policy")], ["adversary", m.get("adversary")],
                 ["tau, dt", f"{_fmt(m.get('tau'))} s, {_fmt(m.get('dt'))} s"], ["seed", m.get("seed")],
-                ["certified share of the box", _fmt(m.get("certified_volume"))],
+                ["certified share of the box" if m.get("certified") else "share of the box above delta (NOT "
+                 "certified)", _fmt(m.get("certified_volume"))],
                 ["uncorrected share (V >= 0)", _fmt(m.get("uncorrected_volume"))],
                 ["step certified", m.get("step", "not recorded")]]
         fig = path.parent / "certified_volume.png"

@@ -45,7 +45,8 @@ class Certificate:
                 ("calibration violations", f"{m['calibration_violations']} / {m['n_calibration']:,}"),
                 ("non-finite rollouts (counted as violations)", f"{m['nonfinite_rollouts']} of the {m['k']}"),
                 ("box share, uncorrected V >= 0", f"{100 * m['uncorrected_volume']:.2f}%"),
-                ("box share, certified V >= delta", f"{100 * m['certified_volume']:.2f}%")]
+                ("box share, certified V >= delta" if m["certified"] else "box share, V >= delta (NOT certified)",
+                 f"{100 * m['certified_volume']:.2f}%")]
         if "grid" in m:
             rows += [(f"false-safe vs grid, {k}", f"{100 * m['grid'][k]['false_safe']:.3f}%")
                      for k in ("uncorrected", "certified")]
