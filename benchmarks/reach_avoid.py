@@ -167,8 +167,8 @@ def certificate(args, run_dir: Path, verify_seed: int | None, out: Path, g: Path
     fields = dict(certified=v["certified"], epsilon=v["epsilon"], beta=v["beta"], delta=v["delta"], k=v["k"],
                   n=v["n"], epsilon_hat=v["epsilon_hat"],
                   certified_share=v["certified_volume"] if v["certified"] else None,
-                  tested_share=v["certified_volume"], uncorrected_share=v["uncorrected_volume"], adversary=v["adversary"], controller=v["policy"],
-                  certificate_event=v["event"], verify_seed=v["seed"], attempts_used=len(v["attempts"]))
+                  tested_share=v["certified_volume"], uncorrected_share=v["uncorrected_volume"],
+                  adversary=v["adversary"], controller=v["policy"], certificate_event=v["event"], verify_seed=v["seed"], attempts_used=len(v["attempts"]))
     if "truth" in v:  # the certified set against the grid: certified but not reach-avoid-able
         fields["certificate_truth"] = {k: v["truth"][k] for k in TRUTH_KEYS}
     return fields, ver
@@ -239,9 +239,8 @@ def refine(args) -> None:
                "budget": budget + suffix, "seed": seed, "grid_points": args.grid_points, "iou": None,
                "refined_from": source.name,
                "refine": {"settings": {k: state["settings"][k] for k in (
-                              "labels", "mpc_labels", "rounds", "steps_per_round", "calibration", "min_gain", "patience",
-                              "epsilon", "beta", "n",
-                              "policy", "adversary", "dt", "pool", "pool_share", "lr")},
+                              "labels", "mpc_labels", "rounds", "steps_per_round", "calibration", "min_gain",
+                              "patience", "epsilon", "beta", "n", "policy", "adversary", "dt", "pool", "pool_share", "lr")},
                           "stop_reason": state["stop_reason"], "selected_round": state["selected_round"],
                           "rounds": [{**{k: h[k] for k in ("round", "step", "delta", "k", "n_calibration",
                                                            "certified_share", "uncorrected_share")},
