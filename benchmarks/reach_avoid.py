@@ -208,6 +208,12 @@ REFINED = "+refined"  # a refined run's budget: its source's with this suffix
 NO_MPC = "-nompc"  # ... and this one where `madr refine --no-mpc-labels` made no MPC labels for it
 
 
+def run_path(system: str, method: str, budget: str, seed: int) -> Path:
+    """A stored run's directory from its record's budget (``B+refined[-nompc]``: ``<B's run>-refined[-nompc]``)."""
+    base, refined, rest = budget.partition(REFINED)
+    return ROOT / (f"{system}-{method}-{base}-s{seed}" + (f"-refined{rest}" if refined else ""))
+
+
 def refine(args) -> None:
     """Refine each stored run of ``--budgets`` (``madr refine``, outcome labels by default, delta chosen for the
     certificate's ``--verify-n``) into ``<run>-refined`` and evaluate the refined value as ``run`` evaluates a
@@ -221,11 +227,11 @@ def refine(args) -> None:
         sys.exit("--no-mpc-labels: vanilla makes no MPC labels (its +refined records are refined that way already)")
     g = checked_grid(args)
     for budget, seed, method in each_run(args):
-        source = ROOT / f"{args.system}-{method}-{budget}-s{seed}"
+        source = run_path(args.system, method, budget, seed)
         if not (source / "summary.json").is_file():
             sys.exit(f"{source} holds no finished run: train it with `reach_avoid.py run` first")
         suffix = REFINED + ("" if args.mpc_labels else NO_MPC)
-        out = ROOT / f"{source.name}{suffix.replace('+', '-')}"
+        out = run_path(args.system, method, budget + suffix, seed)
         ref = [MADR, "refine", str(source), "--out", str(out), "--epsilon", EPSILON, "--beta", BETA,
                "--n", str(args.verify_n), "--labels", args.labels, "--rounds", str(args.rounds),
                "--steps-per-round", str(args.steps_per_round), "--calibration", str(args.calibration),
@@ -259,12 +265,6 @@ def refine(args) -> None:
 
 SPREAD = REPO / "benchmarks" / "results" / "reach_avoid_certificate_spread.json"
 SPREAD_IDENTITY = ("system", "method", "budget", "seed", "verify_seed")
-
-
-def run_path(system: str, method: str, budget: str, seed: int) -> Path:
-    """A stored run's directory from its record's budget (``B+refined[-nompc]``: ``<B's run>-refined[-nompc]``)."""
-    base, refined, rest = budget.partition(REFINED)
-    return ROOT / (f"{system}-{method}-{base}-s{seed}" + (f"-refined{rest}" if refined else ""))
 
 
 def certificate_spread(args) -> None:
