@@ -13,6 +13,7 @@ from madr.training.checkpoint import list_checkpoints, read_checkpoint
 from madr.training.config import MPCConfig, TrainConfig, config_from_dict
 from madr.training.supervision import dataset_schedule
 from madr.training import load_value, train
+from madr.training.trainer import build_model
 
 SYS = Integrator1D()  # u in [-0.5, 0.5], d in [-1, 1], failure |x| <= 0.5
 AVOID = lambda params, x, tau: jnp.maximum(jnp.abs(x[0]) - 0.5 * tau, 0.0) - SYS.radius
@@ -100,6 +101,57 @@ def test_a_rollout_as_long_as_the_game_reads_the_value_only_through_the_opponent
         np.testing.assert_array_equal(j0[reaches_end], j1[reaches_end])
         if H == 10:
             assert not reaches_end.all() and np.any(j1[~reaches_end] > j0[~reaches_end] + 0.1)
+
+
+def test_rollouts_stop_at_the_end_of_the_game_and_equal_the_full_scan():
+    """The rollout and the policy warm start compute only the steps a start's time-to-go leaves in the game
+    (``held_scan``; under ``vmap`` the rows' largest); the full H-step scan they replace, written out here, gives
+    the same states and inputs up to float rounding (XLA compiles the loop's arithmetic a little differently:
+    here at most a few float32 ulps), and every step past the game's end is the last state held exactly: a 3D
+    reach-avoid car, a random network, opponent at the remaining time-to-go, starts with 0 to all 40 steps left
+    in one batch."""
+    cfg = config_from_dict({"system": "dubins_goal3d", "objective": "reach_avoid", "model": {"width": 32, "depth": 2}})
+    system, model = build_model(cfg)
+    params = model.init(jax.random.PRNGKey(0))
+    mpc = MPC(system, model.value, perspective="disturbance", objective="reach_avoid", samples=4, iterations=2,
+              horizon_steps=40, dt=0.1, opponent_time="remaining", warm_start="policy")
+    H, dt = mpc.horizon_steps, mpc.dt
+    x0 = system.sample_states(jax.random.PRNGKey(1), 6)
+    tau0 = jnp.array([0.0, 0.1, 0.7, 2.3, 3.9, 4.0])  # 0, 1, 7, 23, 39 and 40 steps
+    tau_opp = jnp.float32(4.0)
+
+    def full_states(x, t, seq):
+        n = jnp.round(t / dt).astype(jnp.int32)
+        body = lambda c, inp: (lambda xn: (xn, xn))(mpc._step(params, c, inp[1], inp[0], t, tau_opp, n))
+        return jax.lax.scan(body, x, (jnp.arange(H), seq))[1]
+
+    def full_policy(x, t):
+        n = jnp.round(t / dt).astype(jnp.int32)
+
+        def body(c, h):
+            p = jax.grad(mpc.value, argnums=1)(params, c, jnp.maximum(t - h * dt, 0.0))
+            own = system.disturbance_set.clip(system.optimal_disturbance(c, p))
+            return mpc._step(params, c, own, h, t, tau_opp, n), own
+        return jax.lax.scan(body, x, jnp.arange(H))[1]
+
+    policy = jax.jit(jax.vmap(lambda x, t: mpc.policy_sequence(params, x, t, tau_opp)))(x0, tau0)
+    np.testing.assert_allclose(np.asarray(policy), np.asarray(jax.jit(jax.vmap(full_policy))(x0, tau0)), rtol=0, atol=1e-6)
+    seqs = policy + 0.3 * jax.random.normal(jax.random.PRNGKey(2), policy.shape)
+    record = jax.jit(jax.vmap(lambda x, t, s: mpc.rollout(params, x, t, s, tau_opp, record=True)))
+    J, lab = record(x0, tau0, seqs)
+    full = np.asarray(jax.jit(jax.vmap(full_states))(x0, tau0, seqs))
+    np.testing.assert_allclose(np.asarray(lab.xs[:, 1:]), full, rtol=0, atol=1e-5)
+    for i, t in enumerate(np.asarray(tau0)):  # past the end: the held state, exactly
+        n = int(round(t / dt))
+        np.testing.assert_array_equal(np.asarray(lab.xs[i, n:]), np.broadcast_to(np.asarray(lab.xs[i, n]), lab.xs[i, n:].shape))
+        assert np.abs(np.asarray(policy[i, n + 1:]) - np.asarray(policy[i, min(n + 1, H - 1)])).max(initial=0) == 0
+    np.testing.assert_array_equal(np.asarray(lab.xs[:, 0]), np.asarray(x0))
+    # One row alone (no vmap: its own number of steps) gives the batch's row.
+    J3, lab3 = jax.jit(lambda x, t, s: mpc.rollout(params, x, t, s, tau_opp, record=True))(x0[3], tau0[3], seqs[3])
+    assert float(J3) == float(J[3])
+    np.testing.assert_array_equal(np.asarray(lab3.xs), np.asarray(lab.xs[3]))
+    # A start with no step left is its own state throughout.
+    np.testing.assert_array_equal(np.asarray(lab.xs[0]), np.broadcast_to(np.asarray(x0[0]), lab.xs[0].shape))
 
 
 def test_mppi_and_sbmpc_agree_on_a_trivial_problem():

@@ -62,6 +62,28 @@ class Labels(NamedTuple):
     valid: jax.Array
 
 
+def held_scan(body, carry, length: int, steps, held=None):
+    """``jax.lax.scan(body, carry, jnp.arange(length))`` computed for its first ``steps`` steps only
+    (``steps <= length``, traced, may differ across a ``vmap``'s rows): the outputs of the steps not
+    computed repeat the last computed output (``held``, default zeros, if ``steps`` is 0), and the carry is the last
+    computed. Equal to the scan wherever the body, from step ``steps`` on, would hold its carry and
+    repeat its output; under ``vmap`` the loop runs the rows' largest ``steps``."""
+    y0 = jax.eval_shape(lambda c: body(c, jnp.int32(0))[1], carry)
+    ys0 = jax.tree.map(lambda a: jnp.zeros((length,) + a.shape, a.dtype), y0)
+    if held is None:
+        held = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), y0)
+
+    def step(state):
+        h, c, ys, _ = state
+        c, y = body(c, h)
+        return h + 1, c, jax.tree.map(lambda a, b: a.at[h].set(b), ys, y), y
+
+    _, carry, ys, last = jax.lax.while_loop(lambda s: s[0] < steps, step, (jnp.int32(0), carry, ys0, held))
+    done = jnp.arange(length) < steps
+    ys = jax.tree.map(lambda a, b: jnp.where(done.reshape((-1,) + (1,) * b.ndim), a, b), ys, last)
+    return carry, ys
+
+
 def _spread(s) -> np.ndarray:
     if isinstance(s, Box):
         return s.half_width
@@ -148,12 +170,12 @@ class MPC:
         obj = self._objective
         n_steps = jnp.round(tau0 / dt).astype(jnp.int32)  # steps left to the horizon
 
-        def body(x, inp):
-            h, a = inp
-            x_next = self._step(params, x, a, h, tau0, tau_opp, n_steps)
+        def body(x, h):
+            x_next = self._step(params, x, seq[h], h, tau0, tau_opp, n_steps)
             return x_next, x_next
 
-        x_end, xs = jax.lax.scan(body, x0, (jnp.arange(H), seq))
+        # Steps from n_steps on leave the state where it is: they are not computed (held_scan).
+        x_end, xs = held_scan(body, x0, H, jnp.minimum(n_steps, H), x0)
         xs_all = jnp.concatenate([x0[None], xs])
         ls_all, hs_all = jax.vmap(lambda x: obj.margins(self.system, x))(xs_all)
         steps = jnp.arange(H + 1)
@@ -180,7 +202,9 @@ class MPC:
             own = self._own_set.clip(own)
             return self._step(params, x, own, h, tau0, tau_opp, n_steps), own
 
-        _, seq = jax.lax.scan(body, x0, jnp.arange(H))
+        # From step n_steps + 1 on the state is held and the time-to-go is 0 (tau0 is within dt / 2 of
+        # n_steps dt), so every later input is step n_steps + 1's: held_scan stops there.
+        _, seq = held_scan(body, x0, H, jnp.minimum(n_steps + 2, H))
         return seq
 
     # ----- Algorithm 1 -----------------------------------------------------

@@ -1,0 +1,66 @@
+"""Seconds a preset's MPC label datasets take, one by one, as a training makes them.
+
+    .venv/bin/python benchmarks/label_schedule.py SYSTEM PRESET [--method madr] [--datasets 0,4,-1] [--seed 0]
+
+For each chosen dataset of the preset's schedule (``dataset_schedule``: the training step and the
+curriculum time-to-go ``tau_c``), times ``MPCSupervisor.generate`` (both perspectives for ``madr``, the
+run's start states, chunks and search) on the preset's untrained network: a label's cost does not depend
+on the weights. The first dataset is made once untimed first, so no row includes compiling. Printed per
+dataset: the step, ``tau_c``, the rollout steps a start can have left (``min(H, round(tau_c / dt))``, the
+most a rollout computes since rollouts stop at the end of the game), that as a share of ``H``, and the
+seconds; then the total over the chosen datasets. Machine: whatever runs it; say which when quoting it.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("system")
+    ap.add_argument("preset")
+    ap.add_argument("--method", default="madr")
+    ap.add_argument("--datasets", default="all", help="indices into the schedule, comma-separated, or all")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+
+    import jax
+
+    from madr.training.config import config_from_dict, load_preset
+    from madr.training.supervision import MPCSupervisor
+    from madr.training.trainer import build_model
+
+    cfg = load_preset(args.system, args.preset)
+    cfg = config_from_dict({**cfg.to_dict(), "method": args.method, "train": {**cfg.to_dict()["train"], "seed": args.seed}})
+    _, model = build_model(cfg)
+    sup = MPCSupervisor(cfg, model)
+    if not sup.active:
+        raise SystemExit(f"method {args.method} makes no MPC labels")
+    params = model.init(jax.random.PRNGKey(args.seed))
+    schedule = sorted(sup.schedule.items())
+    picks = range(len(schedule)) if args.datasets == "all" else [int(i) for i in args.datasets.split(",")]
+    m = cfg.mpc
+    print(f"# {args.system}/{args.preset}, method {args.method}: {len(schedule)} datasets of {m.dataset_size} starts "
+          f"per perspective ({', '.join(sup.perspectives)}), search {m.samples} x {m.iterations}, H = "
+          f"{m.horizon_steps} x {m.dt} s, chunk {m.chunk}, warm start {m.warm_start}; "
+          f"cores {len(os.sched_getaffinity(0))}, backend {jax.default_backend()}")
+    sup.generate(params, *schedule[0])  # compile
+    print("| dataset | step | tau_c s | steps left at most | share of H | s |")
+    print("|---:|---:|---:|---:|---:|---:|")
+    total = 0.0
+    for i in picks:
+        step, tau_c = schedule[i]
+        t0 = time.perf_counter()
+        sup.generate(params, step, tau_c)
+        s = time.perf_counter() - t0
+        total += s
+        left = min(m.horizon_steps, round(tau_c / m.dt))
+        print(f"| {i % len(schedule)} | {step} | {tau_c:.3f} | {left} | {left / m.horizon_steps:.3f} | {s:.1f} |",
+              flush=True)
+    print(f"\ntotal over {len(picks)} datasets: {total:.1f} s")
+
+
+if __name__ == "__main__":
+    main()
