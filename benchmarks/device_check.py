@@ -133,10 +133,10 @@ def check_mpc(width: int, starts: int, chunk: int, devices, overrides: dict) -> 
     wall = statistics.median(walls)
     mem = float("nan")
     try:  # XLA's plan for one chunk
-        fn = mpc.compiled_labels if mesh is None else mpc.sharded_labels(mesh, chunk)
+        fn = mpc.compiled_labels if mesh is None else mpc.sharded_labels(mesh)
         rows = chunk if mesh is None else -(-chunk // mesh.size) * mesh.size
         x0 = jnp.zeros((rows, system.state_dim))
-        mem = xla_mb(fn.lower(params, key, x0, jnp.zeros(rows), jnp.asarray(tau, x0.dtype)).compile())
+        mem = xla_mb(fn.lower(params, key, x0, jnp.zeros(rows), jnp.asarray(tau, x0.dtype), jnp.arange(rows)).compile())
     except Exception:  # noqa: BLE001 (memory plan is informative only)
         pass
     n = int(d["values"].size)

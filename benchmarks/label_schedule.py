@@ -1,6 +1,6 @@
 """Seconds a preset's MPC label datasets take, one by one, as a training makes them.
 
-    .venv/bin/python benchmarks/label_schedule.py SYSTEM PRESET [--method madr] [--datasets 0,4,-1] [--seed 0]
+    .venv/bin/python benchmarks/label_schedule.py SYSTEM PRESET [--method madr] [--datasets 0,4,-1] [--seed 0] [--chunk N]
 
 For each chosen dataset of the preset's schedule (``dataset_schedule``: the training step and the
 curriculum time-to-go ``tau_c``), times ``MPCSupervisor.generate`` (both perspectives for ``madr``, the
@@ -24,6 +24,7 @@ def main() -> None:
     ap.add_argument("--method", default="madr")
     ap.add_argument("--datasets", default="all", help="indices into the schedule, comma-separated, or all")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--chunk", type=int, help="start states per compiled call (default: the preset's mpc.chunk)")
     args = ap.parse_args()
 
     import jax
@@ -33,7 +34,9 @@ def main() -> None:
     from madr.training.trainer import build_model
 
     cfg = load_preset(args.system, args.preset)
-    cfg = config_from_dict({**cfg.to_dict(), "method": args.method, "train": {**cfg.to_dict()["train"], "seed": args.seed}})
+    d = cfg.to_dict()
+    mpc = {**d["mpc"], **({"chunk": args.chunk} if args.chunk else {})}
+    cfg = config_from_dict({**d, "method": args.method, "train": {**d["train"], "seed": args.seed}, "mpc": mpc})
     _, model = build_model(cfg)
     sup = MPCSupervisor(cfg, model)
     if not sup.active:
@@ -41,6 +44,9 @@ def main() -> None:
     params = model.init(jax.random.PRNGKey(args.seed))
     schedule = sorted(sup.schedule.items())
     picks = range(len(schedule)) if args.datasets == "all" else [int(i) for i in args.datasets.split(",")]
+    if any(not -len(schedule) <= i < len(schedule) for i in picks):
+        raise SystemExit(f"--datasets: indices from {-len(schedule)} to {len(schedule) - 1} "
+                         f"({args.system}/{args.preset} makes {len(schedule)} datasets)")
     m = cfg.mpc
     print(f"# {args.system}/{args.preset}, method {args.method}: {len(schedule)} datasets of {m.dataset_size} starts "
           f"per perspective ({', '.join(sup.perspectives)}), search {m.samples} x {m.iterations}, H = "

@@ -134,13 +134,19 @@ def test_rollouts_stop_at_the_end_of_the_game_and_equal_the_full_scan():
             return mpc._step(params, c, own, h, t, tau_opp, n), own
         return jax.lax.scan(body, x, jnp.arange(H))[1]
 
+    # Each row its own number of steps (the default), or the batch's largest for all (as ``labels`` does).
     policy = jax.jit(jax.vmap(lambda x, t: mpc.policy_sequence(params, x, t, tau_opp)))(x0, tau0)
+    together = jax.jit(jax.vmap(lambda x, t: mpc.policy_sequence(params, x, t, tau_opp, 40)))(x0[:5], tau0[:5])
     np.testing.assert_allclose(np.asarray(policy), np.asarray(jax.jit(jax.vmap(full_policy))(x0, tau0)), rtol=0, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(together), np.asarray(policy[:5]), rtol=0, atol=1e-6)
     seqs = policy + 0.3 * jax.random.normal(jax.random.PRNGKey(2), policy.shape)
     record = jax.jit(jax.vmap(lambda x, t, s: mpc.rollout(params, x, t, s, tau_opp, record=True)))
     J, lab = record(x0, tau0, seqs)
     full = np.asarray(jax.jit(jax.vmap(full_states))(x0, tau0, seqs))
     np.testing.assert_allclose(np.asarray(lab.xs[:, 1:]), full, rtol=0, atol=1e-5)
+    J_t, lab_t = jax.jit(jax.vmap(lambda x, t, s: mpc.rollout(params, x, t, s, tau_opp, True, 39)))(x0[:5], tau0[:5], seqs[:5])
+    np.testing.assert_allclose(np.asarray(lab_t.xs), np.asarray(lab.xs[:5]), rtol=0, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(J_t), np.asarray(J[:5]), rtol=0, atol=1e-5)
     for i, t in enumerate(np.asarray(tau0)):  # past the end: the held state, exactly
         n = int(round(t / dt))
         np.testing.assert_array_equal(np.asarray(lab.xs[i, n:]), np.broadcast_to(np.asarray(lab.xs[i, n]), lab.xs[i, n:].shape))
@@ -186,6 +192,24 @@ def test_dataset_generation_respects_time_lattice_and_padding():
     assert d["taus"].max() <= 0.6 + 1e-6 and d["taus"].min() >= -1e-6
     assert 7 <= d["values"].size <= 7 * 5
     assert d["xs"].shape == (d["values"].size, 1)
+
+
+def test_a_dataset_does_not_depend_on_its_chunks_and_keeps_the_starts_order():
+    """Each start's noise is keyed by its index and the starts are labelled sorted by time-to-go, so chunks of
+    7, 3 or 2 starts (padded differently) give the same labels, start by start in the starts' order; a start's
+    first label is its own state."""
+    mpc = _mpc("control", horizon_steps=6, samples=8, iterations=3)
+    key = jax.random.PRNGKey(5)
+    runs = [generate_dataset(mpc, None, key, n_starts=7, tau_max=0.6, tau_opp=0.6, chunk=c) for c in (7, 3, 2)]
+    for d in runs[1:]:
+        for name in ("xs", "taus", "values"):
+            np.testing.assert_allclose(d[name], runs[0][name], rtol=0, atol=1e-6)
+    starts = (np.asarray(X0), np.asarray([0.3, 0.0, 0.15, 0.6, 0.45]))
+    one = MPC(SYS, AVOID, perspective="control", samples=8, iterations=3, horizon_steps=6, dt=0.05,
+              trajectory_labels=False)
+    d = generate_dataset(one, None, key, n_starts=5, tau_max=0.6, tau_opp=0.6, chunk=2, starts=starts)
+    np.testing.assert_array_equal(d["xs"], starts[0])
+    np.testing.assert_allclose(d["taus"], starts[1], atol=1e-7)
 
 
 def test_dataset_schedule():

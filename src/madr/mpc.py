@@ -31,7 +31,12 @@ rollout), which gives ``H + 1`` labels per start state for one extra rollout.
 
 Network evaluations per start state: ``K N H`` value gradients (opponent) +
 ``K N`` values (cost to go) + ``H`` gradients for the final labelled rollout
-(+ ``H`` own and ``H`` opponent gradients for a ``policy`` warm start).
+(+ ``H`` own and ``H`` opponent gradients for a ``policy`` warm start), where
+``H`` counts only the steps left in the game: a rollout stops at the end of
+the game, a batch's at its longest start's (``held_scan``), and
+``generate_dataset`` labels its starts sorted by time-to-go. Each start's
+sampling noise is keyed by its index, so a dataset does not depend on how it
+is chunked or split across devices.
 """
 from __future__ import annotations
 
@@ -64,10 +69,11 @@ class Labels(NamedTuple):
 
 def held_scan(body, carry, length: int, steps, held=None):
     """``jax.lax.scan(body, carry, jnp.arange(length))`` computed for its first ``steps`` steps only
-    (``steps <= length``, traced, may differ across a ``vmap``'s rows): the outputs of the steps not
-    computed repeat the last computed output (``held``, default zeros, if ``steps`` is 0), and the carry is the last
-    computed. Equal to the scan wherever the body, from step ``steps`` on, would hold its carry and
-    repeat its output; under ``vmap`` the loop runs the rows' largest ``steps``."""
+    (``steps <= length``, traced): the outputs of the steps not computed repeat the last computed output
+    (``held``, default zeros, if ``steps`` is 0), and the carry is the last computed. Equal to the scan
+    wherever the body, from step ``steps`` on, would hold its carry and repeat its output. Under ``vmap``
+    give every row the same ``steps`` (a value from outside the ``vmap``): rows' own ``steps`` make the
+    loop run their largest and select every carry at every step, which costs more than it saves."""
     y0 = jax.eval_shape(lambda c: body(c, jnp.int32(0))[1], carry)
     ys0 = jax.tree.map(lambda a: jnp.zeros((length,) + a.shape, a.dtype), y0)
     if held is None:
@@ -164,22 +170,29 @@ class MPC:
         u, d = self._inputs(params, x, a, t_opp)
         return jnp.where(h < n_steps, integrate(self.system, x, u, d, self.dt, self.integrator), x)
 
-    def rollout(self, params, x0, tau0, seq, tau_opp, record: bool = False):
-        """J of one input sequence ``seq`` (H, m) from ``x0``; with ``record`` also the suffix labels."""
+    def steps_left(self, tau0):
+        """Rollout steps a start with time-to-go ``tau0`` has in the game: ``round(tau0 / dt)``."""
+        return jnp.round(tau0 / self.dt).astype(jnp.int32)
+
+    def rollout(self, params, x0, tau0, seq, tau_opp, record: bool = False, steps=None):
+        """J of one input sequence ``seq`` (H, m) from ``x0``; with ``record`` also the suffix labels.
+        ``steps``: how many of the H steps to compute, at least this start's ``steps_left`` (default:
+        exactly that, capped at H); under ``vmap`` pass the batch's largest (``held_scan``)."""
         H, dt = self.horizon_steps, self.dt
         obj = self._objective
-        n_steps = jnp.round(tau0 / dt).astype(jnp.int32)  # steps left to the horizon
+        n_steps = self.steps_left(tau0)  # steps left to the horizon
+        steps = jnp.minimum(n_steps, H) if steps is None else steps
 
         def body(x, h):
             x_next = self._step(params, x, seq[h], h, tau0, tau_opp, n_steps)
             return x_next, x_next
 
         # Steps from n_steps on leave the state where it is: they are not computed (held_scan).
-        x_end, xs = held_scan(body, x0, H, jnp.minimum(n_steps, H), x0)
+        x_end, xs = held_scan(body, x0, H, steps, x0)
         xs_all = jnp.concatenate([x0[None], xs])
         ls_all, hs_all = jax.vmap(lambda x: obj.margins(self.system, x))(xs_all)
-        steps = jnp.arange(H + 1)
-        valid = steps <= jnp.minimum(n_steps, H)  # state h is in the game while h dt <= tau0
+        at = jnp.arange(H + 1)
+        valid = at <= jnp.minimum(n_steps, H)  # state h is in the game while h dt <= tau0
         cut = n_steps > H  # rollout ends before the remaining horizon: add the cost to go
         v_end = self.value(params, x_end, jnp.maximum(tau0 - H * dt, 0.0))
         later = jnp.where(cut, v_end, jnp.asarray(obj.neutral, v_end.dtype))
@@ -187,13 +200,14 @@ class MPC:
         suffix = obj.trajectory_payoff(ls_all, hs_all, later, valid)
         if not record:
             return suffix[0]
-        return suffix[0], Labels(xs_all, tau0 - steps * dt, suffix, valid)
+        return suffix[0], Labels(xs_all, tau0 - at * dt, suffix, valid)
 
-    def policy_sequence(self, params, x0, tau0, tau_opp):
+    def policy_sequence(self, params, x0, tau0, tau_opp, steps=None):
         """The optimising player's own value-gradient inputs (H, m) along the rollout ``rollout`` makes of
-        them from ``x0``: at step h the gradient of V at the remaining time-to-go ``tau0 - h dt``."""
+        them from ``x0``: at step h the gradient of V at the remaining time-to-go ``tau0 - h dt``.
+        ``steps``: as ``rollout``'s, at least ``steps_left + 2`` (default: that, capped at H)."""
         H, dt = self.horizon_steps, self.dt
-        n_steps = jnp.round(tau0 / dt).astype(jnp.int32)
+        n_steps = self.steps_left(tau0)
 
         def body(x, h):
             p = jax.grad(self.value, argnums=1)(params, x, jnp.maximum(tau0 - h * dt, 0.0))
@@ -204,35 +218,37 @@ class MPC:
 
         # From step n_steps + 1 on the state is held and the time-to-go is 0 (tau0 is within dt / 2 of
         # n_steps dt), so every later input is step n_steps + 1's: held_scan stops there.
-        _, seq = held_scan(body, x0, H, jnp.minimum(n_steps + 2, H))
+        _, seq = held_scan(body, x0, H, jnp.minimum(n_steps + 2, H) if steps is None else steps)
         return seq
 
     # ----- Algorithm 1 -----------------------------------------------------
-    def solve(self, params, key, x0s, tau0s, tau_opp, noise_rows: int | None = None, init=None):
+    def solve(self, params, key, x0s, tau0s, tau_opp, init=None, index=None):
         """Best sequences and their J for a batch of start states: (M, H, m), (M,).
 
-        ``noise_rows`` (default M): draw the sampling noise for the first ``noise_rows``
-        starts only and give the rest zeros, so rows padded on for an even split across
-        devices leave the real rows' noise, hence their labels, unchanged. ``init`` (M, H, m):
+        Start ``i``'s sampling noise comes from ``fold_in(key, index[i])`` (default ``index``:
+        ``0 .. M-1``), so its sequence and J depend on the key, its index and its own state only,
+        not on the starts it shares the batch with: labels are the same however a dataset is
+        chunked, ordered, padded or split across devices (up to float rounding). ``init`` (M, H, m):
         the first nominal and incumbent sequences (default: the input set's centre), e.g. a
         warm start the search must then beat.
         """
         M = x0s.shape[0]
-        rows = M if noise_rows is None else noise_rows
+        index = jnp.arange(M) if index is None else jnp.asarray(index)
+        row_keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(index)
         own = self._own_set
         m = own.dim
         H, N = self.horizon_steps, self.samples
         centre = jnp.asarray(own.center, x0s.dtype)
         spread = jnp.asarray(_spread(own), x0s.dtype)
-        roll = jax.vmap(jax.vmap(lambda x, t, s: self.rollout(params, x, t, s, tau_opp), (None, None, 0)), (0, 0, 0))
+        steps = jnp.minimum(jnp.max(self.steps_left(tau0s)), H)  # the batch's rollouts stop together
+        roll = jax.vmap(jax.vmap(lambda x, t, s: self.rollout(params, x, t, s, tau_opp, steps=steps), (None, None, 0)),
+                        (0, 0, 0))
         worst = -jnp.inf if self.perspective == "control" else jnp.inf
 
-        def iteration(carry, inp):
+        def iteration(carry, k):
             mu, best_seq, best_J, sigma = carry
-            k_key = inp
-            noise = jax.random.normal(k_key, (rows, N - 1, H, m), x0s.dtype) * sigma
-            if rows < M:
-                noise = jnp.concatenate([noise, jnp.zeros((M - rows, N - 1, H, m), x0s.dtype)])
+            draw = lambda rk: jax.random.normal(jax.random.fold_in(rk, k), (N - 1, H, m), x0s.dtype)
+            noise = jax.vmap(draw)(row_keys) * sigma
             cand = jax.vmap(jax.vmap(jax.vmap(own.clip)))(mu[:, None] + noise)
             cand = jnp.concatenate([best_seq[:, None], cand], axis=1)  # elitist: incumbent is sample 0
             J = roll(x0s, tau0s, cand)  # (M, N)
@@ -254,33 +270,35 @@ class MPC:
 
         mu0 = jnp.broadcast_to(centre, (M, H, m)) if init is None else jax.vmap(jax.vmap(own.clip))(init)
         carry0 = (mu0, mu0, jnp.full((M,), worst, x0s.dtype), spread)
-        (mu, best_seq, best_J, _), _ = jax.lax.scan(iteration, carry0, jax.random.split(key, self.iterations))
+        (mu, best_seq, best_J, _), _ = jax.lax.scan(iteration, carry0, jnp.arange(self.iterations))
         return best_seq, best_J
 
     @cached_property
     def compiled_labels(self):
         return jax.jit(self.labels)
 
-    def sharded_labels(self, mesh, rows: int):
-        """``labels`` compiled for ``mesh``: start states split across its devices, labels gathered
-        (replicated outputs); ``rows`` real starts per call (``noise_rows``), the rest padding."""
+    def sharded_labels(self, mesh):
+        """``labels`` compiled for ``mesh``: start states (and their indices) split across its devices,
+        labels gathered (replicated outputs)."""
         cache = self.__dict__.setdefault("_sharded_labels", {})
-        if (mesh, rows) not in cache:
+        if mesh not in cache:
             from madr import parallel as par
 
-            fn = lambda params, key, x0s, tau0s, tau_opp: self.labels(params, key, x0s, tau0s, tau_opp, rows)
-            cache[(mesh, rows)] = par.jit(fn, mesh, 5, sharded_args=(2, 3))
-        return cache[(mesh, rows)]
+            cache[mesh] = par.jit(self.labels, mesh, 6, sharded_args=(2, 3, 5))
+        return cache[mesh]
 
-    def labels(self, params, key, x0s, tau0s, tau_opp, noise_rows: int | None = None) -> Labels:
-        """Value labels for a batch of start states (padded: (M (H+1),) with ``valid``, or (M,))."""
+    def labels(self, params, key, x0s, tau0s, tau_opp, index=None) -> Labels:
+        """Value labels for a batch of start states (padded: (M (H+1),) with ``valid``, or (M,));
+        ``index``: the starts' indices for their noise (``solve``)."""
         init = None
         if self.warm_start == "policy":
-            init = jax.vmap(lambda x, t: self.policy_sequence(params, x, t, tau_opp))(x0s, tau0s)
-        best_seq, best_J = self.solve(params, key, x0s, tau0s, tau_opp, noise_rows, init)
+            steps = jnp.minimum(jnp.max(self.steps_left(tau0s)) + 2, self.horizon_steps)
+            init = jax.vmap(lambda x, t: self.policy_sequence(params, x, t, tau_opp, steps))(x0s, tau0s)
+        best_seq, best_J = self.solve(params, key, x0s, tau0s, tau_opp, init, index)
         if not self.trajectory_labels:
             return Labels(x0s, tau0s, best_J, jnp.ones_like(best_J, bool))
-        _, lab = jax.vmap(lambda x, t, s: self.rollout(params, x, t, s, tau_opp, record=True))(x0s, tau0s, best_seq)
+        steps = jnp.minimum(jnp.max(self.steps_left(tau0s)), self.horizon_steps)
+        _, lab = jax.vmap(lambda x, t, s: self.rollout(params, x, t, s, tau_opp, True, steps))(x0s, tau0s, best_seq)
         flat = lambda a: a.reshape((-1,) + a.shape[2:])
         return Labels(flat(lab.xs), flat(lab.taus), flat(lab.values), flat(lab.valid))
 
@@ -299,11 +317,13 @@ def generate_dataset(mpc: MPC, params, key, n_starts: int, tau_max: float, tau_o
     """Labels from ``n_starts`` start states: ``starts = (x0, tau0)`` if given, else ``uniform_starts``;
     ``progress(done)`` is called after each chunk with the number of start states labelled so far.
 
-    Runs the compiled MPC on fixed-size chunks (the last padded); returns the
-    valid labels as numpy arrays ``xs``, ``taus``, ``values``. With a ``mesh``
-    (``madr.parallel``) each chunk's starts are split across its devices (padded
-    to a multiple of their number) and the labels gathered; the dataset is the
-    one-device dataset up to float rounding.
+    Runs the compiled MPC on fixed-size chunks (the last padded) of the starts sorted by
+    time-to-go, so that a chunk's rollouts stop at the end of its own longest game rather than the
+    dataset's; each start's noise is keyed by its index (``MPC.solve``), so the labels do not depend
+    on ``chunk`` or the sorting (up to float rounding). Returns the valid labels as numpy arrays
+    ``xs``, ``taus``, ``values``, start by start in the starts' order. With a ``mesh``
+    (``madr.parallel``) each chunk's starts are split across its devices (padded to a multiple of
+    their number) and the labels gathered; the dataset is the one-device dataset up to float rounding.
     """
     k_x, k_t, k_mpc = jax.random.split(key, 3)
     if starts is None:
@@ -313,40 +333,42 @@ def generate_dataset(mpc: MPC, params, key, n_starts: int, tau_max: float, tau_o
         if x0.shape[0] != n_starts or tau0.shape != (n_starts,):
             raise ValueError(f"starts must be {n_starts} states and times-to-go, got {x0.shape} and {tau0.shape}")
     chunk = min(chunk, n_starts)
+    rows = chunk if mesh is None else -(-chunk // mesh.size) * mesh.size  # rounded up to the devices
     if mesh is None:
         fn = mpc.compiled_labels
     else:
         from madr import parallel as par
 
-        rows = -(-chunk // mesh.size) * mesh.size  # chunk rounded up to a multiple of the devices
         params = par.put(params, mesh)
-        sharded = mpc.sharded_labels(mesh, chunk)
+        sharded = mpc.sharded_labels(mesh)
 
-        def fn(params, k, x0c, tau0c, tau_opp):
-            x0c, tau0c = np.asarray(x0c), np.asarray(tau0c)
-            extra = rows - chunk
-            x0c = np.concatenate([x0c, np.repeat(x0c[-1:], extra, 0)])
-            tau0c = np.concatenate([tau0c, np.repeat(tau0c[-1:], extra, 0)])
-            lab = sharded(params, par.put(k, mesh), par.put(x0c, mesh, sharded=True),
-                          par.put(tau0c, mesh, sharded=True), tau_opp)
-            per = lab.valid.shape[0] // rows
-            return Labels(*(np.asarray(a)[:chunk * per] for a in lab))
-
-    pad = (-n_starts) % chunk
-    if pad:
-        x0 = jnp.concatenate([x0, jnp.repeat(x0[-1:], pad, 0)])
-        tau0 = jnp.concatenate([tau0, jnp.repeat(tau0[-1:], pad, 0)])
-    out = {"xs": [], "taus": [], "values": []}
-    for i, k in zip(range(0, n_starts + pad, chunk), jax.random.split(k_mpc, (n_starts + pad) // chunk)):
-        lab = fn(params, k, x0[i:i + chunk], tau0[i:i + chunk], jnp.asarray(tau_opp, x0.dtype))
-        valid = np.asarray(lab.valid)
-        if i + chunk > n_starts:  # drop the padding's labels
-            per = valid.size // chunk
-            valid = valid.copy()
-            valid[(n_starts - i) * per:] = False
-        out["xs"].append(np.asarray(lab.xs)[valid])
-        out["taus"].append(np.asarray(lab.taus)[valid])
-        out["values"].append(np.asarray(lab.values)[valid])
+        def fn(params, k, x0c, tau0c, tau_opp, ic):
+            split = lambda a: par.put(np.asarray(a), mesh, sharded=True)
+            return sharded(params, par.put(k, mesh), split(x0c), split(tau0c), tau_opp, split(ic))
+    order = np.argsort(np.asarray(tau0), kind="stable")
+    total = -(-n_starts // chunk) * chunk
+    # Sorted starts, then padding (the last start again, under indices no real start has) up to whole chunks
+    # of ``rows``; each chunk's extra rows for the devices are padding too.
+    index = np.concatenate([order, np.arange(n_starts, total)]).astype(np.int32)
+    source = np.where(index < n_starts, index, order[-1])
+    x_sorted, t_sorted = np.asarray(x0)[source], np.asarray(tau0)[source]
+    per_start = {"xs": [], "taus": [], "values": [], "valid": []}
+    tau_opp = jnp.asarray(tau_opp, jnp.float32)
+    for k in range(0, total, chunk):
+        sl = slice(k, k + chunk)
+        extra = rows - chunk
+        xc, tc, ic = (np.concatenate([a[sl], np.repeat(a[sl][-1:], extra, 0)]) for a in (x_sorted, t_sorted, index))
+        if extra:
+            ic[chunk:] = total + np.arange(extra)  # indices of no real start
+        lab = fn(params, k_mpc, xc, tc, tau_opp, ic)
+        per = np.asarray(lab.valid).size // rows
+        for name, a in zip(("xs", "taus", "values", "valid"), lab):
+            a = np.asarray(a)
+            per_start[name].append(a.reshape((rows, per) + a.shape[1:])[:chunk])
         if progress is not None:
-            progress(min(i + chunk, n_starts))
-    return {k: np.concatenate(v) for k, v in out.items()}
+            progress(min(k + chunk, n_starts))
+    back = np.empty(n_starts, np.int64)
+    back[order] = np.arange(n_starts)  # sorted position of each start
+    out = {name: np.concatenate(v)[:n_starts][back] for name, v in per_start.items()}
+    valid = out.pop("valid")
+    return {name: a[valid] for name, a in out.items()}
