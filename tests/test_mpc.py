@@ -156,6 +156,9 @@ def test_rollouts_stop_at_the_end_of_the_game_and_equal_the_full_scan():
     J3, lab3 = jax.jit(lambda x, t, s: mpc.rollout(params, x, t, s, tau_opp, record=True))(x0[3], tau0[3], seqs[3])
     assert float(J3) == float(J[3])
     np.testing.assert_array_equal(np.asarray(lab3.xs), np.asarray(lab.xs[3]))
+    # More steps than the horizon count as the horizon (the 40-step start), none as none.
+    J_over, lab_over = jax.jit(lambda x, t, s: mpc.rollout(params, x, t, s, tau_opp, True, 50))(x0[5], tau0[5], seqs[5])
+    np.testing.assert_array_equal(np.asarray(lab_over.xs), np.asarray(lab.xs[5]))
     # A start with no step left is its own state throughout.
     np.testing.assert_array_equal(np.asarray(lab.xs[0]), np.broadcast_to(np.asarray(x0[0]), lab.xs[0].shape))
 

@@ -69,11 +69,12 @@ class Labels(NamedTuple):
 
 def held_scan(body, carry, length: int, steps, held=None):
     """``jax.lax.scan(body, carry, jnp.arange(length))`` computed for its first ``steps`` steps only
-    (``steps <= length``, traced): the outputs of the steps not computed repeat the last computed output
+    (traced; more than ``length`` counts as ``length``): the outputs of the steps not computed repeat the last computed output
     (``held``, default zeros, if ``steps`` is 0), and the carry is the last computed. Equal to the scan
     wherever the body, from step ``steps`` on, would hold its carry and repeat its output. Under ``vmap``
     give every row the same ``steps`` (a value from outside the ``vmap``): rows' own ``steps`` make the
     loop run their largest and select every carry at every step, which costs more than it saves."""
+    steps = jnp.minimum(steps, length)
     y0 = jax.eval_shape(lambda c: body(c, jnp.int32(0))[1], carry)
     ys0 = jax.tree.map(lambda a: jnp.zeros((length,) + a.shape, a.dtype), y0)
     if held is None:
