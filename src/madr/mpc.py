@@ -175,10 +175,15 @@ class MPC:
         """Rollout steps a start with time-to-go ``tau0`` has in the game: ``round(tau0 / dt)``."""
         return jnp.round(tau0 / self.dt).astype(jnp.int32)
 
+    def batch_steps(self, tau0s, extra: int = 0):
+        """The steps a batch's rollouts compute together (one number for the whole ``vmap``, ``held_scan``):
+        its longest game's ``steps_left``, plus ``extra``, capped at H."""
+        return jnp.minimum(jnp.max(self.steps_left(tau0s)) + extra, self.horizon_steps)
+
     def rollout(self, params, x0, tau0, seq, tau_opp, record: bool = False, steps=None):
         """J of one input sequence ``seq`` (H, m) from ``x0``; with ``record`` also the suffix labels.
         ``steps``: how many of the H steps to compute, at least this start's ``steps_left`` (default:
-        exactly that, capped at H); under ``vmap`` pass the batch's largest (``held_scan``)."""
+        exactly that, capped at H); under ``vmap`` pass ``batch_steps``."""
         H, dt = self.horizon_steps, self.dt
         obj = self._objective
         n_steps = self.steps_left(tau0)  # steps left to the horizon
@@ -241,7 +246,7 @@ class MPC:
         H, N = self.horizon_steps, self.samples
         centre = jnp.asarray(own.center, x0s.dtype)
         spread = jnp.asarray(_spread(own), x0s.dtype)
-        steps = jnp.minimum(jnp.max(self.steps_left(tau0s)), H)  # the batch's rollouts stop together
+        steps = self.batch_steps(tau0s)  # the batch's rollouts stop together
         roll = jax.vmap(jax.vmap(lambda x, t, s: self.rollout(params, x, t, s, tau_opp, steps=steps), (None, None, 0)),
                         (0, 0, 0))
         worst = -jnp.inf if self.perspective == "control" else jnp.inf
@@ -293,12 +298,12 @@ class MPC:
         ``index``: the starts' indices for their noise (``solve``)."""
         init = None
         if self.warm_start == "policy":
-            steps = jnp.minimum(jnp.max(self.steps_left(tau0s)) + 2, self.horizon_steps)
+            steps = self.batch_steps(tau0s, extra=2)
             init = jax.vmap(lambda x, t: self.policy_sequence(params, x, t, tau_opp, steps))(x0s, tau0s)
         best_seq, best_J = self.solve(params, key, x0s, tau0s, tau_opp, init, index)
         if not self.trajectory_labels:
             return Labels(x0s, tau0s, best_J, jnp.ones_like(best_J, bool))
-        steps = jnp.minimum(jnp.max(self.steps_left(tau0s)), self.horizon_steps)
+        steps = self.batch_steps(tau0s)
         _, lab = jax.vmap(lambda x, t, s: self.rollout(params, x, t, s, tau_opp, True, steps))(x0s, tau0s, best_seq)
         flat = lambda a: a.reshape((-1,) + a.shape[2:])
         return Labels(flat(lab.xs), flat(lab.taus), flat(lab.values), flat(lab.valid))
