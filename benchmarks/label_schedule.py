@@ -65,13 +65,13 @@ def main() -> None:
     if args.against_full_scan:
         import madr.mpc as mpc_module
 
-        held = mpc_module.held_scan
-        mpc_module.held_scan = lambda body, carry, length, steps, held=None: jax.lax.scan(body, carry, jax.numpy.arange(length))
+        original = mpc_module.held_scan
+        mpc_module.held_scan = lambda body, carry, length, *_: jax.lax.scan(body, carry, jax.numpy.arange(length))
         try:  # compiled (traced) while the full scan stands in; the compiled program keeps it
             sups["full scan"] = MPCSupervisor(cfg, model)
             sups["full scan"].generate(params, *schedule[0])
         finally:
-            mpc_module.held_scan = held
+            mpc_module.held_scan = original
     print("| dataset | step | tau_c s | steps left at most | share of H | loop | s |")
     print("|---:|---:|---:|---:|---:|---|---:|")
     total = {k: 0.0 for k in sups}

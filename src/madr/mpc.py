@@ -360,9 +360,9 @@ def generate_dataset(mpc: MPC, params, key, n_starts: int, tau_max: float, tau_o
     x_sorted, t_sorted = np.asarray(x0)[source], np.asarray(tau0)[source]
     per_start = {"xs": [], "taus": [], "values": [], "valid": []}
     tau_opp = jnp.asarray(tau_opp, jnp.float32)
+    extra = rows - chunk
     for k in range(0, total, chunk):
         sl = slice(k, k + chunk)
-        extra = rows - chunk
         xc, tc, ic = (np.concatenate([a[sl], np.repeat(a[sl][-1:], extra, 0)]) for a in (x_sorted, t_sorted, index))
         if extra:
             ic[chunk:] = total + np.arange(extra)  # indices of no real start
