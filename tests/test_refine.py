@@ -320,3 +320,23 @@ def test_a_madr_value_refined_without_mpc_labels_is_refined_as_a_vanilla_one(tmp
     code = main(["refine", str(madr), "--out", str(tmp_path / "m-bare"), "--resume", "--rounds", "2", *SMALL])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and "mpc_labels" in err
+
+
+def test_rounds_closer_than_min_gain_tie_and_the_result_warns(runs, capsys):
+    """min_gain is a share of the box: where every round's share lies within it of the best, the selection cannot
+    tell them apart (it keeps the latest), and the result says so; it says nothing where a round is more than
+    min_gain below the best, or where the shares are all equal."""
+    from madr.refine import select_round, tied_rounds
+
+    small = [{"certified_share": s} for s in (0.0004, 0.0009, 0.0007)]  # a 13D-sized set under the default
+    assert select_round(small, 0.002) == 2 and "tie and the latest round is kept" in tied_rounds(small, 0.002)
+    assert select_round(small, 1e-4) == 1 and tied_rounds(small, 1e-4) is None
+    assert tied_rounds([{"certified_share": 0.3}] * 3, 0.002) is None and tied_rounds(small[:1], 0.002) is None
+    code = main(["refine", str(runs["good"]), "--out", str(runs["dir"] / "good-tied"), "--steps-per-round", "200",
+                 *SMALL, "--json", "--rounds", "2", "--min-gain", "0.05"])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    shares = [h["certified_share"] for h in json.loads(captured.out)["history"]]
+    assert 0 < max(shares) - min(shares) <= 0.05, shares  # a correct value: its shares move by sampling only
+    assert captured.err.count("madr: warning: the 3 rounds' estimated certified shares") == 1, captured.err
+    assert "min_gain 0.05" in captured.err and json.loads(captured.out)["selected_round"] == 2

@@ -798,7 +798,8 @@ def build_parser() -> argparse.ArgumentParser:
     rf.add_argument("--target-share", type=float, help="stop when the estimated certified share of the box "
                     "reaches this, in (0, 1]")
     rf.add_argument("--patience", type=int, default=2, help="stop after this many rounds without growth")
-    rf.add_argument("--min-gain", type=float, default=0.002, help="growth of the share that counts (default 0.002)")
+    rf.add_argument("--min-gain", type=float, default=0.002,
+                    help="growth of the certified share (a share of the box) that counts; closer rounds tie (default 0.002)")
     rf.add_argument("--policy", default="gradient", help="player I of the closed loop: gradient, lookahead or "
                     "online-mpc (as in verify)")
     rf.add_argument("--adversary", default="value", help="value | mpc | RUN_DIR (as in verify)")

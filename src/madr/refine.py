@@ -34,7 +34,9 @@ Round ``r`` (``r = 0, 1, ..``):
 It stops when the estimated certified share reaches ``target_share``, when it has not grown by more than
 ``min_gain`` for ``patience`` rounds, when a calibration finds no counterexample, or after ``rounds`` rounds.
 The refined run keeps the latest round whose share is within ``min_gain`` of the best (``select_round``; later
-checkpoints are removed and ``refine.json`` says so). Every round
+checkpoints are removed and ``refine.json`` says so). ``min_gain`` is a share of the box: where every round's
+share lies within it of the best (a set a tenth of a percent of the box under the default 0.002), the rounds tie,
+the latest is kept, and the result warns so (``tied_rounds``). Every round
 ends with a checkpoint, so a killed refinement resumed with ``resume=True`` equals the uninterrupted one.
 
 **The final certificate's samples are never used for training**: rounds draw from ``round_seed``; ``madr verify``
@@ -46,6 +48,7 @@ from __future__ import annotations
 import json
 import os
 import time
+import warnings
 from dataclasses import asdict, dataclass, field
 from functools import partial
 from pathlib import Path
@@ -384,6 +387,9 @@ def _result(out: Path, state: dict, finished_before: bool, warn) -> RefineResult
 
     record = _public(state)
     last = record["history"][-1]
+    tie = tied_rounds(record["history"], float(record["settings"]["min_gain"]))
+    if tie:
+        (warn or warnings.warn)(tie)
     png = try_figure(plot_refinement, record, out / "refine.png", f"{last['controller']} vs {last['adversary']}"[:110],
                      warn=warn)
     return RefineResult(out, record["history"], record["selected_round"], record["stop_reason"],
@@ -590,6 +596,20 @@ def select_round(history: list[dict], min_gain: float) -> int:
     ``min_gain`` of the best (shares closer than that are ties, and a tie goes to the more refined value)."""
     best = max(h["certified_share"] for h in history)
     return max(i for i, h in enumerate(history) if h["certified_share"] >= best - min_gain)
+
+
+def tied_rounds(history: list[dict], min_gain: float) -> str | None:
+    """A warning when ``min_gain`` cannot tell the rounds apart: their estimated certified shares differ, but all
+    by at most ``min_gain`` (a share of the box), so every round ties with the best and ``select_round`` keeps the
+    latest whatever the shares are. None where some round is more than ``min_gain`` below the best, or where all
+    shares are equal."""
+    shares = [float(h["certified_share"]) for h in history]
+    spread = max(shares) - min(shares)
+    if len(shares) < 2 or not 0.0 < spread <= min_gain:
+        return None
+    return (f"the {len(shares)} rounds' estimated certified shares ({min(shares):.3g} to {max(shares):.3g} of the "
+            f"box) all lie within min_gain {min_gain:g} of the best, so they tie and the latest round is kept; a "
+            f"min_gain below their differences (--min-gain) lets the stopping rule and the selection tell them apart")
 
 
 def _stop(history: list[dict], st: Refinement) -> str | None:
